@@ -1,0 +1,39 @@
+# Two commands do all set-up on a fresh machine with only python3:
+#   make train   # virtualenv + package, then the main job on the bundled default config
+#   make test    # the same virtualenv + dev/torch extras, then the whole test suite
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+PIP    := $(VENV)/bin/pip -q --disable-pip-version-check
+WORKDIR ?= runs/default
+CONFIG  ?= experiments/configs/default.py
+
+.PHONY: train test lint evaluate benchmark clean
+
+$(VENV)/.base: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PIP) install -U pip
+	$(PIP) install -e .
+	touch $@
+
+$(VENV)/.dev: $(VENV)/.base
+	$(PIP) install -e '.[dev,torch]'
+	touch $@
+
+train: $(VENV)/.base
+	$(PY) -m experiments.train --config $(CONFIG) --workdir $(WORKDIR)
+
+evaluate: $(VENV)/.base
+	$(PY) -m experiments.evaluate --workdir $(WORKDIR)
+
+test: $(VENV)/.dev
+	$(PY) -m pytest -n 2 --durations=15 tests
+
+lint: $(VENV)/.dev
+	$(VENV)/bin/ruff check . && $(VENV)/bin/ruff format --check .
+
+benchmark: $(VENV)/.base
+	$(PY) -m experiments.benchmark all
+
+clean:
+	rm -rf $(VENV) runs

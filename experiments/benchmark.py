@@ -1,0 +1,53 @@
+"""Speed and memory measurements, written as JSON with device, versions and commit.
+
+    python -m experiments.benchmark env [--out experiments/results/bench]
+    python -m experiments.benchmark loss
+    python -m experiments.benchmark all
+
+Each suite lives in `experiments/bench/<name>.py` and exposes
+`add_args(parser)` (optional) and `run(args) -> dict`. Figures are compared inside one run
+(ratios against a peer timed on the same device), never across runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import pkgutil
+import sys
+from pathlib import Path
+
+from experiments.bench import common
+
+
+def _suites() -> list[str]:
+    import experiments.bench as pkg
+
+    return sorted(
+        m.name for m in pkgutil.iter_modules(pkg.__path__) if m.name not in ("common", "__init__")
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    suites = _suites()
+    parser = argparse.ArgumentParser(prog="python -m experiments.benchmark", description=__doc__)
+    parser.add_argument("suite", choices=[*suites, "all"], help="which measurement to run")
+    parser.add_argument("--out", default="experiments/results/bench", help="folder for JSON")
+    parser.add_argument("--quick", action="store_true", help="small sizes (CPU smoke runs)")
+    known, rest = parser.parse_known_args(argv)
+    names = suites if known.suite == "all" else [known.suite]
+    for name in names:
+        mod = importlib.import_module(f"experiments.bench.{name}")
+        sub = argparse.ArgumentParser(prog=f"benchmark {name}")
+        if hasattr(mod, "add_args"):
+            mod.add_args(sub)
+        args, _ = sub.parse_known_args(rest)
+        args.quick = known.quick
+        result = mod.run(args)
+        path = common.write_result(Path(known.out), name, result)
+        print(f"[benchmark {name}] wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,35 @@
+"""Test-wide settings: JAX on the CPU, float32 matmuls, fixed seeds."""
+
+import os
+
+# Before any jax import: pin the CPU so a GPU machine gives the same numbers as CI.
+os.environ.setdefault("JAX_PLATFORMS", "cpu")
+os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
+
+import random  # noqa: E402
+
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+jax.config.update("jax_default_matmul_precision", "highest")
+
+SEED = 0
+
+
+@pytest.fixture(autouse=True)
+def _seed_everything():
+    random.seed(SEED)
+    np.random.seed(SEED)
+    yield
+
+
+@pytest.fixture
+def key():
+    """A fresh PRNG key per test; tests split it, never reuse it."""
+    return jax.random.key(SEED)
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(SEED)
