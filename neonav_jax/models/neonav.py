@@ -1,0 +1,365 @@
+"""NeoNav: a conditional VAE that imagines the next observation and acts on it.
+
+Wu et al. (AAAI 2020), as described in Yu & Tian (equations 1-4) and the public NeoNav code:
+
+- a shared backbone gives f(x) (current view) and f(g) (goal view), ``[B, D]`` (D = 2048 for the
+  full-size backbones);
+- the inference network q(z | x, g) and the prior p(z | x, a) are diagonal Gaussians over a
+  400-D latent;
+- the generator p(x_hat | z) produces either the 64x64 next observation (``"pixel"``: 2-layer MLP
+  + 5 transposed convolutions, as the paper says) or the next observation's backbone feature
+  (``"feature"``: MLP 400 -> 1024 -> D, as the public code does);
+- the action classifier q(a | x, x_hat, a_prev) is a 4-layer MLP over [generator features, f(x),
+  previous-action embedding] -> 7 logits.
+
+`PlainNav` is the ablation model A of the paper's Figure 8: the same backbone and classifier with
+no generative part.
+
+Images arrive as ``[B, S, S, 3] uint8`` and are normalised inside the model. All backbone
+passes of one call (x, g and, in feature mode, the next observation) run as ONE backbone call
+over the concatenated batch. BatchNorm statistics live in the ``"batch_stats"`` collection; the
+latent sample draws from the ``"latent"`` RNG stream.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any, Literal
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+__all__ = [
+    "IMAGENET_MEAN",
+    "IMAGENET_STD",
+    "NUM_ACTIONS",
+    "ActionClassifier",
+    "DiagonalGaussianHead",
+    "Generator",
+    "NeoNav",
+    "PlainNav",
+    "normalize_images",
+]
+
+NUM_ACTIONS = 7
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+#: Transposed-conv layers of the pixel generator; the image side must be a multiple of 2**5.
+NUM_DECONV = 5
+
+
+def normalize_images(
+    images: jax.Array,
+    mean: Sequence[float] = IMAGENET_MEAN,
+    std: Sequence[float] = IMAGENET_STD,
+) -> jax.Array:
+    """``[..., 3] uint8`` in [0, 255] -> float32 ``(x / 255 - mean) / std`` per channel."""
+    x = images.astype(jnp.float32) / 255.0
+    return (x - jnp.asarray(mean, jnp.float32)) / jnp.asarray(std, jnp.float32)
+
+
+def _one_hot_action(action: jax.Array, num_actions: int) -> jax.Array:
+    """``[B] int32`` -> ``[B, num_actions] float32``; -1 ("none") gives a zero row."""
+    return jax.nn.one_hot(action, num_actions, dtype=jnp.float32)
+
+
+class DiagonalGaussianHead(nn.Module):
+    """A hidden layer over concatenated inputs, then mean and softplus-sigma heads.
+
+    Returns ``(mean [B, latent_dim], sigma [B, latent_dim])`` in float32, sigma > min_sigma.
+    """
+
+    hidden_dim: int
+    latent_dim: int
+    min_sigma: float = 1e-4
+    dtype: Any = jnp.float32
+
+    @nn.compact
+    def __call__(self, h: jax.Array) -> tuple[jax.Array, jax.Array]:
+        h = nn.relu(nn.Dense(self.hidden_dim, dtype=self.dtype, name="fuse")(h))
+        mean = nn.Dense(self.latent_dim, dtype=self.dtype, name="mean")(h)
+        raw = nn.Dense(self.latent_dim, dtype=self.dtype, name="sigma")(h)
+        sigma = nn.softplus(raw.astype(jnp.float32)) + self.min_sigma
+        return mean.astype(jnp.float32), sigma
+
+
+class Generator(nn.Module):
+    """p(x_hat | z): a 2-layer MLP, then (pixel mode) 5 stride-2 transposed convolutions.
+
+    Call with ``z [B, L]`` and the output spec:
+    - ``mode="feature"``: ``out_dim`` (the backbone width D); returns ``(x_hat [B, D],
+      features [B, D])`` where the features fed to the classifier are x_hat itself.
+    - ``mode="pixel"``: ``image_size`` S (a multiple of 32); the MLP maps to
+      ``[S/32, S/32, deconv_channels[0]]`` (2048 values at S = 64), the deconvs double the side
+      five times to ``[B, S, S, 3]`` (normalised pixels, no output activation). The classifier
+      gets the flattened MLP output (2048-D at S = 64), the generator's last dense layer.
+    """
+
+    mode: Literal["pixel", "feature"]
+    hidden_dim: int = 1024
+    deconv_channels: Sequence[int] = (512, 256, 128, 64, 32)
+    dtype: Any = jnp.float32
+
+    @nn.compact
+    def __call__(
+        self, z: jax.Array, *, out_dim: int | None = None, image_size: int | None = None
+    ) -> tuple[jax.Array, jax.Array]:
+        h = nn.relu(nn.Dense(self.hidden_dim, dtype=self.dtype, name="mlp_0")(z))
+        if self.mode == "feature":
+            x_hat = nn.Dense(out_dim, dtype=self.dtype, name="mlp_1")(h).astype(jnp.float32)
+            return x_hat, x_hat
+        if self.mode != "pixel":
+            raise ValueError(f"generator mode must be 'pixel' or 'feature', got {self.mode!r}")
+        if len(self.deconv_channels) != NUM_DECONV:
+            raise ValueError(
+                f"deconv_channels needs {NUM_DECONV} entries (the input width of each of the "
+                f"{NUM_DECONV} transposed convs), got {tuple(self.deconv_channels)}"
+            )
+        side = image_size // 2**NUM_DECONV
+        c0 = self.deconv_channels[0]
+        feats = nn.relu(nn.Dense(side * side * c0, dtype=self.dtype, name="mlp_1")(h))
+        x = feats.reshape(z.shape[0], side, side, c0)
+        outs = (*self.deconv_channels[1:], 3)
+        for i, c in enumerate(outs):
+            x = nn.ConvTranspose(
+                c, (4, 4), strides=(2, 2), padding="SAME", dtype=self.dtype, name=f"deconv_{i}"
+            )(x)
+            if i < len(outs) - 1:
+                x = nn.relu(x)
+        return x.astype(jnp.float32), feats.astype(jnp.float32)
+
+
+class ActionClassifier(nn.Module):
+    """q(a | x, x_hat, a_prev): [gen features, f(x), embed(a_prev)] -> dims... -> 7 logits.
+
+    The previous action (``[B] int32``, -1 = none) is a one-hot (zeros for -1) embedded by a
+    ``num_actions -> embed_dim`` dense layer with ReLU. ``inputs`` are concatenated as given.
+    """
+
+    hidden_dims: Sequence[int] = (2048, 1024, 512)
+    embed_dim: int = 1024
+    num_actions: int = NUM_ACTIONS
+    dtype: Any = jnp.float32
+
+    @nn.compact
+    def __call__(self, inputs: Sequence[jax.Array], prev_action: jax.Array) -> jax.Array:
+        onehot = _one_hot_action(prev_action, self.num_actions)
+        emb = nn.relu(nn.Dense(self.embed_dim, dtype=self.dtype, name="prev_action")(onehot))
+        h = jnp.concatenate([*inputs, emb.astype(jnp.float32)], axis=-1)
+        for i, d in enumerate(self.hidden_dims):
+            h = nn.relu(nn.Dense(d, dtype=self.dtype, name=f"mlp_{i}")(h))
+        logits = nn.Dense(self.num_actions, dtype=self.dtype, name="logits")(h)
+        return logits.astype(jnp.float32)
+
+
+class _BackboneMixin:
+    """One backbone call over several image batches, split back afterwards."""
+
+    def _encode(self, images: Sequence[jax.Array], train: bool) -> list[jax.Array]:
+        sizes = {tuple(im.shape[1:]) for im in images}
+        if len(sizes) != 1:
+            raise ValueError(f"all image batches must share one shape, got {sorted(sizes)}")
+        b = images[0].shape[0]
+        x = normalize_images(jnp.concatenate(images, axis=0), self.pixel_mean, self.pixel_std)
+        feats, _ = self.backbone(x, train=train)
+        feats = feats.astype(jnp.float32)
+        return [feats[i * b : (i + 1) * b] for i in range(len(images))]
+
+
+class NeoNav(_BackboneMixin, nn.Module):
+    """The NeoNav CVAE.
+
+    Attributes:
+        backbone: a Flax module following the backbone contract of docs/interfaces.md,
+            ``backbone(x [N, S, S, 3] f32, train=bool) -> (features [N, D], feature_map)``;
+            its ``dtype`` sets the compute precision (bf16 option).
+        generator: ``"pixel"`` (next observation, image side a multiple of 32) or ``"feature"``
+            (next observation's backbone feature, target under stop-gradient).
+        latent_dim: z width (400 in the paper).
+        hidden_dim: width of the embedding / fusion layers (1024).
+        classifier_dims: hidden widths of the action classifier (2048, 1024, 512).
+        deconv_channels: input width of each of the 5 transposed convs of the pixel generator.
+        min_sigma: added to the softplus sigmas.
+        dtype: compute dtype of the heads (outputs are float32).
+
+    ``__call__(obs, goal, prev_action, action, next_obs=None, *, train, sample=True)`` returns a
+    dict of float32 arrays:
+        ``logits [B, 7]``, ``x_hat`` (``[B, S, S, 3]`` normalised pixels or ``[B, D]``),
+        ``target`` (same shape as x_hat, stop-gradient; absent in pixel mode without
+        next_obs), ``q_mean, q_sigma, p_mean, p_sigma, z`` ``[B, latent_dim]``, ``features``
+        f(x) ``[B, D]``.
+    Inputs: ``obs, goal, next_obs [B, S, S, 3] uint8``, ``prev_action, action [B] int32``
+    (prev_action -1 = none). With ``sample=True`` z is a reparameterised draw from q (RNG stream
+    ``"latent"``), else the mean of q.
+    """
+
+    backbone: nn.Module
+    generator: Literal["pixel", "feature"] = "pixel"
+    latent_dim: int = 400
+    hidden_dim: int = 1024
+    classifier_dims: Sequence[int] = (2048, 1024, 512)
+    deconv_channels: Sequence[int] = (512, 256, 128, 64, 32)
+    num_actions: int = NUM_ACTIONS
+    min_sigma: float = 1e-4
+    pixel_mean: Sequence[float] = IMAGENET_MEAN
+    pixel_std: Sequence[float] = IMAGENET_STD
+    dtype: Any = jnp.float32
+
+    def setup(self):
+        if self.generator not in ("pixel", "feature"):
+            raise ValueError(f"generator must be 'pixel' or 'feature', got {self.generator!r}")
+        dense = lambda name: nn.Dense(self.hidden_dim, dtype=self.dtype, name=name)
+        # q(z|x,g): a shared 2048 -> 1024 embedding of both views, concat, fuse, heads.
+        self.q_embed = dense("q_embed")
+        self.q_head = DiagonalGaussianHead(
+            self.hidden_dim, self.latent_dim, self.min_sigma, self.dtype, name="q_head"
+        )
+        # p(z|x,a): the current view 2048 -> 1024, the action one-hot 7 -> 1024, concat, heads.
+        self.p_obs = dense("p_obs")
+        self.p_action = dense("p_action")
+        self.p_head = DiagonalGaussianHead(
+            self.hidden_dim, self.latent_dim, self.min_sigma, self.dtype, name="p_head"
+        )
+        self.gen = Generator(
+            self.generator, self.hidden_dim, tuple(self.deconv_channels), self.dtype, name="gen"
+        )
+        self.classifier = ActionClassifier(
+            tuple(self.classifier_dims),
+            self.hidden_dim,
+            self.num_actions,
+            self.dtype,
+            name="classifier",
+        )
+
+    # -- pieces -----------------------------------------------------------------------------
+    def posterior(self, fx: jax.Array, fg: jax.Array) -> tuple[jax.Array, jax.Array]:
+        """q(z | x, g) from features ``[B, D]`` -> ``(mean, sigma) [B, latent_dim]``."""
+        hx = nn.relu(self.q_embed(fx))
+        hg = nn.relu(self.q_embed(fg))
+        return self.q_head(jnp.concatenate([hx, hg], axis=-1).astype(jnp.float32))
+
+    def prior(self, fx: jax.Array, action: jax.Array) -> tuple[jax.Array, jax.Array]:
+        """p(z | x, a) from f(x) ``[B, D]`` and the action ``[B] int32``."""
+        hx = nn.relu(self.p_obs(fx))
+        ha = nn.relu(self.p_action(_one_hot_action(action, self.num_actions)))
+        return self.p_head(jnp.concatenate([hx, ha], axis=-1).astype(jnp.float32))
+
+    def _latent(self, mean: jax.Array, sigma: jax.Array, sample: bool) -> jax.Array:
+        if not sample:
+            return mean
+        noise = jax.random.normal(self.make_rng("latent"), mean.shape, mean.dtype)
+        return mean + sigma * noise
+
+    def _generate_and_classify(self, z, fx, prev_action, image_size):
+        if self.generator == "pixel" and image_size % 2**NUM_DECONV:
+            raise ValueError(
+                f"the pixel generator needs an image side that is a multiple of "
+                f"{2**NUM_DECONV}, got {image_size}; use generator='feature' for other sizes"
+            )
+        x_hat, gen_feats = self.gen(z, out_dim=fx.shape[-1], image_size=image_size)
+        logits = self.classifier([gen_feats, fx], prev_action)
+        return x_hat, logits
+
+    # -- entry points -----------------------------------------------------------------------
+    def __call__(
+        self,
+        obs: jax.Array,
+        goal: jax.Array,
+        prev_action: jax.Array,
+        action: jax.Array,
+        next_obs: jax.Array | None = None,
+        *,
+        train: bool = False,
+        sample: bool = True,
+    ) -> dict[str, jax.Array]:
+        images = [obs, goal]
+        if self.generator == "feature":
+            if next_obs is None:
+                raise ValueError("generator='feature' needs next_obs (its feature is the target)")
+            images.append(next_obs)
+        feats = self._encode(images, train)
+        fx, fg = feats[0], feats[1]
+        q_mean, q_sigma = self.posterior(fx, fg)
+        p_mean, p_sigma = self.prior(fx, action)
+        z = self._latent(q_mean, q_sigma, sample)
+        x_hat, logits = self._generate_and_classify(z, fx, prev_action, obs.shape[1])
+        out = dict(
+            logits=logits,
+            x_hat=x_hat,
+            q_mean=q_mean,
+            q_sigma=q_sigma,
+            p_mean=p_mean,
+            p_sigma=p_sigma,
+            z=z,
+            features=fx,
+        )
+        if self.generator == "feature":
+            out["target"] = jax.lax.stop_gradient(feats[2])
+        elif next_obs is not None:
+            target = normalize_images(next_obs, self.pixel_mean, self.pixel_std)
+            out["target"] = jax.lax.stop_gradient(target)
+        return out
+
+    def act(
+        self,
+        obs: jax.Array,
+        goal: jax.Array,
+        prev_action: jax.Array,
+        *,
+        sample: bool = False,
+    ) -> jax.Array:
+        """Closed-loop inference: z from q(z|x,g) (its mean, or a draw with ``sample=True``
+        from the ``"latent"`` stream), x_hat generated, ``logits [B, 7]`` from the classifier.
+        Backbone in inference mode (BatchNorm running statistics)."""
+        fx, fg = self._encode([obs, goal], train=False)
+        q_mean, q_sigma = self.posterior(fx, fg)
+        z = self._latent(q_mean, q_sigma, sample)
+        _, logits = self._generate_and_classify(z, fx, prev_action, obs.shape[1])
+        return logits
+
+
+class PlainNav(_BackboneMixin, nn.Module):
+    """Ablation model A (Figure 8): backbone + classifier over [f(x), f(g), embed(a_prev)].
+
+    Same call signature as `NeoNav` (``action``, ``next_obs`` and ``sample`` are accepted and
+    ignored); ``__call__`` returns ``{"logits": [B, 7], "features": [B, D]}``.
+    """
+
+    backbone: nn.Module
+    hidden_dim: int = 1024
+    classifier_dims: Sequence[int] = (2048, 1024, 512)
+    num_actions: int = NUM_ACTIONS
+    pixel_mean: Sequence[float] = IMAGENET_MEAN
+    pixel_std: Sequence[float] = IMAGENET_STD
+    dtype: Any = jnp.float32
+
+    def setup(self):
+        self.classifier = ActionClassifier(
+            tuple(self.classifier_dims),
+            self.hidden_dim,
+            self.num_actions,
+            self.dtype,
+            name="classifier",
+        )
+
+    def __call__(
+        self,
+        obs: jax.Array,
+        goal: jax.Array,
+        prev_action: jax.Array,
+        action: jax.Array | None = None,
+        next_obs: jax.Array | None = None,
+        *,
+        train: bool = False,
+        sample: bool = True,
+    ) -> dict[str, jax.Array]:
+        del action, next_obs, sample
+        fx, fg = self._encode([obs, goal], train)
+        return dict(logits=self.classifier([fx, fg], prev_action), features=fx)
+
+    def act(self, obs, goal, prev_action, *, sample: bool = False) -> jax.Array:
+        """``logits [B, 7]`` in inference mode (``sample`` is ignored)."""
+        del sample
+        fx, fg = self._encode([obs, goal], train=False)
+        return self.classifier([fx, fg], prev_action)
