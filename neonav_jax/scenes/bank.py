@@ -30,13 +30,20 @@ class SceneBank:
       box_category: ``[N, K] int32`` category ids (`scenes.categories`), -1 padding.
       box_color: ``[N, K, 3] float32`` RGB in [0, 1].
       box_valid: ``[N, K] bool``.
-      target_category: ``[N, T] int32`` category id of each target slot, -1 padding.
+      box_blocks: ``[N, K] bool`` the box blocks the agent's footprint (walls, low objects).
+      target_id: ``[N, T] int32`` index into `categories.TARGETS` of each slot, -1 padding.
+      target_category: ``[N, T] int32`` category id of each slot's target box, -1 padding.
       target_box: ``[N, T] int32`` index of one box of that category (goal views), -1 padding.
       goal_pose: ``[N, T, G, 3] int32`` (row, col, heading) poses facing the target.
       goal_valid: ``[N, T, G] bool``.
       room_type: ``[N] int32`` index into `ROOM_TYPES`.
       wall_height: ``[N] float32`` metres.
       scene_names: static tuple of N scene ids (not a pytree leaf).
+      n_headings: static int, the heading count `goal_pose` uses (4 or 8).
+
+    Box order per scene: 0 floor slab, 1 ceiling, 2-5 walls (y_min, x_max, y_max, x_min
+    sides), then the room's objects in their `Room.objects` order, then padding
+    (`box_valid` False). `scenes.mjcf.to_mjcf` emits geoms in the same order.
     """
 
     free: jax.Array
@@ -47,6 +54,8 @@ class SceneBank:
     box_category: jax.Array
     box_color: jax.Array
     box_valid: jax.Array
+    box_blocks: jax.Array
+    target_id: jax.Array
     target_category: jax.Array
     target_box: jax.Array
     goal_pose: jax.Array
@@ -54,6 +63,7 @@ class SceneBank:
     room_type: jax.Array
     wall_height: jax.Array
     scene_names: tuple[str, ...] = struct.field(pytree_node=False, default=())
+    n_headings: int = struct.field(pytree_node=False, default=4)
 
     @property
     def num_scenes(self) -> int:
