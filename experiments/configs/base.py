@@ -1,0 +1,64 @@
+"""The full spec of an imitation run; every other config calls this and overrides a few keys.
+
+GPU-sized by default (the paper's 64x64 inputs, 400-D latent, full backbones); `default.py`
+and `tiny.py` shrink it for CPUs.
+"""
+
+import ml_collections
+
+
+def get_config() -> ml_collections.ConfigDict:
+    c = ml_collections.ConfigDict()
+    c.trainer = "imitation"  # imitation (NeoNav models) | rl (baselines) | none (random walk)
+    c.seed = 0
+
+    # World (neonav_jax.env.EnvConfig fields).
+    c.env = ml_collections.ConfigDict()
+    c.env.renderer = "fused"  # fused (pure-JAX ray-box kernel) | mjx (mujoco.mjx.ray)
+    c.env.image_size = 64  # pixels, square; the paper's 64x64
+    c.env.n_headings = 4  # 90 degree turns (8: 45 degrees)
+    c.env.max_steps = 100  # episode limit; the paper's Table 4 uses 1000
+
+    # Scenes: the paper's split, first 20 of each room type train, last 10 test.
+    c.data = ml_collections.ConfigDict()
+    c.data.train_split = "train"
+    c.data.test_split = "test"
+    c.data.room_types = ()  # () = all four
+    c.data.max_scenes_per_type = 0  # 0 = all scenes of the split
+
+    # Model (neonav_jax.models.build_model(variant, **kwargs)).
+    c.model = ml_collections.ConfigDict()
+    c.model.variant = "neonav"
+    c.model.kwargs = ml_collections.ConfigDict()
+
+    # Loss (neonav_jax.losses): equation (4) weights; epsilon for the Sinkhorn variant.
+    c.loss = ml_collections.ConfigDict()
+    c.loss.weights = ml_collections.ConfigDict(
+        dict(alpha=0.01, beta=0.0001, gamma=1.0, epsilon=0.1)
+    )
+    c.loss.kwargs = ml_collections.ConfigDict()
+
+    # Optimisation. NeoNav's public code: SGD lr 1e-5 momentum 0.9 batch 64; we default to Adam,
+    # which trains the from-scratch backbones far faster at these budgets (see README).
+    c.optimizer = ml_collections.ConfigDict(
+        dict(name="adam", learning_rate=3e-4, momentum=0.9, weight_decay=0.0, grad_clip=1.0,
+             warmup_steps=0)
+    )
+    c.num_envs = 256  # B: envs stepped together; one env step of B envs = one minibatch
+    c.total_steps = 20_000  # optimizer steps; frames = total_steps * num_envs
+    c.steps_per_chunk = 100  # scan length of one jitted call
+    c.dagger_prob = 0.0  # probability an env follows the learner (labels stay the expert's)
+    c.precision = "float32"  # float32 | bfloat16 (compute; params stay float32)
+
+    c.log_every = 100
+    c.eval_every = 5_000  # 0 = only at the end
+    c.checkpoint_every = 1_000
+    c.keep_checkpoints = 3
+    c.tensorboard = True
+
+    c.eval = ml_collections.ConfigDict()
+    c.eval.episodes = 1000
+    c.eval.episodes_during_training = 200
+    c.eval.max_steps = 100
+    c.eval.seed = 1234
+    return c

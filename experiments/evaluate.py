@@ -1,0 +1,46 @@
+"""Evaluate a trained run: tables per room type and per target, and a strip of episodes.
+
+    python -m experiments.evaluate --workdir W [--checkpoint N] [--split test] [--episodes N]
+        [--max-steps 100|1000] [--strip 4]
+
+Writes `W/eval/<split>-<step>-<max_steps>/tables.{md,json}`, `episodes.json` and `strip.png`
+(first-person frames beside the top-down path, like the paper's Figure 13).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m experiments.evaluate", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--workdir", required=True)
+    p.add_argument("--checkpoint", type=int, default=None, help="step (default: latest)")
+    p.add_argument("--split", default="test", choices=["train", "test", "all"])
+    p.add_argument("--episodes", type=int, default=None, help="default: config.eval.episodes")
+    p.add_argument("--max-steps", type=int, default=None, help="default: config.eval.max_steps")
+    p.add_argument("--strip", type=int, default=4, help="episodes drawn in strip.png (0: none)")
+    args = p.parse_args(argv)
+
+    from neonav_jax.train.checkpoint import CheckpointError
+    from neonav_jax.train.config import ConfigError
+    from neonav_jax.train.evaluation import evaluate_workdir
+
+    try:
+        out = evaluate_workdir(
+            Path(args.workdir), checkpoint=args.checkpoint, split=args.split,
+            episodes=args.episodes, max_steps=args.max_steps, strip=args.strip,
+        )
+    except (CheckpointError, ConfigError, FileNotFoundError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(json.dumps({"wrote": str(out)}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

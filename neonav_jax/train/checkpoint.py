@@ -1,0 +1,72 @@
+"""Orbax checkpoints of the whole training carry (train state, env state, step).
+
+Orbax writes each step to a temporary folder and renames it when complete, so a run killed
+mid-write leaves the previous checkpoint as the latest one; resuming restores it exactly.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import jax
+import orbax.checkpoint as ocp
+
+__all__ = ["CheckpointError", "Checkpointer"]
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint that cannot be read; the message names the folder and what to do."""
+
+
+class Checkpointer:
+    """Keeps the last `keep` checkpoints of a pytree under `directory`.
+
+    Args:
+      directory: folder for the step subfolders (created).
+      keep: how many checkpoints to keep.
+    """
+
+    def __init__(self, directory: str | Path, keep: int = 3):
+        self.directory = Path(directory).absolute()
+        self.directory.mkdir(parents=True, exist_ok=True)
+        self._manager = ocp.CheckpointManager(
+            self.directory,
+            options=ocp.CheckpointManagerOptions(max_to_keep=keep, create=True),
+        )
+
+    def latest_step(self) -> int | None:
+        return self._manager.latest_step()
+
+    def all_steps(self) -> list[int]:
+        return sorted(self._manager.all_steps())
+
+    def save(self, step: int, tree: Any, *, wait: bool = True) -> None:
+        self._manager.save(step, args=ocp.args.StandardSave(tree), force=True)
+        if wait:
+            self._manager.wait_until_finished()
+
+    def restore(self, like: Any, step: int | None = None) -> tuple[int, Any]:
+        """Restore `step` (default: latest) into the structure, shapes and dtypes of `like`."""
+        step = self.latest_step() if step is None else step
+        if step is None:
+            raise CheckpointError(f"no checkpoint in {self.directory}")
+        if step not in self.all_steps():
+            raise CheckpointError(
+                f"no checkpoint for step {step} in {self.directory}; have {self.all_steps()}"
+            )
+        abstract = jax.tree_util.tree_map(ocp.utils.to_shape_dtype_struct, like)
+        try:
+            tree = self._manager.restore(step, args=ocp.args.StandardRestore(abstract))
+        except Exception as e:  # orbax raises many types for a damaged folder
+            raise CheckpointError(
+                f"checkpoint {self.directory / str(step)} is unreadable ({type(e).__name__}: "
+                f"{str(e).splitlines()[0] if str(e) else ''}). Move that folder aside to resume "
+                f"from the one before ({[s for s in self.all_steps() if s < step]}), or start a "
+                f"new workdir."
+            ) from e
+        return step, tree
+
+    def close(self) -> None:
+        self._manager.wait_until_finished()
+        self._manager.close()

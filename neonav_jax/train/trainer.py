@@ -1,0 +1,300 @@
+"""The main job, top to bottom: world -> model -> train state -> jitted chunks -> evaluation.
+
+`train_and_evaluate(config, workdir)` is what `python -m experiments.train` calls. The outer
+Python loop only logs, evaluates and checkpoints; all the work is in `imitation.make_train_chunk`.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from tqdm.auto import tqdm
+
+from neonav_jax.train import imitation
+from neonav_jax.train.checkpoint import Checkpointer
+from neonav_jax.train.config import ConfigError, to_json
+from neonav_jax.train.state import TrainState, make_optimizer
+from neonav_jax.train.writer import MetricWriter, NonFiniteError, check_finite, plot_curves, read_jsonl
+
+__all__ = ["train_and_evaluate", "WorkdirError", "NonFiniteError", "build_world", "build_learner"]
+
+
+class WorkdirError(RuntimeError):
+    """The workdir belongs to another config (rerun with --force to override)."""
+
+
+# ----------------------------------------------------------------------------- world
+def build_bank(data_cfg, split: str):
+    from neonav_jax.scenes import compile_bank, load_ithor
+
+    rooms = load_ithor(split=split, room_types=tuple(data_cfg.room_types) or None)
+    if data_cfg.get("max_scenes_per_type", 0):
+        rooms = _per_type_prefix(rooms, data_cfg.max_scenes_per_type)
+    return compile_bank(rooms)
+
+
+def _per_type_prefix(rooms, n):
+    counts, keep = {}, []
+    for r in rooms:
+        counts[r.room_type] = counts.get(r.room_type, 0) + 1
+        if counts[r.room_type] <= n:
+            keep.append(r)
+    return keep
+
+
+def build_world(config):
+    """Train and test environments (same config, different banks) and their params."""
+    from neonav_jax.env import EnvConfig, NavEnv
+
+    env_cfg = EnvConfig(**config.env.to_dict())
+    train_env = NavEnv(build_bank(config.data, config.data.train_split), env_cfg)
+    test_env = NavEnv(build_bank(config.data, config.data.test_split), env_cfg)
+    return train_env, test_env
+
+
+# ----------------------------------------------------------------------------- learner
+def build_learner(config):
+    """Model plus pure `loss_fn`, `act_fn` and `init_fn` closures bound to the config."""
+    from neonav_jax import losses
+    from neonav_jax.models import build_model
+
+    model = build_model(config.model.variant, **config.model.kwargs.to_dict())
+    weights = losses.LossWeights(**config.loss.weights.to_dict())
+    loss_kwargs = config.loss.kwargs.to_dict()
+
+    def loss_fn(params, batch_stats, batch, key):
+        return losses.loss_fn(model, params, batch_stats, batch, key, weights, **loss_kwargs)
+
+    def act_fn(params, batch_stats, obs, prev_action):
+        return model.apply(
+            {"params": params, "batch_stats": batch_stats},
+            obs["rgb"], obs["goal_rgb"], prev_action, method=model.act,
+        )
+
+    return model, loss_fn, act_fn
+
+
+def create_train_state(model, config, key, sample_obs) -> TrainState:
+    variables = model.init(
+        {"params": key, "sample": key},
+        sample_obs["rgb"], sample_obs["goal_rgb"], jnp.full(sample_obs["rgb"].shape[:1], -1),
+        method=model.act,
+    )
+    return TrainState.create(
+        apply_fn=model.apply,
+        params=variables["params"],
+        batch_stats=variables.get("batch_stats", {}),
+        tx=make_optimizer(config.optimizer),
+    )
+
+
+# ----------------------------------------------------------------------------- workdir
+def prepare_workdir(config, workdir: Path, force: bool) -> bool:
+    """Write or check `config.json`; returns whether earlier checkpoints may be resumed."""
+    workdir.mkdir(parents=True, exist_ok=True)
+    path = workdir / "config.json"
+    text = to_json(config)
+    if path.exists() and path.read_text() != text:
+        if not force:
+            raise WorkdirError(
+                f"{workdir} was made by another config (see {path}); use a new --workdir, or "
+                "--force to start over there with this config"
+            )
+        for name in ("metrics.jsonl", "timing.jsonl"):
+            (workdir / name).unlink(missing_ok=True)
+        path.write_text(text)
+        return False
+    path.write_text(text)
+    return True
+
+
+class _Interrupt:
+    """SIGINT sets a flag; the loop saves at the next chunk boundary and exits cleanly."""
+
+    def __init__(self):
+        self.hit = False
+
+    def __enter__(self):
+        self._old = signal.signal(signal.SIGINT, self._handler)
+        return self
+
+    def _handler(self, *_):
+        if self.hit:  # a second Ctrl-C: give up at once
+            raise KeyboardInterrupt
+        self.hit = True
+
+    def __exit__(self, *exc):
+        signal.signal(signal.SIGINT, self._old)
+
+
+# ----------------------------------------------------------------------------- main loop
+def train_and_evaluate(config, workdir: str | Path, force: bool = False) -> dict:
+    workdir = Path(workdir)
+    if config.total_steps % config.steps_per_chunk:
+        raise ConfigError(
+            f"config.total_steps={config.total_steps} must be a multiple of "
+            f"config.steps_per_chunk={config.steps_per_chunk}"
+        )
+    if config.checkpoint_every % config.steps_per_chunk:
+        raise ConfigError("config.checkpoint_every must be a multiple of config.steps_per_chunk")
+    resume = prepare_workdir(config, workdir, force)
+
+    train_env, test_env = build_world(config)
+    env_params = train_env.default_params
+    model, loss_fn, act_fn = build_learner(config)
+    root = jax.random.PRNGKey(config.seed)
+    k_init, k_env, k_train = jax.random.split(root, 3)
+    sample_obs, _ = jax.vmap(train_env.reset, in_axes=(0, None))(
+        jax.random.split(k_env, 2), env_params
+    )
+    state = create_train_state(model, config, k_init, sample_obs)
+    carry = imitation.init_carry(train_env, env_params, state, k_env, config.num_envs)
+
+    ckpt = Checkpointer(workdir / "checkpoints", keep=config.keep_checkpoints)
+    start = 0
+    if resume and ckpt.latest_step() is not None:
+        start, carry = ckpt.restore(carry)
+        print(f"resumed from {workdir / 'checkpoints' / str(start)}")
+    elif not resume:
+        for s in ckpt.all_steps():
+            import shutil
+
+            shutil.rmtree(ckpt.directory / str(s), ignore_errors=True)
+        ckpt = Checkpointer(workdir / "checkpoints", keep=config.keep_checkpoints)
+    writer = MetricWriter(workdir, tensorboard=config.tensorboard)
+    writer.truncate_after(start)
+    writer.truncate_after(start, "timing.jsonl")
+
+    chunk = jax.jit(
+        imitation.make_train_chunk(
+            train_env, env_params, loss_fn, act_fn, config.steps_per_chunk, config.dagger_prob
+        ),
+        donate_argnums=(0,),
+    )
+    frames_per_step = config.num_envs
+    bar = tqdm(total=config.total_steps, initial=start, unit="step", dynamic_ncols=True,
+               desc=f"train {config.model.variant}")
+    step = start
+    with _Interrupt() as interrupt:
+        while step < config.total_steps:
+            t0 = time.perf_counter()
+            new_carry, metrics = chunk(carry, k_train, jnp.asarray(step, jnp.int32))
+            metrics = jax.device_get(metrics)
+            dt = time.perf_counter() - t0
+            try:
+                check_finite(step, {k: v for k, v in metrics.items() if k.startswith("loss")})
+            except NonFiniteError:
+                bad = {k: int(np.argmax(~np.isfinite(v))) for k, v in metrics.items()
+                       if k.startswith("loss") and not np.all(np.isfinite(v))}
+                name, offset = next(iter(bad.items()))
+                writer.close()
+                raise NonFiniteError(
+                    f"step {step + offset}: loss term {name!r} is not finite; stopped, the last "
+                    f"good checkpoint ({ckpt.latest_step()}) is kept. Lower the learning rate."
+                ) from None
+            carry = new_carry
+            step += config.steps_per_chunk
+            summary = _summarise(metrics)
+            writer.write(step, {f"train/{k}": v for k, v in summary.items()})
+            fps = frames_per_step * config.steps_per_chunk / dt
+            writer.write(step, {"frames_per_s": fps, "chunk_s": dt}, name="timing.jsonl")
+            bar.update(config.steps_per_chunk)
+            bar.set_postfix(loss=f"{summary['loss']:.3f}", acc=f"{summary.get('accuracy', 0):.2f}",
+                            fps=f"{fps:,.0f}")
+            if config.eval_every and step % config.eval_every == 0 and step < config.total_steps:
+                ev = evaluate_policy(config, test_env, carry.train_state, act_fn,
+                                     config.eval.episodes_during_training)
+                writer.write(step, {f"eval/{k}": v for k, v in ev["overall"].items()})
+            if step % config.checkpoint_every == 0 or step == config.total_steps:
+                ckpt.save(step, carry)
+            if interrupt.hit:
+                ckpt.save(step, carry)
+                bar.close()
+                print(f"interrupted at step {step}: saved {workdir / 'checkpoints' / str(step)}; "
+                      "rerun the same command to resume")
+                writer.close()
+                ckpt.close()
+                return {"interrupted_at": step}
+    bar.close()
+    ckpt.close()
+    records = read_jsonl(workdir / "metrics.jsonl")
+    plot_curves(records, workdir / "learning_curves.png",
+                keys=[k for k in records[-1] if k.startswith("train/")] if records else None)
+    result = final_evaluation(config, test_env, carry.train_state, act_fn, workdir)
+    writer.write(step, {f"eval/{k}": v for k, v in result["learner"]["overall"].items()})
+    writer.close()
+    return result
+
+
+def _summarise(metrics: dict) -> dict:
+    out = {}
+    for k, v in metrics.items():
+        v = np.asarray(v)
+        out[k] = float(v.sum()) if k in ("episodes_done", "success") else float(v.mean())
+    return out
+
+
+# ----------------------------------------------------------------------------- evaluation
+def make_policy(act_fn, train_state, greedy: bool = True):
+    """Adapter from the learner to `evaluate.run_episodes`' policy interface."""
+
+    def policy(policy_state, obs, prev_action, key):
+        logits = act_fn(train_state.params, train_state.batch_stats, obs, prev_action)
+        if greedy:
+            action = jnp.argmax(logits, -1)
+        else:
+            action = jax.random.categorical(key, logits)
+        return action.astype(jnp.int32), policy_state
+
+    return policy
+
+
+def evaluate_policy(config, env, train_state, act_fn, episodes: int, key=None) -> dict:
+    from neonav_jax import evaluate
+
+    key = jax.random.PRNGKey(config.eval.seed) if key is None else key
+    records = evaluate.run_episodes(
+        env, env.default_params, make_policy(act_fn, train_state), key, episodes,
+        config.eval.max_steps,
+    )
+    return evaluate.summary_tables(records, env.bank)
+
+
+def final_evaluation(config, env, train_state, act_fn, workdir: Path) -> dict:
+    """The learner and the random walk on the same test episodes; tables printed and saved."""
+    from neonav_jax import evaluate
+
+    key = jax.random.PRNGKey(config.eval.seed)
+    params = env.default_params
+    t0 = time.perf_counter()
+    learner = evaluate.run_episodes(
+        env, params, make_policy(act_fn, train_state), key, config.eval.episodes,
+        config.eval.max_steps,
+    )
+    learner_s = time.perf_counter() - t0
+    rw = evaluate.run_episodes(
+        env, params, evaluate.random_policy, key, config.eval.episodes, config.eval.max_steps
+    )
+    tables = {
+        "learner": evaluate.summary_tables(learner, env.bank),
+        "random_walk": evaluate.summary_tables(rw, env.bank),
+    }
+    out = workdir / "eval"
+    out.mkdir(exist_ok=True)
+    (out / "episodes.json").write_text(json.dumps(evaluate.records_to_json(learner, env.bank)))
+    (out / "tables.json").write_text(json.dumps(tables, indent=2))
+    md = evaluate.comparison_markdown(
+        {config.model.variant: tables["learner"], "random walk": tables["random_walk"]}
+    )
+    (out / "tables.md").write_text(md)
+    print(f"\nTest-split evaluation ({config.eval.episodes} episodes, max "
+          f"{config.eval.max_steps} steps, {jax.devices()[0].device_kind}, "
+          f"{learner_s:.1f} s for the learner's episodes):\n")
+    print(md)
+    return tables

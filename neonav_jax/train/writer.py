@@ -1,0 +1,109 @@
+"""Metrics on the host: JSONL (one record per log step) and TensorBoard events, plus plots.
+
+Metrics are computed inside jitted code and returned; this module only writes them. Records in
+`metrics.jsonl` hold no wall-clock values, so two runs with the same config and seed write
+identical files; timings go to `timing.jsonl`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["MetricWriter", "NonFiniteError", "check_finite", "read_jsonl", "plot_curves"]
+
+
+class NonFiniteError(FloatingPointError):
+    """A loss term became NaN or inf; the message names the step and the term."""
+
+
+def check_finite(step: int, metrics: dict[str, Any]) -> None:
+    for name, value in metrics.items():
+        v = np.asarray(value)
+        if not np.all(np.isfinite(v)):
+            raise NonFiniteError(
+                f"step {step}: {name} is not finite ({v.ravel()[:4].tolist()}); "
+                "the last good checkpoint is kept. Lower the learning rate or check the data."
+            )
+
+
+def _py(v: Any) -> Any:
+    v = np.asarray(v)
+    return v.item() if v.ndim == 0 else v.tolist()
+
+
+class MetricWriter:
+    """Appends `{"step": s, **metrics}` to `workdir/metrics.jsonl` and to TensorBoard."""
+
+    def __init__(self, workdir: str | Path, tensorboard: bool = True):
+        self.workdir = Path(workdir)
+        self.workdir.mkdir(parents=True, exist_ok=True)
+        self._tb = None
+        if tensorboard:
+            from tensorboardX import SummaryWriter
+
+            self._tb = SummaryWriter(str(self.workdir / "tensorboard"))
+
+    def truncate_after(self, step: int, name: str = "metrics.jsonl") -> None:
+        """Drop records past `step` (written after the checkpoint a resumed run restarts from)."""
+        path = self.workdir / name
+        if not path.exists():
+            return
+        keep = [r for r in read_jsonl(path) if r["step"] <= step]
+        path.write_text("".join(json.dumps(r, sort_keys=True) + "\n" for r in keep))
+
+    def write(self, step: int, metrics: dict[str, Any], name: str = "metrics.jsonl") -> None:
+        record = {"step": int(step), **{k: _py(v) for k, v in metrics.items()}}
+        with open(self.workdir / name, "a") as f:
+            f.write(json.dumps(record, sort_keys=True) + "\n")
+        if self._tb is not None and name == "metrics.jsonl":
+            for k, v in record.items():
+                if k != "step" and isinstance(v, int | float) and math.isfinite(v):
+                    self._tb.add_scalar(k, v, step)
+
+    def close(self) -> None:
+        if self._tb is not None:
+            self._tb.close()
+
+
+def read_jsonl(path: str | Path) -> list[dict[str, Any]]:
+    lines = Path(path).read_text().splitlines()
+    return [json.loads(line) for line in lines if line.strip()]
+
+
+def plot_curves(records: list[dict[str, Any]], out: str | Path, keys=None) -> Path | None:
+    """Learning curves (one panel per metric) against step, saved as PNG."""
+    if not records:
+        return None
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    keys = keys or sorted(
+        {k for r in records for k, v in r.items() if k != "step" and isinstance(v, int | float)}
+    )
+    if not keys:
+        return None
+    cols = min(4, len(keys))
+    rows = math.ceil(len(keys) / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.4 * rows), squeeze=False)
+    for ax, k in zip(axes.ravel(), keys, strict=False):
+        pts = [(r["step"], r[k]) for r in records if isinstance(r.get(k), int | float)]
+        if pts:
+            xs, ys = zip(*pts, strict=True)
+            ax.plot(xs, ys, lw=1.2)
+        ax.set_title(k, fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.set_xlabel("step", fontsize=7)
+    for ax in axes.ravel()[len(keys) :]:
+        ax.axis("off")
+    fig.tight_layout()
+    out = Path(out)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
