@@ -1,0 +1,343 @@
+"""The environment: `NavEnv` (gymnax-style reset/step, pure) and `AutoReset`.
+
+    env = NavEnv(bank, EnvConfig(renderer="fused"))
+    params = env.default_params
+    obs, state = env.reset(key, params)
+    obs, state, reward, terminated, truncated, info = env.step(key, state, action, params)
+
+Both functions are pure; jit and vmap them over keys (and params). Everything that costs more
+than a lookup (validation, the expert's distance fields) happens once, in the constructor.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from neonav_jax.env import core, expert, render
+from neonav_jax.env.core import EnvConfig, EnvParams, EnvState
+from neonav_jax.scenes.bank import CELL_SIZE, SceneBank
+
+__all__ = ["NavEnv", "AutoReset", "EnvConfig", "EnvParams", "EnvState"]
+
+
+def _scene_name(bank: SceneBank, n: int) -> str:
+    return bank.scene_names[n] if bank.scene_names else f"scene {n}"
+
+
+def validate_bank(bank: SceneBank, n_headings: int) -> None:
+    """Raise ValueError for goals the world cannot use (in a wall, off the grid, bad heading)."""
+    free = np.asarray(bank.free)
+    pose = np.asarray(bank.goal_pose)
+    valid = np.asarray(bank.goal_valid)
+    cat = np.asarray(bank.target_category)
+    n, h, w = free.shape
+    for s, t, g in zip(*np.nonzero(valid), strict=True):
+        r, c, hd = (int(v) for v in pose[s, t, g])
+        where = f"{_scene_name(bank, s)} target slot {t} goal {g} at (row {r}, col {c})"
+        if cat[s, t] < 0:
+            raise ValueError(f"{where}: a valid goal pose on a padding target slot")
+        if not (0 <= r < h and 0 <= c < w):
+            raise ValueError(f"{where}: the goal pose lies outside the {h}x{w} grid")
+        if not (0 <= hd < bank.n_headings):
+            raise ValueError(f"{where}: goal heading {hd} not in [0, {bank.n_headings})")
+        if (hd * n_headings) % bank.n_headings:
+            raise ValueError(
+                f"{where}: goal heading {hd} of {bank.n_headings} has no equivalent among "
+                f"EnvConfig.n_headings={n_headings} headings"
+            )
+        if not free[s, r, c]:
+            raise ValueError(f"{where}: the goal pose lies in a wall or object (cell not free)")
+
+
+class NavEnv:
+    """The batched navigation world over a `SceneBank`.
+
+    Args:
+      bank: the scenes (see docs/interfaces.md).
+      config: static options (`EnvConfig`), validated here.
+
+    Attributes:
+      dist: ``[N, T, n_headings, H, W]`` int16/int32 expert distance fields
+        (`expert.sentinel(dtype)` where unreachable).
+      target_ok: ``[N, T] bool`` target slots that reset may draw (a goal pose and at least one
+        state outside the success region that reaches it).
+      scene_pool: ``[P] int32`` the scenes reset draws from.
+    """
+
+    def __init__(self, bank: SceneBank, config: EnvConfig | None = None):
+        config = EnvConfig() if config is None else config
+        config.validate()
+        validate_bank(bank, config.n_headings)
+        bank = jax.tree_util.tree_map(jnp.asarray, bank)
+        self.bank = bank
+        self.config = config
+        self.n_headings = config.n_headings
+        self.image_size = config.image_size
+        ids = range(bank.num_scenes) if config.scene_ids is None else config.scene_ids
+        ids = np.asarray(list(ids), dtype=np.int64)
+        if ids.size == 0 or ids.ndim != 1 or ids.min() < 0 or ids.max() >= bank.num_scenes:
+            raise ValueError(
+                f"EnvConfig.scene_ids must be a non-empty list of ids in [0, {bank.num_scenes});"
+                f" got {config.scene_ids!r}"
+            )
+        self.dist = expert.distance_fields(
+            bank,
+            config.n_headings,
+            float(config.success_distance),
+            float(config.heading_tolerance_deg),
+            config.distance_dtype,
+        )
+        self.unreachable = expert.sentinel(config.distance_dtype)
+        d = np.asarray(self.dist)
+        finite = d != self.unreachable
+        if int(d[finite].max(initial=0)) >= self.unreachable - 1:
+            raise ValueError("distances overflow int16: use EnvConfig(distance_dtype='int32')")
+        startable = (finite & (d > 0)).reshape(d.shape[0], d.shape[1], -1).any(-1)
+        has_goal = np.asarray(bank.goal_valid).any(-1) & (np.asarray(bank.target_category) >= 0)
+        target_ok = startable & has_goal
+        pool = ids[target_ok[ids].any(-1)]
+        if pool.size == 0:
+            raise ValueError("no scene in EnvConfig.scene_ids has a target that reset can draw")
+        self.target_ok = jnp.asarray(target_ok)
+        self.scene_pool = jnp.asarray(pool, dtype=jnp.int32)
+        if config.renderer == "mjx":
+            render.mjx_template(bank.max_boxes)  # fail here, not inside jit, if MJX cannot
+
+    # ----------------------------------------------------------------------------- params
+    @property
+    def default_params(self) -> EnvParams:
+        return EnvParams()
+
+    @property
+    def num_actions(self) -> int:
+        return core.NUM_ACTIONS
+
+    # ---------------------------------------------------------------------------- render
+    def render_pose(self, scene: jax.Array, pos: jax.Array, heading: jax.Array, params: EnvParams):
+        """``(rgb [S,S,3] uint8, depth [S,S] f32, semantic [S,S] int32)`` at a pose."""
+        b = self.bank
+        center, half = b.box_center[scene], b.box_half[scene]
+        color, valid = b.box_color[scene], b.box_valid[scene]
+        xy, yaw = core.pose_xy_yaw(b.origin[scene], pos, heading, self.n_headings, CELL_SIZE)
+        origin = jnp.concatenate([xy, jnp.asarray(params.camera_height, jnp.float32)[None]])
+        dirs = render.camera_dirs(yaw, self.image_size, params.fov_deg)
+        if self.config.renderer == "fused":
+            t, ids = render.cast_fused(center, half, valid, origin, dirs)
+        else:
+            t, ids = render.cast_mjx(center, half, color, valid, origin, dirs)
+        return render.shade(
+            center,
+            half,
+            color,
+            b.box_category[scene],
+            origin,
+            dirs,
+            t,
+            ids,
+            self.image_size,
+            params.max_depth,
+        )
+
+    def hit_ids(
+        self,
+        scene: jax.Array,
+        pos: jax.Array,
+        heading: jax.Array,
+        params: EnvParams,
+        renderer: str | None = None,
+    ) -> jax.Array:
+        """``[S*S] int32`` box index hit by each pixel's ray (-1: none), for either renderer."""
+        b = self.bank
+        xy, yaw = core.pose_xy_yaw(b.origin[scene], pos, heading, self.n_headings, CELL_SIZE)
+        origin = jnp.concatenate([xy, jnp.asarray(params.camera_height, jnp.float32)[None]])
+        dirs = render.camera_dirs(yaw, self.image_size, params.fov_deg)
+        renderer = renderer or self.config.renderer
+        if renderer == "fused":
+            return render.cast_fused(
+                b.box_center[scene], b.box_half[scene], b.box_valid[scene], origin, dirs
+            )[1]
+        return render.cast_mjx(
+            b.box_center[scene],
+            b.box_half[scene],
+            b.box_color[scene],
+            b.box_valid[scene],
+            origin,
+            dirs,
+        )[1]
+
+    def observe(self, state: EnvState, params: EnvParams) -> dict[str, jax.Array]:
+        """obs dict: ``rgb [S,S,3] uint8``, ``depth [S,S] f32``, ``semantic [S,S] int32``,
+        ``goal_rgb [S,S,3] uint8``."""
+        rgb, depth, semantic = self.render_pose(state.scene, state.pos, state.heading, params)
+        return {"rgb": rgb, "depth": depth, "semantic": semantic, "goal_rgb": state.goal_rgb}
+
+    # ----------------------------------------------------------------------------- expert
+    def optimal_actions(self, state: EnvState) -> jax.Array:
+        """``[7] bool`` the expert's optimal actions at `state`."""
+        return expert.optimal_actions(self.dist, state)
+
+    def geodesic_distance(self, state: EnvState) -> jax.Array:
+        """int32 actions (Stop excluded) into the success region; `self.unreachable` if none."""
+        return expert.geodesic_distance(self.dist, state)
+
+    # ------------------------------------------------------------------------------ reset
+    def reset_state(
+        self, key: jax.Array, params: EnvParams, goal_rgb: jax.Array | None = None
+    ) -> EnvState:
+        """A fresh episode's state. Its `goal_rgb` is `goal_rgb` if given, else zeros (use
+        `reset`, which renders it; `AutoReset` renders it for the selected state only)."""
+        k_scene, k_target, k_goal, k_start = jax.random.split(key, 4)
+        pool = self.scene_pool
+        scene = pool[jax.random.randint(k_scene, (), 0, pool.shape[0])]
+        neg = jnp.float32(-jnp.inf)
+        target = jax.random.categorical(k_target, jnp.where(self.target_ok[scene], 0.0, neg))
+        goal = jax.random.categorical(
+            k_goal, jnp.where(self.bank.goal_valid[scene, target], 0.0, neg)
+        )
+        d = self.dist[scene, target].astype(jnp.int32).reshape(-1)
+        base = (d != self.unreachable) & (d >= 1)
+        within = base & (d >= params.min_start_distance) & (d <= params.max_start_distance)
+        mask = jnp.where(jnp.any(within), within, base)
+        s = jax.random.categorical(k_start, jnp.where(mask, 0.0, neg))
+        _, h_cells, w_cells = self.dist.shape[2:]
+        heading, rc = jnp.divmod(s, h_cells * w_cells)
+        row, col = jnp.divmod(rc, w_cells)
+        pos = jnp.stack([row, col]).astype(jnp.int32)
+        size = self.image_size
+        if goal_rgb is None:
+            goal_rgb = jnp.zeros((size, size, 3), jnp.uint8)
+        i32 = lambda v: jnp.asarray(v, jnp.int32)
+        return EnvState(
+            scene=i32(scene),
+            target=i32(target),
+            goal=i32(goal),
+            pos=pos,
+            heading=i32(heading),
+            time=i32(0),
+            prev_action=i32(-1),
+            collisions=i32(0),
+            ret=jnp.float32(0.0),
+            shortest=d[s].astype(jnp.int32),
+            start=jnp.stack([row, col, heading]).astype(jnp.int32),
+            goal_rgb=goal_rgb,
+            done=jnp.array(False),
+        )
+
+    def goal_view(self, state: EnvState, params: EnvParams) -> jax.Array:
+        """``[S,S,3] uint8`` the view from the state's goal pose."""
+        gp = self.bank.goal_pose[state.scene, state.target, state.goal]
+        heading = core.convert_heading(gp[2], self.bank.n_headings, self.n_headings)
+        return self.render_pose(state.scene, gp[:2], heading, params)[0]
+
+    def reset(self, key: jax.Array, params: EnvParams):
+        """``(obs, state)`` of a new episode: scene, valid target slot, goal pose and start
+        state drawn from `key` (start: reachable, not yet a success, geodesic distance within
+        params' bounds when possible), goal view rendered into the state."""
+        state = self.reset_state(key, params)
+        state = state.replace(goal_rgb=self.goal_view(state, params))
+        return self.observe(state, params), state
+
+    # ------------------------------------------------------------------------------- step
+    def step_state(self, key: jax.Array, state: EnvState, action: jax.Array, params: EnvParams):
+        """The dynamics without rendering: ``(state, reward, terminated, truncated, info)``."""
+        del key  # the world is deterministic; kept for the gymnax signature
+        action = jnp.asarray(action, jnp.int32)
+        free = self.bank.free[state.scene]
+        pos, heading, collided = core.transition(
+            free, state.pos, state.heading, action, self.n_headings
+        )
+        new = state.replace(pos=pos, heading=heading)
+        d_new = self.geodesic_distance(new)
+        at_goal = d_new == 0
+        stop = action == core.STOP
+        if self.config.success_on_arrival:
+            success = at_goal
+            terminated = stop | at_goal
+        else:
+            success = stop & at_goal
+            terminated = stop
+        time = state.time + 1
+        truncated = ~terminated & (time >= params.max_steps)
+        reward = (
+            params.reward_step
+            + params.reward_collision * collided.astype(jnp.float32)
+            + params.reward_success * success.astype(jnp.float32)
+        ).astype(jnp.float32)
+        done = terminated | truncated
+        new = new.replace(
+            time=time,
+            prev_action=action,
+            collisions=state.collisions + collided,
+            ret=state.ret + reward,
+            done=done,
+        )
+        info = {
+            "optimal_actions": self.optimal_actions(new),
+            "geodesic_distance": d_new,
+            "collided": collided,
+            "success": success,
+            "done": done,
+            "episode_length": new.time,
+            "episode_collisions": new.collisions,
+            "episode_return": new.ret,
+            "episode_shortest": new.shortest,
+            "episode_success": success & done,
+        }
+        return new, reward, terminated, truncated, info
+
+    def step(self, key: jax.Array, state: EnvState, action: jax.Array, params: EnvParams):
+        """``(obs, state, reward, terminated, truncated, info)`` after `action` (int32 in [0,7)).
+
+        info: ``optimal_actions [7] bool`` and ``geodesic_distance`` int32 at the new state,
+        ``collided``, ``success``, ``done`` bool, and the episode's running statistics
+        ``episode_length``, ``episode_collisions``, ``episode_return``, ``episode_shortest``,
+        ``episode_success`` (final when ``done``).
+        """
+        state, reward, terminated, truncated, info = self.step_state(key, state, action, params)
+        return self.observe(state, params), state, reward, terminated, truncated, info
+
+
+class AutoReset:
+    """`env` whose `step` starts a new episode (drawn from `key`) when one ends, by select.
+
+    The dynamics and the reset state are both computed, the state picked with `jnp.where`, and
+    only the selected state is rendered, so a step renders two images (observation and goal
+    view) whatever happens. ``info["optimal_actions"]`` and ``info["geodesic_distance"]`` refer
+    to the returned state (a new episode's start when one ended); the ``episode_*`` entries
+    and ``success`` / ``collided`` to the step that was taken. With ``keep_final_obs=True``
+    the observation of the pose where the episode ended is rendered too and returned as
+    ``info["final_obs"]`` (for bootstrapping, or the last next-observation of an episode).
+    """
+
+    def __init__(self, env: NavEnv, keep_final_obs: bool = False):
+        self.env = env
+        self.keep_final_obs = keep_final_obs
+
+    def __getattr__(self, name):
+        return getattr(self.env, name)
+
+    def reset(self, key: jax.Array, params: EnvParams):
+        return self.env.reset(key, params)
+
+    def step(self, key: jax.Array, state: EnvState, action: jax.Array, params: EnvParams):
+        env = self.env
+        k_step, k_reset = jax.random.split(key)
+        stepped, reward, terminated, truncated, info = env.step_state(k_step, state, action, params)
+        fresh = env.reset_state(k_reset, params)
+        done = terminated | truncated
+        new = jax.tree_util.tree_map(lambda a, b: jnp.where(done, a, b), fresh, stepped)
+        goal = jnp.where(done, env.goal_view(new, params), stepped.goal_rgb)
+        new = new.replace(goal_rgb=goal)
+        # The expert's view refers to the returned state (the new episode's start when done).
+        info = dict(
+            info,
+            optimal_actions=jnp.where(done, env.optimal_actions(new), info["optimal_actions"]),
+            geodesic_distance=jnp.where(
+                done, env.geodesic_distance(new), info["geodesic_distance"]
+            ),
+        )
+        if self.keep_final_obs:
+            info = dict(info, final_obs=env.observe(stepped, params))
+        return env.observe(new, params), new, reward, terminated, truncated, info

@@ -1,0 +1,219 @@
+"""Small hand-made SceneBanks (walls, floor and ceiling as boxes) for the env tests."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from neonav_jax.scenes.bank import CELL_SIZE, SceneBank
+
+WALL_H = 2.5
+T_WALL = 0.1
+
+
+def room_boxes(rows: int, cols: int, objects):
+    """Floor, ceiling, four walls, then `objects` [(cx, cy, cz, hx, hy, hz, category)]."""
+    w, d = cols * CELL_SIZE, rows * CELL_SIZE
+    boxes = [
+        (w / 2, d / 2, -0.05, w / 2 + T_WALL, d / 2 + T_WALL, 0.05, 0),  # floor
+        (w / 2, d / 2, WALL_H + 0.05, w / 2 + T_WALL, d / 2 + T_WALL, 0.05, 2),  # ceiling
+        (-T_WALL / 2, d / 2, WALL_H / 2, T_WALL / 2, d / 2, WALL_H / 2, 1),
+        (w + T_WALL / 2, d / 2, WALL_H / 2, T_WALL / 2, d / 2, WALL_H / 2, 1),
+        (w / 2, -T_WALL / 2, WALL_H / 2, w / 2, T_WALL / 2, WALL_H / 2, 1),
+        (w / 2, d + T_WALL / 2, WALL_H / 2, w / 2, T_WALL / 2, WALL_H / 2, 1),
+    ]
+    return boxes + list(objects)
+
+
+def make_bank(specs, H=None, W=None, K=None, T=None, G=None) -> SceneBank:
+    """A bank from specs: dicts with rows, cols, objects (boxes as in `room_boxes`, footprint
+    blocks cells whose centre it covers when the box reaches below 1 m), targets: a list of
+    (category, box index (into the full box list), [(row, col, heading), ...])."""
+    n = len(specs)
+    H = H or max(s["rows"] for s in specs) + 1
+    W = W or max(s["cols"] for s in specs) + 2
+    all_boxes = [room_boxes(s["rows"], s["cols"], s["objects"]) for s in specs]
+    K = K or max(len(b) for b in all_boxes) + 1
+    T = T or max(len(s["targets"]) for s in specs) + 1
+    G = G or max(len(g) for s in specs for _, _, g in s["targets"]) + 1
+    free = np.zeros((n, H, W), bool)
+    bc = np.zeros((n, K, 3), np.float32)
+    bh = np.zeros((n, K, 3), np.float32)
+    bcat = np.full((n, K), -1, np.int32)
+    bcol = np.zeros((n, K, 3), np.float32)
+    bval = np.zeros((n, K), bool)
+    bblk = np.zeros((n, K), bool)
+    tcat = np.full((n, T), -1, np.int32)
+    tbox = np.full((n, T), -1, np.int32)
+    gpose = np.zeros((n, T, G, 3), np.int32)
+    gval = np.zeros((n, T, G), bool)
+    palette = np.random.default_rng(1).uniform(0.2, 1.0, (64, 3)).astype(np.float32)
+    for i, (s, boxes) in enumerate(zip(specs, all_boxes, strict=True)):
+        r, c = s["rows"], s["cols"]
+        free[i, :r, :c] = True
+        for k, (cx, cy, cz, hx, hy, hz, cat) in enumerate(boxes):
+            bc[i, k] = cx, cy, cz
+            bh[i, k] = hx, hy, hz
+            bcat[i, k] = cat
+            bcol[i, k] = palette[cat]
+            bval[i, k] = True
+            bblk[i, k] = (2 <= k < 6) or (k >= 6 and cz - hz < 1.0)
+            if k >= 6 and cz - hz < 1.0:
+                ys = (np.arange(r) + 0.5) * CELL_SIZE
+                xs = (np.arange(c) + 0.5) * CELL_SIZE
+                inside = (np.abs(ys[:, None] - cy) < hy) & (np.abs(xs[None] - cx) < hx)
+                free[i, :r, :c] &= ~inside
+        for t, (cat, box, goals) in enumerate(s["targets"]):
+            tcat[i, t] = cat
+            tbox[i, t] = box
+            for g, pose in enumerate(goals):
+                gpose[i, t, g] = pose
+                gval[i, t, g] = True
+    return SceneBank(
+        free=free,
+        origin=np.zeros((n, 2), np.float32),
+        shape=np.array([[s["rows"], s["cols"]] for s in specs], np.int32),
+        box_center=bc,
+        box_half=bh,
+        box_category=bcat,
+        box_color=bcol,
+        box_valid=bval,
+        box_blocks=bblk,
+        target_id=np.where(tcat >= 0, np.arange(T)[None], -1).astype(np.int32),
+        target_category=tcat,
+        target_box=tbox,
+        goal_pose=gpose,
+        goal_valid=gval,
+        room_type=np.arange(n, dtype=np.int32) % 4,
+        wall_height=np.full((n,), WALL_H, np.float32),
+        scene_names=tuple(f"Toy{i}" for i in range(n)),
+    )
+
+
+# Scene 0: 6 x 8 cells; a table (cat 10) in the middle blocks cells rows 2-3, cols 3-4; a
+# shelf (cat 11) hanging high (does not block). Target slot 0: the table, goal facing it
+# from the west (row 2, col 2, heading 0 = +x). Slot 1: a box (cat 12) in the corner.
+SCENE0 = {
+    "rows": 6,
+    "cols": 8,
+    "objects": [
+        (1.0, 0.75, 0.4, 0.25, 0.25, 0.4, 10),  # table: x 0.75-1.25 (cols 3,4), y 0.5-1.0
+        (1.9, 1.4, 1.8, 0.1, 0.1, 0.1, 11),  # high shelf
+        (0.125, 1.375, 0.3, 0.1, 0.1, 0.3, 12),  # small box at row 5, col 0
+    ],
+    "targets": [
+        (10, 6, [(2, 2, 0), (1, 5, 2)]),
+        (12, 8, [(4, 0, 1)]),
+    ],
+}
+# Scene 1: a corridor 3 x 9 with a wall stub (cat 1) blocking col 4 in rows 0-1.
+SCENE1 = {
+    "rows": 3,
+    "cols": 9,
+    "objects": [(1.125, 0.25, 1.0, 0.125, 0.25, 1.0, 1), (2.0, 0.6, 0.2, 0.1, 0.1, 0.2, 13)],
+    "targets": [(13, 7, [(2, 8, 3), (2, 7, 0)])],
+}
+# Scene 2: 7 x 7 open room with two objects.
+SCENE2 = {
+    "rows": 7,
+    "cols": 7,
+    "objects": [
+        (0.875, 0.875, 0.5, 0.125, 0.125, 0.5, 14),
+        (1.5, 0.3, 0.8, 0.2, 0.2, 0.2, 15),
+    ],
+    "targets": [(14, 6, [(3, 2, 0), (2, 3, 1)]), (15, 7, [(3, 6, 3)])],
+}
+
+
+@pytest.fixture(scope="session")
+def toy_bank() -> SceneBank:
+    return make_bank([SCENE0, SCENE1, SCENE2])
+
+
+# ------------------------------------------------------------------ an independent expert
+_MOVE_4 = {  # heading -> (d_row, d_col) of MoveAhead, written out by hand (interfaces.md)
+    0: (0, 1),
+    1: (1, 0),
+    2: (0, -1),
+    3: (-1, 0),
+}
+
+
+def _dirs(n_headings):
+    """(d_row, d_col) of MoveAhead per heading; for 8 headings the diagonals in between."""
+    if n_headings == 4:
+        return dict(_MOVE_4)
+    out = {}
+    for h in range(8):
+        a = _MOVE_4[h // 2]
+        b = _MOVE_4[(h // 2 + 1) % 4]
+        out[h] = a if h % 2 == 0 else (a[0] + b[0], a[1] + b[1])
+    return out
+
+
+def reference_distances(free, goals, n_headings, success_distance, tol_deg, bank_headings=4):
+    """scipy BFS on the (heading, row, col) state graph, independent of neonav_jax.env.
+
+    free: [H, W] bool; goals: list of (row, col, heading in bank units). Returns [nh, H, W]
+    float (inf: unreachable) distances to the set of states where stopping succeeds.
+    """
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import dijkstra
+
+    h_cells, w_cells = free.shape
+    fwd = _dirs(n_headings)
+
+    def idx(h, r, c):
+        return (h * h_cells + r) * w_cells + c
+
+    def ok(r, c):
+        return 0 <= r < h_cells and 0 <= c < w_cells and bool(free[r, c])
+
+    src, dst = [], []
+    for h in range(n_headings):
+        f = fwd[h]
+        moves = [
+            f,
+            (-f[0], -f[1]),
+            fwd[(h + n_headings // 4) % n_headings],
+            fwd[(h - n_headings // 4) % n_headings],
+        ]
+        for r in range(h_cells):
+            for c in range(w_cells):
+                if not free[r, c]:
+                    continue
+                for h2 in ((h + 1) % n_headings, (h - 1) % n_headings):
+                    src.append(idx(h, r, c))
+                    dst.append(idx(h2, r, c))
+                for dr, dc in moves:
+                    if not ok(r + dr, c + dc):
+                        continue
+                    if dr and dc and not (ok(r + dr, c) and ok(r, c + dc)):
+                        continue
+                    src.append(idx(h, r, c))
+                    dst.append(idx(h, r + dr, c + dc))
+    n = n_headings * h_cells * w_cells
+    # Reverse edges: distance *to* the region = distance from it on the reversed graph.
+    g = sp.csr_matrix((np.ones(len(src)), (dst, src)), shape=(n, n))
+    region = []
+    for h in range(n_headings):
+        for r in range(h_cells):
+            for c in range(w_cells):
+                if not free[r, c]:
+                    continue
+                for gr, gc, gh in goals:
+                    gh = gh * n_headings // bank_headings
+                    dist = CELL_SIZE * np.hypot(r - gr, c - gc)
+                    dh = min((h - gh) % n_headings, (gh - h) % n_headings) * 360 / n_headings
+                    if dist <= success_distance + 1e-6 and dh < tol_deg - 1e-6:
+                        region.append(idx(h, r, c))
+                        break
+    if not region:
+        return np.full((n_headings, h_cells, w_cells), np.inf)
+    d = dijkstra(g, directed=True, unweighted=True, indices=region, min_only=True)
+    return d.reshape(n_headings, h_cells, w_cells)
+
+
+@pytest.fixture(scope="session")
+def reference_bfs():
+    return reference_distances

@@ -1,0 +1,168 @@
+"""NavEnv: reset/step semantics, rewards, jit/vmap over keys and params, auto-reset, errors."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from neonav_jax.env import AutoReset, EnvConfig, EnvParams, NavEnv, core
+
+S = 8
+
+
+@pytest.fixture(scope="module")
+def env(toy_bank):
+    return NavEnv(toy_bank, EnvConfig(image_size=S))
+
+
+def test_reset_draws_valid_episodes(env, toy_bank, key):
+    params = env.default_params
+    obs, st = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(jax.random.split(key, 256), params)
+    assert obs["rgb"].shape == (256, S, S, 3) and obs["rgb"].dtype == jnp.uint8
+    assert obs["depth"].shape == (256, S, S) and obs["depth"].dtype == jnp.float32
+    assert obs["semantic"].dtype == jnp.int32
+    assert obs["goal_rgb"].shape == (256, S, S, 3) and obs["goal_rgb"].dtype == jnp.uint8
+    scene, target = np.asarray(st.scene), np.asarray(st.target)
+    assert set(scene) == {0, 1, 2}  # every scene is drawn
+    assert (np.asarray(toy_bank.target_category)[scene, target] >= 0).all()
+    free = np.asarray(toy_bank.free)
+    pos = np.asarray(st.pos)
+    assert free[scene, pos[:, 0], pos[:, 1]].all()
+    shortest = np.asarray(st.shortest)
+    assert (shortest >= 1).all() and (shortest < env.unreachable).all()
+    d = np.asarray(env.dist)[scene, target, np.asarray(st.heading), pos[:, 0], pos[:, 1]]
+    np.testing.assert_array_equal(d, shortest)
+    assert (np.asarray(st.time) == 0).all() and (np.asarray(st.prev_action) == -1).all()
+    # the goal view is the view from the goal pose
+    gp = np.asarray(toy_bank.goal_pose)[scene[0], target[0], int(st.goal[0])]
+    rgb, _, _ = env.render_pose(jnp.int32(scene[0]), jnp.asarray(gp[:2]), jnp.int32(gp[2]), params)
+    np.testing.assert_array_equal(np.asarray(obs["goal_rgb"][0]), np.asarray(rgb))
+
+
+def test_start_distance_bounds(env, key):
+    params = env.default_params.replace(min_start_distance=3, max_start_distance=4)
+    _, st = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(jax.random.split(key, 128), params)
+    s = np.asarray(st.shortest)
+    assert ((s >= 3) & (s <= 4)).all()
+
+
+def _state(env, scene, target, pos, heading, params):
+    st = env.reset_state(jax.random.key(0), params)
+    return st.replace(
+        scene=jnp.int32(scene),
+        target=jnp.int32(target),
+        pos=jnp.array(pos, jnp.int32),
+        heading=jnp.int32(heading),
+    )
+
+
+def test_step_rewards_collision_and_success(env):
+    params = env.default_params
+    step = jax.jit(env.step)
+    # scene 0: the table blocks (2, 3); from (2, 2) facing +x MoveAhead collides.
+    st = _state(env, 0, 0, (2, 2), 0, params)
+    _, st1, r, term, trunc, info = step(jax.random.key(1), st, core.MOVE_AHEAD, params)
+    assert bool(info["collided"]) and not bool(term) and not bool(trunc)
+    assert tuple(np.asarray(st1.pos)) == (2, 2) and int(st1.collisions) == 1
+    np.testing.assert_allclose(float(r), params.reward_step + params.reward_collision)
+    # (2, 2, 0) is a goal pose: Stop succeeds there.
+    _, st2, r, term, _, info = step(jax.random.key(2), st1, core.STOP, params)
+    assert bool(term) and bool(info["success"]) and bool(info["episode_success"])
+    np.testing.assert_allclose(float(r), params.reward_step + params.reward_success)
+    assert int(info["episode_length"]) == 2 and int(info["episode_collisions"]) == 1
+    # Stop facing away fails.
+    st = _state(env, 0, 0, (2, 2), 2, params)
+    _, _, r, term, _, info = step(jax.random.key(3), st, core.STOP, params)
+    assert bool(term) and not bool(info["success"])
+    assert bool(info["optimal_actions"][core.ROTATE_LEFT]) or bool(
+        info["optimal_actions"][core.ROTATE_RIGHT]
+    )
+
+
+def test_truncation_at_max_steps(env):
+    params = env.default_params.replace(max_steps=3)
+    st = _state(env, 2, 0, (0, 0), 2, params)
+    for i in range(3):
+        _, st, _, term, trunc, _ = env.step(jax.random.key(i), st, core.ROTATE_LEFT, params)
+        assert not bool(term)
+        assert bool(trunc) == (i == 2)
+
+
+def test_arrival_variant(toy_bank):
+    env = NavEnv(toy_bank, EnvConfig(image_size=S, success_on_arrival=True))
+    params = env.default_params
+    st = _state(env, 0, 0, (2, 1), 0, params)  # one cell west of the goal (2, 2, 0): inside
+    _, _, _, term, _, info = env.step(jax.random.key(0), st, core.MOVE_BACK, params)
+    # (2, 0) is 0.5 m from the goal: still inside the region, so arrival ends the episode
+    assert bool(term) and bool(info["success"])
+
+
+def test_vmap_over_params(env, key):
+    params = jax.vmap(lambda h, m: EnvParams(camera_height=h, max_steps=m))(
+        jnp.array([0.5, 1.5]), jnp.array([1, 100])
+    )
+    keys = jax.random.split(key, 2)
+    obs, st = jax.jit(jax.vmap(env.reset))(keys, params)
+    st = st.replace(
+        scene=st.scene[:1].repeat(2), pos=st.pos[:1].repeat(2, 0), heading=st.heading[:1].repeat(2)
+    )
+    obs, st, _, _, trunc, _ = jax.jit(jax.vmap(env.step))(
+        keys, st, jnp.array([4, 4], jnp.int32), params
+    )
+    np.testing.assert_array_equal(np.asarray(trunc), [True, False])
+    assert not np.array_equal(np.asarray(obs["depth"][0]), np.asarray(obs["depth"][1]))
+
+
+def test_auto_reset(env, key):
+    wrapped = AutoReset(env, keep_final_obs=True)
+    params = env.default_params.replace(max_steps=5)
+    n = 16
+    keys = jax.random.split(key, n)
+    obs, st = jax.jit(jax.vmap(wrapped.reset, in_axes=(0, None)))(keys, params)
+    step = jax.jit(jax.vmap(wrapped.step, in_axes=(0, 0, 0, None)))
+    observe = jax.jit(jax.vmap(env.observe, in_axes=(0, None)))
+    labels = jax.jit(jax.vmap(env.optimal_actions))
+    ends = 0
+    for t in range(12):
+        ks = jax.random.split(jax.random.fold_in(key, t), n)
+        act = jnp.full((n,), core.ROTATE_LEFT if t % 3 else core.MOVE_AHEAD, jnp.int32)
+        prev = st
+        obs, st, _, term, trunc, info = step(ks, st, act, params)
+        done = np.asarray(term | trunc)
+        ends += done.sum()
+        time = np.asarray(st.time)
+        assert (time[done] == 0).all() and (time[~done] == np.asarray(prev.time)[~done] + 1).all()
+        # the returned observation and expert labels belong to the returned state
+        ref = observe(st, params)
+        np.testing.assert_array_equal(np.asarray(obs["rgb"]), np.asarray(ref["rgb"]))
+        np.testing.assert_array_equal(np.asarray(obs["goal_rgb"]), np.asarray(ref["goal_rgb"]))
+        np.testing.assert_array_equal(np.asarray(info["optimal_actions"]), np.asarray(labels(st)))
+        assert info["final_obs"]["rgb"].shape == (n, S, S, 3)
+    assert ends == 2 * n  # every env truncates at steps 5 and 10
+
+
+def test_construction_errors(toy_bank):
+    with pytest.raises(ValueError, match="renderer"):
+        NavEnv(toy_bank, EnvConfig(renderer="opengl"))
+    with pytest.raises(ValueError, match="image_size"):
+        NavEnv(toy_bank, EnvConfig(image_size=0))
+    with pytest.raises(ValueError, match="scene_ids"):
+        NavEnv(toy_bank, EnvConfig(scene_ids=(0, 3)))
+    with pytest.raises(ValueError, match="scene_ids"):
+        NavEnv(toy_bank, EnvConfig(scene_ids=(-1,)))
+    pose = np.asarray(toy_bank.goal_pose).copy()
+    pose[0, 0, 0] = (2, 3, 0)  # the table's cell
+    with pytest.raises(ValueError, match="Toy0 target slot 0 goal 0.*wall or object"):
+        NavEnv(toy_bank.replace(goal_pose=pose))
+    pose[0, 0, 0] = (2, 2, 5)
+    with pytest.raises(ValueError, match="heading"):
+        NavEnv(toy_bank.replace(goal_pose=pose))
+
+
+def test_config_is_hashable_and_frozen():
+    cfg = EnvConfig()
+    hash(cfg)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cfg.image_size = 3

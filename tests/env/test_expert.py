@@ -1,0 +1,107 @@
+"""The expert: distance fields against an independent scipy BFS, and optimal rollouts."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from neonav_jax.env import EnvConfig, NavEnv, core, expert
+
+
+def _compare(env, bank, reference_bfs, cfg):
+    d = np.asarray(env.dist).astype(np.float64)
+    d[d == env.unreachable] = np.inf
+    free = np.asarray(bank.free)
+    poses, valid = np.asarray(bank.goal_pose), np.asarray(bank.goal_valid)
+    checked = 0
+    for s in range(bank.num_scenes):
+        for t in range(bank.max_targets):
+            goals = [tuple(p) for p, v in zip(poses[s, t], valid[s, t], strict=True) if v]
+            ref = reference_bfs(
+                free[s],
+                goals,
+                cfg.n_headings,
+                cfg.success_distance,
+                cfg.heading_tolerance_deg,
+                bank.n_headings,
+            )
+            np.testing.assert_array_equal(d[s, t], ref, err_msg=f"scene {s} target {t}")
+            checked += int(np.isfinite(ref).sum())
+    assert checked > 0
+
+
+@pytest.mark.parametrize("n_headings", [4, 8])
+@pytest.mark.parametrize("success_distance", [0.0, 0.5])
+def test_fields_match_scipy_bfs(toy_bank, reference_bfs, n_headings, success_distance):
+    cfg = EnvConfig(n_headings=n_headings, success_distance=success_distance)
+    env = NavEnv(toy_bank, cfg)
+    _compare(env, toy_bank, reference_bfs, cfg)
+
+
+def test_field_dtype_and_sentinel(toy_bank):
+    env = NavEnv(toy_bank, EnvConfig(distance_dtype="int32"))
+    assert env.dist.dtype == jnp.int32
+    assert env.dist.shape == (3, toy_bank.max_targets, 4, *toy_bank.grid_shape)
+    d = np.asarray(env.dist)
+    # padding target slots and blocked cells are unreachable
+    assert (d[np.asarray(toy_bank.target_category) < 0] == expert.sentinel("int32")).all()
+    assert (
+        d.transpose(0, 1, 2, 3, 4)[:, :, :, ~np.asarray(toy_bank.free)[0]][0]
+        == expert.sentinel("int32")
+    ).all()
+
+
+def rollout_expert(env, params, key, n, pick_key):
+    """Run n episodes, each step taking a random optimal action; returns (steps, success,
+    shortest) per episode."""
+    obs_state = jax.vmap(env.reset_state, in_axes=(0, None))(jax.random.split(key, n), params)
+
+    def one(state, k):
+        def body(carry, k):
+            st, done, steps, success = carry
+            opt = env.optimal_actions(st)
+            a = jax.random.categorical(k, jnp.where(opt, 0.0, -jnp.inf)).astype(jnp.int32)
+            new, _, term, trunc, info = env.step_state(k, st, a, params)
+            new = jax.tree_util.tree_map(lambda x, y: jnp.where(done, x, y), st, new)
+            steps = steps + (~done).astype(jnp.int32)
+            success = success | (~done & info["success"])
+            return (new, done | term | trunc, steps, success), None
+
+        init = (state, jnp.array(False), jnp.int32(0), jnp.array(False))
+        (st, _, steps, success), _ = jax.lax.scan(body, init, jax.random.split(k, 200))
+        return steps, success, state.shortest
+
+    return jax.jit(jax.vmap(one))(obs_state, jax.random.split(pick_key, n))
+
+
+@pytest.mark.parametrize("n_headings", [4, 8])
+@pytest.mark.parametrize("arrival", [False, True])
+def test_expert_rollouts_are_shortest(toy_bank, key, n_headings, arrival):
+    env = NavEnv(
+        toy_bank, EnvConfig(n_headings=n_headings, success_on_arrival=arrival, image_size=4)
+    )
+    params = env.default_params.replace(max_steps=500)
+    k1, k2 = jax.random.split(key)
+    steps, success, shortest = map(np.asarray, rollout_expert(env, params, k1, 64, k2))
+    assert success.all()
+    # With Stop the expert needs the shortest number of moves plus the Stop itself.
+    np.testing.assert_array_equal(steps, shortest + (0 if arrival else 1))
+    assert shortest.min() >= 1 and shortest.max() > 2
+
+
+def test_stop_optimal_exactly_in_region(toy_bank):
+    env = NavEnv(toy_bank, EnvConfig(image_size=4))
+    d = np.asarray(env.dist)
+    s, t = 0, 0
+    nh, (hh, ww) = 4, toy_bank.grid_shape
+    h, r, c = (a.ravel() for a in np.meshgrid(*map(np.arange, (nh, hh, ww)), indexing="ij"))
+    pos = jnp.stack([r, c], axis=1).astype(jnp.int32)
+    opt = jax.jit(jax.vmap(expert.optimal_actions_at, in_axes=(None, 0, 0)))(
+        env.dist[s, t], pos, jnp.asarray(h, jnp.int32)
+    )
+    opt = np.asarray(opt)
+    here = d[s, t, h, r, c]
+    np.testing.assert_array_equal(opt[:, core.STOP], here == 0)
+    assert not opt[here == env.unreachable].any()
+    assert opt[(here > 0) & (here != env.unreachable), :6].any(axis=1).all()
+    assert not opt[here == 0, :6].any()
