@@ -316,6 +316,8 @@ class AutoReset:
         self.keep_final_obs = keep_final_obs
 
     def __getattr__(self, name):
+        if name == "env":
+            raise AttributeError(name)
         return getattr(self.env, name)
 
     def reset(self, key: jax.Array, params: EnvParams):

@@ -1,0 +1,102 @@
+"""Episode metrics: pure functions over per-episode records (numpy or jax arrays, ``[E]``).
+
+Records (as produced by `neonav_jax.evaluate.run_episodes`): ``success`` bool, ``steps`` int
+(actions taken, the final Stop included), ``shortest`` int (the fewest actions that succeed from
+the start: geodesic distance plus one for the Stop, or without it in the no-stop variant),
+``collisions`` int, and optionally ``optimal`` int (actions that were among the expert's optimal
+ones). Lengths are counted in actions, as NeoNav counts them.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = [
+    "success_rate",
+    "spl",
+    "collision_rate",
+    "path_length",
+    "action_accuracy",
+    "success_curve",
+    "success_auc",
+    "wall_time_per_episode",
+    "summarize",
+]
+
+
+def _f(x) -> np.ndarray:
+    return np.asarray(x, dtype=np.float64)
+
+
+def success_rate(success) -> float:
+    """Fraction of successful episodes."""
+    return float(np.mean(_f(success))) if np.size(success) else float("nan")
+
+
+def spl(success, shortest, steps) -> float:
+    """Success weighted by path length (Anderson et al. 2018):
+    mean of ``success * shortest / max(shortest, steps)``."""
+    s, l_, p = _f(success), _f(shortest), _f(steps)
+    if not s.size:
+        return float("nan")
+    return float(np.mean(s * l_ / np.maximum(np.maximum(l_, p), 1e-12)))
+
+
+def collision_rate(collisions, steps) -> float:
+    """Mean over episodes of the fraction of actions that collided."""
+    c, p = _f(collisions), _f(steps)
+    return float(np.mean(c / np.maximum(p, 1))) if c.size else float("nan")
+
+
+def path_length(steps, success=None) -> float:
+    """Mean episode length in actions (over successful episodes only if `success` is given)."""
+    p = _f(steps)
+    if success is not None:
+        p = p[np.asarray(success, bool)]
+    return float(np.mean(p)) if p.size else float("nan")
+
+
+def action_accuracy(optimal, steps) -> float:
+    """Fraction of all actions taken that were among the expert's optimal actions."""
+    total = float(np.sum(_f(steps)))
+    return float(np.sum(_f(optimal)) / total) if total else float("nan")
+
+
+def success_curve(success, steps, max_budget: int) -> np.ndarray:
+    """``[max_budget] float``: SR(b) = fraction of episodes that succeeded within b actions,
+    for b = 1 .. max_budget."""
+    s, p = np.asarray(success, bool), _f(steps)
+    budgets = np.arange(1, max_budget + 1)
+    if not s.size:
+        return np.full(max_budget, np.nan)
+    return np.mean(s[None] & (p[None] <= budgets[:, None]), axis=1)
+
+
+def success_auc(success, steps, max_budget: int) -> float:
+    """Area under the success-over-step-budget curve, normalised to [0, 1]: the mean of
+    `success_curve` over budgets 1 .. max_budget."""
+    return float(np.mean(success_curve(success, steps, max_budget)))
+
+
+def wall_time_per_episode(total_seconds: float, num_episodes: int) -> float:
+    """Seconds of wall time per episode of a batched evaluation."""
+    return float(total_seconds) / max(int(num_episodes), 1)
+
+
+def summarize(records: dict, max_budget: int | None = None) -> dict[str, float]:
+    """The standard metrics of one set of episodes: SR, SPL, collision rate, path length
+    (all episodes and successful ones), action accuracy (if ``optimal`` is recorded), AUC (if
+    `max_budget` is given) and the episode count."""
+    out = {
+        "episodes": int(np.size(records["success"])),
+        "sr": success_rate(records["success"]),
+        "spl": spl(records["success"], records["shortest"], records["steps"]),
+        "collision_rate": collision_rate(records["collisions"], records["steps"]),
+        "path_length": path_length(records["steps"]),
+        "path_length_success": path_length(records["steps"], records["success"]),
+    }
+    if "optimal" in records:
+        out["action_accuracy"] = action_accuracy(records["optimal"], records["steps"])
+    if max_budget is not None:
+        out["auc"] = success_auc(records["success"], records["steps"], max_budget)
+    return out

@@ -1,0 +1,348 @@
+"""Closed-loop evaluation: episodes of a policy in the world, and the paper's table layouts.
+
+    records = run_episodes(env, env.default_params, random_policy, key, 1000, max_steps=100)
+    tables = summary_tables(records, env.bank)   # dicts + tables["markdown"]
+
+A policy is ``policy_fn(policy_state, obs, prev_action, key) -> (action, policy_state)`` over a
+batch of E environments: obs a dict of ``[E, ...]`` arrays, prev_action ``[E] int32`` (-1 at an
+episode's start: a recurrent policy zeroes its carry there), action ``[E] int32``.
+`policy_state` is whatever the policy carries (None for a stateless one). All E episodes run
+in one jitted `lax.scan` over vmapped envs, each from its own reset, with no auto-reset: a
+finished env is frozen while the others go on.
+
+Command line (the random-walk row of the paper's tables):
+
+    python -m neonav_jax.evaluate --policy random --split test --episodes 1000
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from neonav_jax.env import core, metrics
+from neonav_jax.scenes.bank import ROOM_TYPES, SceneBank
+
+__all__ = [
+    "PolicyFn",
+    "make_random_policy",
+    "random_policy",
+    "run_episodes",
+    "summary_tables",
+    "comparison_markdown",
+    "records_to_json",
+    "main",
+]
+
+PolicyFn = Callable[[Any, dict, jax.Array, jax.Array], tuple[jax.Array, Any]]
+TABLE_METRICS = ("sr", "spl", "collision_rate", "path_length")
+
+
+def make_random_policy(include_stop: bool = True) -> PolicyFn:
+    """The random walk: actions uniform over the seven (or the six moves and turns)."""
+    n = core.NUM_ACTIONS if include_stop else core.STOP
+
+    def policy(policy_state, obs, prev_action, key):
+        del obs
+        return jax.random.randint(key, prev_action.shape, 0, n, jnp.int32), policy_state
+
+    return policy
+
+
+random_policy = make_random_policy(include_stop=True)
+
+
+def _episodes_fn(env, policy_fn: PolicyFn, num_episodes: int, max_steps: int):
+    optimal_fn = getattr(env, "optimal_actions", None)
+    stop_counts = not getattr(getattr(env, "config", None), "success_on_arrival", False)
+
+    def run(params, key, policy_state):
+        k_reset, k_run = jax.random.split(key)
+        keys = jax.random.split(k_reset, num_episodes)
+        obs, state = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
+        zeros = jnp.zeros(num_episodes, jnp.int32)
+        rec = {
+            "steps": zeros,
+            "collisions": zeros,
+            "optimal": zeros,
+            "success": jnp.zeros(num_episodes, bool),
+        }
+        prev = jnp.full(num_episodes, -1, jnp.int32)
+        done = jnp.zeros(num_episodes, bool)
+        step = jax.vmap(env.step, in_axes=(0, 0, 0, None))
+
+        def body(carry, k):
+            obs, state, prev, pstate, done, rec = carry
+            k_pol, k_env = jax.random.split(k)
+            action, pstate = policy_fn(pstate, obs, prev, k_pol)
+            action = jnp.asarray(action, jnp.int32)
+            if optimal_fn is not None:
+                opt = jax.vmap(optimal_fn)(state)
+                was_optimal = jnp.take_along_axis(opt, action[:, None], axis=1)[:, 0]
+            else:
+                was_optimal = jnp.zeros(num_episodes, bool)
+            obs2, state2, _, term, trunc, info = step(
+                jax.random.split(k_env, num_episodes), state, action, params
+            )
+            live = ~done
+            rec = {
+                "steps": rec["steps"] + live,
+                "collisions": rec["collisions"] + (live & info["collided"]),
+                "optimal": rec["optimal"] + (live & was_optimal),
+                "success": rec["success"] | (live & info["success"]),
+            }
+
+            def keep(new, old):
+                mask = live.reshape(live.shape + (1,) * (new.ndim - 1))
+                return jnp.where(mask, new, old)
+
+            obs = jax.tree_util.tree_map(keep, obs2, obs)
+            state = jax.tree_util.tree_map(keep, state2, state)
+            prev = jnp.where(live, action, prev)
+            done = done | (live & (term | trunc))
+            return (obs, state, prev, pstate, done, rec), None
+
+        init = (obs, state, prev, policy_state, done, rec)
+        (_, final, _, _, done, rec), _ = jax.lax.scan(
+            body, init, jax.random.split(k_run, max_steps)
+        )
+        first = state  # the reset states: where each episode began
+        bank = env.bank
+        goal = bank.goal_pose[first.scene, first.target, first.goal]
+        return {
+            "scene": first.scene,
+            "target": first.target,
+            "room_type": bank.room_type[first.scene],
+            "target_id": bank.target_id[first.scene, first.target],
+            "start": first.start,
+            "goal": goal,
+            "geodesic": first.shortest,
+            "shortest": first.shortest + (1 if stop_counts else 0),
+            "finished": done,
+            **rec,
+        }
+
+    return jax.jit(run)
+
+
+def run_episodes(
+    env,
+    params,
+    policy_fn: PolicyFn,
+    key: jax.Array,
+    num_episodes: int,
+    max_steps: int | None = None,
+    policy_state: Any = None,
+) -> dict[str, Any]:
+    """Run `num_episodes` episodes of `policy_fn` in `env` (a `NavEnv` or a wrapper with its
+    reset/step), one per environment, all in one jitted scan of `max_steps` steps (default:
+    ``params.max_steps``; the env also truncates at ``params.max_steps``).
+
+    Returns:
+      Per-episode records (numpy, ``[E]`` unless noted): ``scene``, ``target`` (slot),
+      ``room_type``, ``target_id`` (index into `scenes.categories.TARGETS`), ``start [E, 3]``
+      and ``goal [E, 3]`` (row, col, heading; the goal pose whose view was shown),
+      ``success`` bool, ``geodesic`` (start's distance in moves and turns), ``shortest`` (the
+      fewest actions that succeed: geodesic plus the Stop, unless success is on arrival),
+      ``steps`` (actions taken, Stop included), ``collisions``, ``optimal`` (actions among the
+      expert's optimal ones), ``finished`` bool; and the scalars ``max_steps`` and
+      ``wall_time_s`` (seconds of the compiled run for all episodes, compilation excluded).
+    """
+    if num_episodes <= 0:
+        raise ValueError(f"num_episodes must be positive; got {num_episodes}")
+    max_steps = int(params.max_steps if max_steps is None else max_steps)
+    if max_steps <= 0:
+        raise ValueError(f"max_steps must be positive; got {max_steps}")
+    fn = _episodes_fn(env, policy_fn, int(num_episodes), max_steps)
+    compiled = fn.lower(params, key, policy_state).compile()
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(compiled(params, key, policy_state))
+    wall = time.perf_counter() - t0
+    records = {k: np.asarray(v) for k, v in out.items()}
+    records["max_steps"] = max_steps
+    records["wall_time_s"] = wall
+    return records
+
+
+# ------------------------------------------------------------------------------- tables
+def _target_names(records, bank: SceneBank) -> np.ndarray:
+    try:
+        from neonav_jax.scenes.categories import TARGETS
+    except ImportError:  # pragma: no cover - the vocabulary ships with the package
+        TARGETS = ()
+    ids = np.asarray(records["target_id"])
+    return np.array([TARGETS[i] if 0 <= i < len(TARGETS) else f"target {i}" for i in ids])
+
+
+def _subset(records, mask) -> dict:
+    return {k: v[mask] for k, v in records.items() if isinstance(v, np.ndarray) and v.ndim}
+
+
+def _fmt(v: float, pct: bool) -> str:
+    if v != v:  # nan
+        return "-"
+    return f"{100 * v:.1f}" if pct else f"{v:.2f}"
+
+
+def _markdown_table(title: str, rows: dict[str, dict[str, float]]) -> str:
+    head = f"| {title} | episodes | SR % | SPL % | collision % | path length |"
+    lines = [head, "|---|---:|---:|---:|---:|---:|"]
+    for name, m in rows.items():
+        lines.append(
+            f"| {name} | {m['episodes']} | {_fmt(m['sr'], True)} | {_fmt(m['spl'], True)} | "
+            f"{_fmt(m['collision_rate'], True)} | {_fmt(m['path_length'], False)} |"
+        )
+    return "\n".join(lines)
+
+
+def summary_tables(records: dict, bank: SceneBank) -> dict[str, Any]:
+    """Metrics overall, per room type and per target, as dicts and Markdown.
+
+    Returns:
+      ``{"overall": {metric: float}, "by_room_type": {name: {...}}, "by_target": {name:
+      {...}}, "markdown": str}``; metrics: episodes, sr, spl, collision_rate, path_length,
+      path_length_success, action_accuracy, auc (success over budgets 1..max_steps),
+      wall_time_per_episode.
+    """
+    budget = int(records.get("max_steps", int(np.max(records["steps"]))))
+    overall = metrics.summarize(records, max_budget=budget)
+    if "wall_time_s" in records:
+        overall["wall_time_per_episode"] = metrics.wall_time_per_episode(
+            records["wall_time_s"], overall["episodes"]
+        )
+    rt = np.asarray(records["room_type"])
+    by_room = {
+        ROOM_TYPES[r]: metrics.summarize(_subset(records, rt == r), max_budget=budget)
+        for r in range(len(ROOM_TYPES))
+        if (rt == r).any()
+    }
+    if by_room:
+        by_room["average"] = {
+            k: float(np.mean([m[k] for m in by_room.values()]))
+            for k in overall
+            if k in next(iter(by_room.values()))
+        }
+        by_room["average"]["episodes"] = overall["episodes"]
+    names = _target_names(records, bank)
+    by_target = {
+        n: metrics.summarize(_subset(records, names == n), max_budget=budget)
+        for n in sorted(set(names.tolist()))
+    }
+    md = "\n\n".join(
+        [
+            _markdown_table("room type", by_room),
+            _markdown_table("target", by_target),
+            f"Overall: SR {_fmt(overall['sr'], True)} %, SPL {_fmt(overall['spl'], True)} %, "
+            f"collisions {_fmt(overall['collision_rate'], True)} %, path length "
+            f"{_fmt(overall['path_length'], False)}, action accuracy "
+            f"{_fmt(overall['action_accuracy'], True)} %, AUC {_fmt(overall['auc'], True)} % "
+            f"(budget {budget}), {overall['episodes']} episodes.",
+        ]
+    )
+    return {"overall": overall, "by_room_type": by_room, "by_target": by_target, "markdown": md}
+
+
+def comparison_markdown(tables: dict[str, dict]) -> str:
+    """One row per method (``{name: summary_tables(...)}``): SR / SPL per room type and the
+    average, collision rate and path length overall."""
+    rooms = [
+        r for r in (*ROOM_TYPES, "average") if any(r in t["by_room_type"] for t in tables.values())
+    ]
+    head = "| method | " + " | ".join(f"{r} SR / SPL" for r in rooms) + " | collision % | path |"
+    lines = [head, "|---|" + "---:|" * (len(rooms) + 2)]
+    for name, t in tables.items():
+        cells = []
+        for r in rooms:
+            m = t["by_room_type"].get(r)
+            cells.append(f"{_fmt(m['sr'], True)} / {_fmt(m['spl'], True)}" if m else "-")
+        o = t["overall"]
+        lines.append(
+            f"| {name} | "
+            + " | ".join(cells)
+            + f" | {_fmt(o['collision_rate'], True)} | {_fmt(o['path_length'], False)} |"
+        )
+    return "\n".join(lines)
+
+
+def records_to_json(records: dict, bank: SceneBank) -> list[dict]:
+    """One JSON-ready dict per episode (scene and target named)."""
+    names = _target_names(records, bank)
+    out = []
+    for i in range(int(np.size(records["success"]))):
+        s = int(records["scene"][i])
+        out.append(
+            {
+                "scene": bank.scene_names[s] if bank.scene_names else s,
+                "target": str(names[i]),
+                "room_type": ROOM_TYPES[int(records["room_type"][i])],
+                "start": [int(v) for v in records["start"][i]],
+                "goal": [int(v) for v in records["goal"][i]],
+                "success": bool(records["success"][i]),
+                "shortest": int(records["shortest"][i]),
+                "steps": int(records["steps"][i]),
+                "collisions": int(records["collisions"][i]),
+                "optimal": int(records["optimal"][i]),
+            }
+        )
+    return out
+
+
+# ---------------------------------------------------------------------------------- CLI
+def main(argv: list[str] | None = None) -> int:
+    from neonav_jax.env import EnvConfig, NavEnv
+    from neonav_jax.scenes.compile import compile_bank
+    from neonav_jax.scenes.ithor import load_ithor
+
+    p = argparse.ArgumentParser(
+        prog="python -m neonav_jax.evaluate",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--policy", choices=["random", "random_no_stop"], default="random")
+    p.add_argument("--split", choices=["train", "test", "all"], default="test")
+    p.add_argument("--episodes", type=int, default=1000)
+    p.add_argument("--max-steps", type=int, default=100)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--renderer", choices=["fused", "mjx"], default="fused")
+    p.add_argument("--image-size", type=int, default=64)
+    p.add_argument(
+        "--success-on-arrival",
+        action="store_true",
+        help="the no-stop variant: reaching the goal region ends the episode",
+    )
+    p.add_argument("--out", default=None, help="write the tables as JSON here")
+    a = p.parse_args(argv)
+    bank = compile_bank(load_ithor(a.split))
+    env = NavEnv(
+        bank,
+        EnvConfig(
+            renderer=a.renderer, image_size=a.image_size, success_on_arrival=a.success_on_arrival
+        ),
+    )
+    params = env.default_params.replace(max_steps=a.max_steps)
+    policy = make_random_policy(include_stop=a.policy == "random")
+    records = run_episodes(env, params, policy, jax.random.key(a.seed), a.episodes)
+    tables = summary_tables(records, bank)
+    print(
+        f"{a.policy} policy, {a.split} split ({bank.num_scenes} rooms), {a.episodes} episodes,"
+        f" max {a.max_steps} steps, seed {a.seed}, success "
+        f"{'on arrival' if a.success_on_arrival else 'on Stop'}, "
+        f"{jax.devices()[0].device_kind}:\n"
+    )
+    print(tables["markdown"])
+    if a.out:
+        with open(a.out, "w") as f:
+            json.dump({k: v for k, v in tables.items()}, f, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
