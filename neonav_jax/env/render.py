@@ -116,8 +116,9 @@ def mjx_template(num_boxes: int):
     for k in range(num_boxes):
         assert mj.geom(f"box{k}").id == k, "template geoms must be in box order"
     agent = mj.body("agent").id
-    m = mjx.put_model(mj)
-    d = mjx.make_data(m)
+    with jax.ensure_compile_time_eval():  # concrete arrays even when first called under jit
+        m = mjx.put_model(mj)
+        d = mjx.make_data(m)
     return m, d, agent
 
 

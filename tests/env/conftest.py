@@ -195,20 +195,18 @@ def reference_distances(free, goals, n_headings, success_distance, tol_deg, bank
     n = n_headings * h_cells * w_cells
     # Reverse edges: distance *to* the region = distance from it on the reversed graph.
     g = sp.csr_matrix((np.ones(len(src)), (dst, src)), shape=(n, n))
-    region = []
-    for h in range(n_headings):
-        for r in range(h_cells):
-            for c in range(w_cells):
-                if not free[r, c]:
-                    continue
-                for gr, gc, gh in goals:
-                    gh = gh * n_headings // bank_headings
-                    dist = CELL_SIZE * np.hypot(r - gr, c - gc)
-                    dh = min((h - gh) % n_headings, (gh - h) % n_headings) * 360 / n_headings
-                    if dist <= success_distance + 1e-6 and dh < tol_deg - 1e-6:
-                        region.append(idx(h, r, c))
-                        break
-    if not region:
+    hh, rr, cc = np.meshgrid(
+        np.arange(n_headings), np.arange(h_cells), np.arange(w_cells), indexing="ij"
+    )
+    inside = np.zeros(hh.shape, bool)
+    for gr, gc, gh in goals:
+        gh = gh * n_headings // bank_headings
+        near = CELL_SIZE * np.hypot(rr - gr, cc - gc) <= success_distance + 1e-6
+        dh = np.minimum((hh - gh) % n_headings, (gh - hh) % n_headings) * 360 / n_headings
+        inside |= near & (dh < tol_deg - 1e-6)
+    inside &= free[None]
+    region = np.flatnonzero(inside)
+    if not region.size:
         return np.full((n_headings, h_cells, w_cells), np.inf)
     d = dijkstra(g, directed=True, unweighted=True, indices=region, min_only=True)
     return d.reshape(n_headings, h_cells, w_cells)

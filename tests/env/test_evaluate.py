@@ -1,0 +1,83 @@
+"""Closed-loop evaluation: records of scripted policies agree with what the episodes did."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from neonav_jax import evaluate
+from neonav_jax.env import EnvConfig, NavEnv, core
+
+
+@pytest.fixture(scope="module")
+def env(toy_bank):
+    return NavEnv(toy_bank, EnvConfig(image_size=4))
+
+
+def expert_policy(env):
+    def policy(policy_state, obs, prev_action, key):
+        del obs, prev_action
+        opt = jax.vmap(env.optimal_actions)(policy_state)
+        return jnp.argmax(opt, axis=1).astype(jnp.int32), policy_state
+
+    return policy
+
+
+def test_random_walk_records(env, key):
+    rec = evaluate.run_episodes(env, env.default_params, evaluate.random_policy, key, 64, 30)
+    assert rec["steps"].shape == (64,)
+    assert (rec["steps"] >= 1).all() and (rec["steps"] <= 30).all()
+    assert (rec["collisions"] <= rec["steps"]).all()
+    assert (rec["optimal"] <= rec["steps"]).all()
+    assert (rec["shortest"] == rec["geodesic"] + 1).all()
+    # a Stop ends the episode: unfinished episodes ran the whole budget
+    assert (rec["steps"][~rec["finished"]] == 30).all()
+    tables = evaluate.summary_tables(rec, env.bank)
+    assert tables["overall"]["episodes"] == 64
+    assert "| room type |" in tables["markdown"]
+    assert sum(m["episodes"] for m in tables["by_target"].values()) == 64
+    assert "| random |" in evaluate.comparison_markdown({"random": tables})
+    assert len(evaluate.records_to_json(rec, env.bank)) == 64
+
+
+def test_scripted_stop_policy(env, key):
+    """Stop at once: every episode lasts one action and fails (starts are never successes)."""
+
+    def stop(ps, obs, prev, k):
+        return jnp.full(prev.shape, core.STOP, jnp.int32), ps
+
+    rec = evaluate.run_episodes(env, env.default_params, stop, key, 16, 20)
+    assert (rec["steps"] == 1).all() and not rec["success"].any()
+    assert rec["finished"].all()
+
+
+def test_stateful_expert_policy_is_perfect(env, key):
+    """A policy whose state is the env state (known here) follows the expert: SR = SPL = 1.
+
+    This also checks that policy_state threads through the scan and that frozen episodes
+    stay frozen."""
+    n = 32
+    params = env.default_params
+    k_reset, _ = jax.random.split(key)
+    _, states = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(
+        jax.random.split(k_reset, n), params
+    )
+
+    def policy(ps, obs, prev, k):
+        action, _ = expert_policy(env)(ps, obs, prev, k)
+        new, *_ = jax.vmap(env.step_state, in_axes=(0, 0, 0, None))(
+            jax.random.split(k, n), ps, action, params
+        )
+        return action, new
+
+    rec = evaluate.run_episodes(env, params, policy, key, n, 100, policy_state=states)
+    assert rec["success"].all()
+    np.testing.assert_array_equal(rec["steps"], rec["shortest"])
+    np.testing.assert_array_equal(rec["optimal"], rec["steps"])
+    t = evaluate.summary_tables(rec, env.bank)["overall"]
+    assert t["sr"] == 1.0 and t["spl"] == 1.0 and t["action_accuracy"] == 1.0
+
+
+def test_bad_arguments(env, key):
+    with pytest.raises(ValueError, match="num_episodes"):
+        evaluate.run_episodes(env, env.default_params, evaluate.random_policy, key, 0)
