@@ -1,0 +1,343 @@
+"""The paper's learned baselines as actor-critic networks over a shared backbone.
+
+Every network has one call signature, with a leading time axis so that the same code serves a
+rollout step (T = 1) and a whole trajectory in the update (the PureJaxRL recurrent pattern):
+
+    carry, out = model.apply(variables, carry, inputs, train=False)
+
+- ``inputs``: `ACInputs` of ``rgb, goal [T, B, S, S, 3] uint8``, ``prev_action [T, B] int32``
+  (-1 = none, at an episode's start), ``reset [T, B] bool`` (this step is an episode's first:
+  the recurrent state is zeroed before it is used), ``head [T, B] int32`` (which scene-specific
+  head; only TD-A3C uses it; `head_index` makes it from a scene's room type).
+- ``carry``: the recurrent state, ``model.initialize_carry(B)`` (a pytree of ``[B, H]``);
+  TD-A3C is feedforward and carries a dummy ``[B, 1]`` zero so that all four look alike.
+- ``out``: `ACOutput` of ``logits [T, B, 7] float32`` and ``value [T, B] float32`` (plus
+  HAUSR's ``psi [T, B, d]`` and ``w [T, B, d]`` in ``extras``).
+
+Observation and target views go through the backbone as ONE call over the concatenated batch
+(siamese weights), as in `neonav.NeoNav`. Our reading of each paper (../shared/REFERENCE.md):
+
+- `TDA3C` (Zhu et al. 2017): siamese FC shared by the observation's and the target's features
+  (2048 -> 512), fusion (1024 -> 512), then scene-specific layers (512 -> 512) with policy and
+  value heads. The scene-specific layers are ``num_heads`` stacked heads selected per sample by
+  ``inputs.head`` (room type by default, so that test rooms, never seen in training, still have
+  a head). Zhu et al. stack 4 frames; we feed one (the recurrent baselines see the history).
+- `GLA3C` (the gated-LSTM A3C of House3D, Wu et al. 2018): the target's embedding gates the
+  observation's features (sigmoid, element-wise) before an LSTM and gates the LSTM output again
+  before the policy and value heads.
+- `LSTMNav`: an LSTM over [observation embedding, target embedding, previous action].
+- `HAUSR` (Siriwardhana et al. 2018): state and target branches 2048 -> 512 -> 512, an
+  LSTM(512) over the state branch (with the target embedding and previous action as inputs),
+  universal successor features ``psi(s, g) [d]`` from the LSTM output and the target embedding,
+  a target-conditioned reward vector ``w(g) [d]``, and ``V = psi . w``.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Sequence
+from typing import Any, NamedTuple
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+from neonav_jax.models.neonav import IMAGENET_MEAN, IMAGENET_STD, NUM_ACTIONS, normalize_images
+
+__all__ = [
+    "ACInputs",
+    "ACOutput",
+    "BASELINES",
+    "GLA3C",
+    "HAUSR",
+    "LSTMNav",
+    "TDA3C",
+    "build_baseline",
+    "head_index",
+]
+
+
+class ACInputs(NamedTuple):
+    """One batch of time steps; every field has leading axes ``[T, B]``."""
+
+    rgb: jax.Array  # [T, B, S, S, 3] uint8, the current view
+    goal: jax.Array  # [T, B, S, S, 3] uint8, the target view
+    prev_action: jax.Array  # [T, B] int32, -1 = none
+    reset: jax.Array  # [T, B] bool, first step of an episode
+    head: jax.Array  # [T, B] int32, scene-specific head (TD-A3C)
+
+
+class ACOutput(NamedTuple):
+    logits: jax.Array  # [T, B, 7] float32
+    value: jax.Array  # [T, B] float32
+    extras: dict  # model-specific, [T, B, ...]
+
+
+def head_index(room_type: jax.Array, num_heads: int) -> jax.Array:
+    """The TD-A3C head of a scene: its room type modulo ``num_heads`` (int32, any shape)."""
+    return jnp.mod(room_type, num_heads).astype(jnp.int32)
+
+
+def _one_hot_prev(prev_action: jax.Array, num_actions: int) -> jax.Array:
+    """-1 (none) gives the zero vector."""
+    return jax.nn.one_hot(prev_action, num_actions, dtype=jnp.float32)
+
+
+class _ScannedLSTM(nn.Module):
+    """An LSTM over ``[T, B, F]`` that zeroes its state where ``reset [T, B]`` is True."""
+
+    features: int
+
+    @functools.partial(
+        nn.scan,
+        variable_broadcast="params",
+        in_axes=0,
+        out_axes=0,
+        split_rngs={"params": False},
+    )
+    @nn.compact
+    def __call__(self, carry, xs):
+        x, reset = xs
+        carry = jax.tree_util.tree_map(
+            lambda c: jnp.where(reset[:, None], jnp.zeros_like(c), c), carry
+        )
+        carry, y = nn.OptimizedLSTMCell(self.features, name="cell")(carry, x)
+        return carry, y
+
+
+def _zero_lstm_carry(batch_size: int, features: int):
+    z = jnp.zeros((batch_size, features), jnp.float32)
+    return (z, z)  # (c, h), the layout of nn.OptimizedLSTMCell
+
+
+class _ActorCritic(nn.Module):
+    """Shared pieces: the siamese backbone pass and the policy/value heads."""
+
+    def _features(self, inputs: ACInputs, train: bool) -> tuple[jax.Array, jax.Array]:
+        """``(f(x), f(g))``, each ``[T, B, D] float32`` from one backbone call."""
+        t, b = inputs.rgb.shape[:2]
+        images = jnp.concatenate(
+            [
+                inputs.rgb.reshape((t * b,) + inputs.rgb.shape[2:]),
+                inputs.goal.reshape((t * b,) + inputs.goal.shape[2:]),
+            ],
+            axis=0,
+        )
+        x = normalize_images(images, self.pixel_mean, self.pixel_std)
+        feats, _ = self.backbone(x, train=train)
+        feats = feats.astype(jnp.float32)
+        fx, fg = feats[: t * b], feats[t * b :]
+        return fx.reshape(t, b, -1), fg.reshape(t, b, -1)
+
+    def _dense(self, features: int, name: str) -> nn.Dense:
+        return nn.Dense(features, dtype=self.dtype, name=name)
+
+    def _heads(self, h: jax.Array) -> tuple[jax.Array, jax.Array]:
+        logits = nn.Dense(
+            self.num_actions,
+            dtype=self.dtype,
+            kernel_init=nn.initializers.orthogonal(0.01),
+            name="policy",
+        )(h)
+        value = nn.Dense(1, dtype=self.dtype, name="value")(h)[..., 0]
+        return logits.astype(jnp.float32), value.astype(jnp.float32)
+
+
+class TDA3C(_ActorCritic):
+    """Target-driven A3C (Zhu et al. 2017); feedforward, scene-specific heads.
+
+    Attributes:
+      backbone: a module with the backbone contract of docs/interfaces.md.
+      hidden_dim: width of the siamese, fusion and scene layers (512).
+      num_heads: number of scene-specific heads; ``inputs.head`` picks one per sample.
+      dtype: compute dtype of the dense layers (outputs are float32).
+    """
+
+    backbone: nn.Module
+    hidden_dim: int = 512
+    num_heads: int = 4
+    num_actions: int = NUM_ACTIONS
+    pixel_mean: Sequence[float] = IMAGENET_MEAN
+    pixel_std: Sequence[float] = IMAGENET_STD
+    dtype: Any = jnp.float32
+
+    def initialize_carry(self, batch_size: int):
+        return jnp.zeros((batch_size, 1), jnp.float32)
+
+    @nn.compact
+    def __call__(self, carry, inputs: ACInputs, *, train: bool = False):
+        fx, fg = self._features(inputs, train)
+        siamese = self._dense(self.hidden_dim, "siamese")
+        h = jnp.concatenate([nn.relu(siamese(fx)), nn.relu(siamese(fg))], axis=-1)
+        h = nn.relu(self._dense(self.hidden_dim, "fusion")(h))
+        # Scene-specific layers: all heads computed, the sample's one selected (cheap for few
+        # heads, and no per-sample gather of weight matrices).
+        kernel = self.param(
+            "scene_kernel",
+            nn.initializers.lecun_normal(batch_axis=(0,)),
+            (self.num_heads, self.hidden_dim, self.hidden_dim),
+        )
+        bias = self.param("scene_bias", nn.initializers.zeros, (self.num_heads, self.hidden_dim))
+        hs = nn.relu(jnp.einsum("tbi,kio->tbko", h, kernel.astype(h.dtype)) + bias)
+        pol_k = self.param(
+            "scene_policy_kernel",
+            nn.initializers.orthogonal(0.01, column_axis=-1),
+            (self.num_heads, self.hidden_dim, self.num_actions),
+        )
+        pol_b = self.param(
+            "scene_policy_bias", nn.initializers.zeros, (self.num_heads, self.num_actions)
+        )
+        val_k = self.param(
+            "scene_value_kernel",
+            nn.initializers.lecun_normal(batch_axis=(0,)),
+            (self.num_heads, self.hidden_dim, 1),
+        )
+        val_b = self.param("scene_value_bias", nn.initializers.zeros, (self.num_heads, 1))
+        logits_all = jnp.einsum("tbki,kio->tbko", hs, pol_k) + pol_b  # [T, B, K, A]
+        value_all = (jnp.einsum("tbki,kio->tbko", hs, val_k) + val_b)[..., 0]  # [T, B, K]
+        sel = jax.nn.one_hot(inputs.head, self.num_heads, dtype=logits_all.dtype)  # [T, B, K]
+        logits = jnp.einsum("tbko,tbk->tbo", logits_all, sel).astype(jnp.float32)
+        value = jnp.sum(value_all * sel, axis=-1).astype(jnp.float32)
+        return carry, ACOutput(logits, value, {})
+
+
+class LSTMNav(_ActorCritic):
+    """An LSTM actor-critic over the observation's and the target's embeddings.
+
+    Attributes:
+      backbone: a module with the backbone contract.
+      hidden_dim: embedding width (512); lstm_dim: LSTM width (512).
+    """
+
+    backbone: nn.Module
+    hidden_dim: int = 512
+    lstm_dim: int = 512
+    num_actions: int = NUM_ACTIONS
+    pixel_mean: Sequence[float] = IMAGENET_MEAN
+    pixel_std: Sequence[float] = IMAGENET_STD
+    dtype: Any = jnp.float32
+
+    def initialize_carry(self, batch_size: int):
+        return _zero_lstm_carry(batch_size, self.lstm_dim)
+
+    @nn.compact
+    def __call__(self, carry, inputs: ACInputs, *, train: bool = False):
+        fx, fg = self._features(inputs, train)
+        ex = nn.relu(self._dense(self.hidden_dim, "obs_embed")(fx))
+        eg = nn.relu(self._dense(self.hidden_dim, "goal_embed")(fg))
+        x = jnp.concatenate(
+            [ex, eg, _one_hot_prev(inputs.prev_action, self.num_actions)], axis=-1
+        ).astype(jnp.float32)
+        carry, y = _ScannedLSTM(self.lstm_dim, name="lstm")(carry, (x, inputs.reset))
+        logits, value = self._heads(y)
+        return carry, ACOutput(logits, value, {})
+
+
+class GLA3C(_ActorCritic):
+    """Gated-LSTM A3C (House3D, Wu et al. 2018): the target gates the features and the LSTM.
+
+    Attributes:
+      backbone: a module with the backbone contract.
+      hidden_dim: embedding and gate width (512); lstm_dim: LSTM width (256, as House3D).
+    """
+
+    backbone: nn.Module
+    hidden_dim: int = 512
+    lstm_dim: int = 256
+    num_actions: int = NUM_ACTIONS
+    pixel_mean: Sequence[float] = IMAGENET_MEAN
+    pixel_std: Sequence[float] = IMAGENET_STD
+    dtype: Any = jnp.float32
+
+    def initialize_carry(self, batch_size: int):
+        return _zero_lstm_carry(batch_size, self.lstm_dim)
+
+    @nn.compact
+    def __call__(self, carry, inputs: ACInputs, *, train: bool = False):
+        fx, fg = self._features(inputs, train)
+        ex = nn.relu(self._dense(self.hidden_dim, "obs_embed")(fx))
+        eg = nn.relu(self._dense(self.hidden_dim, "goal_embed")(fg))
+        gated = ex * nn.sigmoid(self._dense(self.hidden_dim, "input_gate")(eg))
+        x = jnp.concatenate(
+            [gated, _one_hot_prev(inputs.prev_action, self.num_actions)], axis=-1
+        ).astype(jnp.float32)
+        carry, y = _ScannedLSTM(self.lstm_dim, name="lstm")(carry, (x, inputs.reset))
+        y = y * nn.sigmoid(self._dense(self.lstm_dim, "output_gate")(eg))
+        logits, value = self._heads(y)
+        return carry, ACOutput(logits, value, {})
+
+
+class HAUSR(_ActorCritic):
+    """Universal successor features with an LSTM (Siriwardhana et al. 2018).
+
+    ``V(s, g) = psi(s, g) . w(g)``: the value head is the dot product of the successor features
+    and the target's reward vector, so the value gradient trains both.
+
+    Attributes:
+      backbone: a module with the backbone contract.
+      hidden_dim: width of the state and target branches (512, two layers each).
+      lstm_dim: LSTM width (512); sf_dim: successor-feature width d (512).
+    """
+
+    backbone: nn.Module
+    hidden_dim: int = 512
+    lstm_dim: int = 512
+    sf_dim: int = 512
+    num_actions: int = NUM_ACTIONS
+    pixel_mean: Sequence[float] = IMAGENET_MEAN
+    pixel_std: Sequence[float] = IMAGENET_STD
+    dtype: Any = jnp.float32
+
+    def initialize_carry(self, batch_size: int):
+        return _zero_lstm_carry(batch_size, self.lstm_dim)
+
+    @nn.compact
+    def __call__(self, carry, inputs: ACInputs, *, train: bool = False):
+        fx, fg = self._features(inputs, train)
+        s = nn.relu(self._dense(self.hidden_dim, "state_0")(fx))
+        s = nn.relu(self._dense(self.hidden_dim, "state_1")(s))
+        g = nn.relu(self._dense(self.hidden_dim, "target_0")(fg))
+        g = nn.relu(self._dense(self.hidden_dim, "target_1")(g))
+        x = jnp.concatenate(
+            [s, g, _one_hot_prev(inputs.prev_action, self.num_actions)], axis=-1
+        ).astype(jnp.float32)
+        carry, y = _ScannedLSTM(self.lstm_dim, name="lstm")(carry, (x, inputs.reset))
+        sg = jnp.concatenate([y, g.astype(jnp.float32)], axis=-1)
+        psi = nn.relu(self._dense(self.hidden_dim, "psi_0")(sg))
+        psi = self._dense(self.sf_dim, "psi")(psi).astype(jnp.float32)
+        w = self._dense(self.sf_dim, "w")(g).astype(jnp.float32) / jnp.sqrt(self.sf_dim)
+        value = jnp.sum(psi * w, axis=-1)
+        logits = nn.Dense(
+            self.num_actions,
+            dtype=self.dtype,
+            kernel_init=nn.initializers.orthogonal(0.01),
+            name="policy",
+        )(sg).astype(jnp.float32)
+        return carry, ACOutput(logits, value, {"psi": psi, "w": w})
+
+
+BASELINES = {"td_a3c": TDA3C, "gla3c": GLA3C, "lstm_nav": LSTMNav, "hausr": HAUSR}
+
+
+def build_baseline(
+    variant: str,
+    *,
+    backbone: str | nn.Module = "resnet50",
+    backbone_kwargs: dict | None = None,
+    **kwargs,
+) -> nn.Module:
+    """A baseline by name (a key of `BASELINES`) over a backbone by name or module.
+
+    Args:
+      variant: "td_a3c", "gla3c", "lstm_nav" or "hausr".
+      backbone: a name for `backbones.get_backbone` (its kwargs in ``backbone_kwargs``, e.g. a
+        tiny ``width``/``stage_sizes`` for CPU), or a ready module.
+      **kwargs: the network's own attributes (hidden_dim, lstm_dim, num_heads, ...).
+    """
+    if variant not in BASELINES:
+        raise ValueError(f"unknown baseline {variant!r}; choose one of {sorted(BASELINES)}")
+    if isinstance(backbone, str):
+        from neonav_jax.models.backbones import get_backbone
+
+        backbone = get_backbone(backbone, **(backbone_kwargs or {}))
+    return BASELINES[variant](backbone=backbone, **kwargs)

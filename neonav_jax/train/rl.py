@@ -1,0 +1,795 @@
+"""Synchronous batched actor-critic (A2C, or PPO as an option) for the baselines, PureJaxRL-style.
+
+One update, jitted whole: B auto-resetting envs (vmapped) act for ``rollout_length`` steps
+(`lax.scan`), GAE runs as a reverse scan, then ``num_epochs`` x ``num_minibatches`` gradient
+steps (minibatches split the env axis, so recurrent models see whole sequences from the
+rollout's initial carry). A2C is the special case ``num_epochs = num_minibatches = 1`` with no
+ratio clipping. ``steps_per_chunk`` updates form one jitted `lax.scan`; the outer Python loop
+only logs, evaluates and checkpoints, exactly as the main job (`trainer.train_and_evaluate`)
+does, in the same workdir layout.
+
+Bootstrapping: ``terminated`` (Stop) ends the return (value 0); ``truncated`` (the episode
+limit) bootstraps with the value of the pose where the episode was cut, rendered by
+`AutoReset(keep_final_obs=True)` as ``info["final_obs"]`` and evaluated with the carry the agent
+had there. Timeouts are not terminations.
+
+Keys: every update's key is ``fold_in(base_key, update_index)``, so no key is carried and a
+resumed run draws exactly what an uninterrupted one would.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from neonav_jax.models.baselines import ACInputs, head_index
+from neonav_jax.train.checkpoint import Checkpointer
+from neonav_jax.train.config import ConfigError, validate
+from neonav_jax.train.state import TrainState, make_optimizer
+from neonav_jax.train.writer import MetricWriter, NonFiniteError, plot_curves, read_jsonl
+
+__all__ = [
+    "RL_RULES",
+    "RLCarry",
+    "Transition",
+    "WithRoomType",
+    "actor_critic_loss",
+    "build_model",
+    "compute_gae",
+    "create_train_state",
+    "init_carry",
+    "make_policy",
+    "make_train_chunk",
+    "make_update",
+    "restore_policy",
+    "train_and_evaluate_rl",
+]
+
+
+# ----------------------------------------------------------------------------- config
+_pos_int = (lambda v: isinstance(v, int) and not isinstance(v, bool) and v > 0, "an int > 0")
+_nonneg = (
+    lambda v: isinstance(v, int | float) and not isinstance(v, bool) and v >= 0,
+    "a number >= 0",
+)
+_prob = (lambda v: isinstance(v, int | float) and 0 <= v <= 1, "a number in [0, 1]")
+
+#: Rules for the `rl` group, checked with `config.validate` on top of its common rules.
+RL_RULES = {
+    "rl.algorithm": (lambda v: v in ("a2c", "ppo"), "'a2c' or 'ppo'"),
+    "rl.rollout_length": _pos_int,
+    "rl.gamma": _prob,
+    "rl.gae_lambda": _prob,
+    "rl.ent_coef": _nonneg,
+    "rl.vf_coef": _nonneg,
+    "rl.clip_eps": (lambda v: isinstance(v, int | float) and v > 0, "a number > 0"),
+    "rl.num_epochs": _pos_int,
+    "rl.num_minibatches": _pos_int,
+    "rl.bootstrap_truncated": (lambda v: isinstance(v, bool), "true or false"),
+    "eval.train_episodes": _pos_int,
+    "model.variant": (
+        lambda v: v in ("td_a3c", "gla3c", "lstm_nav", "hausr", "random_walk"),
+        "one of 'td_a3c', 'gla3c', 'lstm_nav', 'hausr', 'random_walk'",
+    ),
+}
+
+
+def _check(config) -> None:
+    from neonav_jax.train.config import RULES
+
+    validate(config, {**RULES, **RL_RULES})
+    if config.trainer not in ("rl", "none"):
+        raise ConfigError(
+            f"config.trainer={config.trainer!r}: train_and_evaluate_rl runs 'rl' "
+            "or 'none' (random walk)"
+        )
+    if (config.trainer == "none") != (config.model.variant == "random_walk"):
+        raise ConfigError(
+            f"config.trainer={config.trainer!r} with config.model.variant="
+            f"{config.model.variant!r}: 'none' goes with 'random_walk' only"
+        )
+    if config.trainer == "none":
+        return
+    if config.total_steps % config.steps_per_chunk:
+        raise ConfigError(
+            f"config.total_steps={config.total_steps} must be a multiple of "
+            f"config.steps_per_chunk={config.steps_per_chunk}"
+        )
+    if config.checkpoint_every % config.steps_per_chunk:
+        raise ConfigError(
+            f"config.checkpoint_every={config.checkpoint_every} must be a multiple"
+            f" of config.steps_per_chunk={config.steps_per_chunk}"
+        )
+    if config.eval_every % config.steps_per_chunk:
+        raise ConfigError(
+            f"config.eval_every={config.eval_every} must be a multiple of "
+            f"config.steps_per_chunk={config.steps_per_chunk}"
+        )
+    mb = config.rl.num_minibatches if config.rl.algorithm == "ppo" else 1
+    if config.num_envs % mb:
+        raise ConfigError(
+            f"config.num_envs={config.num_envs} must be a multiple of "
+            f"config.rl.num_minibatches={mb}"
+        )
+
+
+# ----------------------------------------------------------------------------- data
+class Transition(NamedTuple):
+    """One rollout step of B envs (a leading ``[T]`` axis once stacked by the scan)."""
+
+    inputs: ACInputs  # each field [B, ...] (the model sees [1, B, ...])
+    action: jax.Array  # [B] int32
+    log_prob: jax.Array  # [B] float32, under the acting policy
+    value: jax.Array  # [B] float32, V(obs)
+    reward: jax.Array  # [B] float32
+    terminated: jax.Array  # [B] bool
+    truncated: jax.Array  # [B] bool
+    bootstrap: jax.Array  # [B] float32, V(final obs) where truncated (else 0)
+    success: jax.Array  # [B] bool, the episode ended here with success
+    episode_return: jax.Array  # [B] float32, running return (final where done)
+    episode_length: jax.Array  # [B] int32
+
+
+@struct.dataclass
+class RLCarry:
+    """Everything a resumed run needs, checkpointed as one pytree.
+
+    Attributes:
+      train_state: params, optimizer state, batch stats and the update counter.
+      env_state: the B envs' states.
+      obs: the B envs' current observations (dict of ``[B, ...]``).
+      prev_action: ``[B] int32`` action that led to `obs`, -1 at an episode start.
+      reset: ``[B] bool`` `obs` is an episode's first (the recurrent state is zeroed there).
+      rnn: the model's recurrent state for the B envs (``model.initialize_carry(B)``).
+    """
+
+    train_state: TrainState
+    env_state: Any
+    obs: Any
+    prev_action: jax.Array
+    reset: jax.Array
+    rnn: Any
+
+
+class WithRoomType:
+    """An env whose observations carry ``room_type`` (int32), for TD-A3C's scene heads.
+
+    Wraps an auto-resetting env with `bank.room_type` and ``state.scene``; the observation
+    after a reset carries the new scene's room type, ``info["final_obs"]`` the old one's.
+    """
+
+    def __init__(self, env):
+        self.env = env
+
+    def __getattr__(self, name):
+        if name == "env":
+            raise AttributeError(name)
+        return getattr(self.env, name)
+
+    def _room(self, state) -> jax.Array:
+        return jnp.asarray(self.env.bank.room_type)[state.scene].astype(jnp.int32)
+
+    def reset(self, key, params):
+        obs, state = self.env.reset(key, params)
+        return dict(obs, room_type=self._room(state)), state
+
+    def step(self, key, state, action, params):
+        obs, new, reward, terminated, truncated, info = self.env.step(key, state, action, params)
+        if "final_obs" in info:
+            info = dict(info, final_obs=dict(info["final_obs"], room_type=self._room(state)))
+        return dict(obs, room_type=self._room(new)), new, reward, terminated, truncated, info
+
+
+def obs_to_inputs(obs: dict, prev_action: jax.Array, reset: jax.Array, num_heads: int) -> ACInputs:
+    """One step of B envs as model inputs with T = 1 (``[1, B, ...]``)."""
+    b = prev_action.shape[0]
+    room = obs.get("room_type")
+    head = jnp.zeros((b,), jnp.int32) if room is None else head_index(room, num_heads)
+    return ACInputs(
+        rgb=obs["rgb"][None],
+        goal=obs["goal_rgb"][None],
+        prev_action=prev_action.astype(jnp.int32)[None],
+        reset=reset[None],
+        head=head[None],
+    )
+
+
+# ----------------------------------------------------------------------------- math
+def compute_gae(
+    reward: jax.Array,
+    value: jax.Array,
+    last_value: jax.Array,
+    terminated: jax.Array,
+    truncated: jax.Array,
+    bootstrap: jax.Array,
+    gamma: float,
+    lam: float,
+) -> tuple[jax.Array, jax.Array]:
+    """Generalised advantage estimation with terminations and truncations kept apart.
+
+    Args:
+      reward, value: ``[T, B] float32``; value[t] = V(s_t).
+      last_value: ``[B]`` V of the state after the last step (the next rollout's first).
+      terminated, truncated: ``[T, B] bool`` the episode ended at step t (after its action).
+      bootstrap: ``[T, B]`` V(s_{t+1}) of the pose where a truncated episode was cut (the
+        next observation in the rollout is already the new episode's start).
+      gamma, lam: discount and GAE lambda.
+
+    Returns:
+      ``(advantages, returns)``, ``[T, B] float32``; returns = advantages + value.
+      delta_t = r_t + gamma * v'_t - V(s_t) with v'_t = 0 if terminated, bootstrap_t if
+      truncated, else V(s_{t+1}); A_t = delta_t + gamma * lam * (1 - done_t) * A_{t+1}.
+    """
+    next_value = jnp.concatenate([value[1:], last_value[None]], axis=0)
+    done = terminated | truncated
+    next_value = jnp.where(terminated, 0.0, jnp.where(truncated, bootstrap, next_value))
+    delta = reward + gamma * next_value - value
+    keep = gamma * lam * (1.0 - done.astype(jnp.float32))
+
+    def back(adv, xs):
+        d, k = xs
+        adv = d + k * adv
+        return adv, adv
+
+    _, adv = jax.lax.scan(back, jnp.zeros_like(last_value), (delta, keep), reverse=True)
+    return adv, adv + value
+
+
+def actor_critic_loss(
+    logits: jax.Array,
+    value: jax.Array,
+    action: jax.Array,
+    old_log_prob: jax.Array,
+    old_value: jax.Array,
+    advantages: jax.Array,
+    returns: jax.Array,
+    *,
+    ppo: bool,
+    clip_eps: float,
+    vf_coef: float,
+    ent_coef: float,
+) -> tuple[jax.Array, dict]:
+    """The A2C or PPO objective over N samples (any leading shape, flattened).
+
+    Args:
+      logits: ``[..., A] float32`` of the policy being trained; value ``[...]`` its V(s).
+      action: ``[...] int32``; old_log_prob, old_value: the acting policy's (PPO only).
+      advantages, returns: from `compute_gae` (treated as constants).
+      ppo: clipped-ratio surrogate and clipped value loss if True; else A2C's
+        ``-log pi(a|s) A`` and ``0.5 (R - V)^2``.
+
+    Returns:
+      ``(loss, metrics)``: loss = policy + vf_coef * value - ent_coef * entropy (means).
+    """
+    advantages = jax.lax.stop_gradient(advantages)
+    returns = jax.lax.stop_gradient(returns)
+    logp_all = jax.nn.log_softmax(logits, axis=-1)
+    logp = jnp.take_along_axis(logp_all, action[..., None].astype(jnp.int32), -1)[..., 0]
+    entropy = -jnp.sum(jnp.exp(logp_all) * logp_all, axis=-1).mean()
+    if ppo:
+        ratio = jnp.exp(logp - old_log_prob)
+        surr = jnp.minimum(
+            ratio * advantages, jnp.clip(ratio, 1.0 - clip_eps, 1.0 + clip_eps) * advantages
+        )
+        policy_loss = -surr.mean()
+        v_clipped = old_value + jnp.clip(value - old_value, -clip_eps, clip_eps)
+        value_loss = (
+            0.5 * jnp.maximum(jnp.square(returns - value), jnp.square(returns - v_clipped)).mean()
+        )
+        clip_frac = jnp.mean(jnp.abs(ratio - 1.0) > clip_eps)
+    else:
+        policy_loss = -(logp * advantages).mean()
+        value_loss = 0.5 * jnp.square(returns - value).mean()
+        clip_frac = jnp.float32(0.0)
+    loss = policy_loss + vf_coef * value_loss - ent_coef * entropy
+    metrics = {
+        "loss": loss,
+        "loss_policy": policy_loss,
+        "loss_value": value_loss,
+        "entropy": entropy,
+        "clip_frac": clip_frac,
+    }
+    return loss, metrics
+
+
+# ----------------------------------------------------------------------------- model/state
+def build_model(config):
+    """The baseline network of ``config.model`` (variant plus kwargs)."""
+    from neonav_jax.models.baselines import build_baseline
+
+    kwargs = config.model.kwargs.to_dict()
+    if config.get("precision", "float32") == "bfloat16":
+        kwargs["dtype"] = jnp.bfloat16
+        kwargs["backbone_kwargs"] = dict(kwargs.get("backbone_kwargs", {}), dtype=jnp.bfloat16)
+    return build_baseline(config.model.variant, **kwargs)
+
+
+def _num_heads(model) -> int:
+    return int(getattr(model, "num_heads", 1))
+
+
+def create_train_state(model, optimizer_cfg, key: jax.Array, sample_obs: dict) -> TrainState:
+    """Params from a T = 1 call on ``sample_obs`` (dict of ``[B, ...]``)."""
+    b = sample_obs["rgb"].shape[0]
+    inputs = obs_to_inputs(
+        sample_obs, jnp.full((b,), -1, jnp.int32), jnp.ones((b,), bool), _num_heads(model)
+    )
+    variables = model.init(key, model.initialize_carry(b), inputs, train=False)
+    return TrainState.create(
+        apply_fn=model.apply,
+        params=variables["params"],
+        batch_stats=variables.get("batch_stats", {}),
+        tx=make_optimizer(optimizer_cfg),
+    )
+
+
+def _variables(state: TrainState, params=None) -> dict:
+    v = {"params": state.params if params is None else params}
+    if state.batch_stats:
+        v["batch_stats"] = state.batch_stats
+    return v
+
+
+def init_carry(
+    env, env_params, model, train_state: TrainState, key: jax.Array, num_envs: int
+) -> RLCarry:
+    obs, env_state = jax.vmap(env.reset, in_axes=(0, None))(
+        jax.random.split(key, num_envs), env_params
+    )
+    return RLCarry(
+        train_state=train_state,
+        env_state=env_state,
+        obs=obs,
+        prev_action=jnp.full((num_envs,), -1, jnp.int32),
+        reset=jnp.ones((num_envs,), bool),
+        rnn=model.initialize_carry(num_envs),
+    )
+
+
+# ----------------------------------------------------------------------------- update
+def make_update(rl_cfg, env, env_params, model) -> Callable:
+    """Builds ``update(carry, key) -> (carry, metrics)``: one rollout and its gradient steps.
+
+    Args:
+      rl_cfg: the config's ``rl`` group (algorithm, rollout_length, gamma, gae_lambda,
+        ent_coef, vf_coef, clip_eps, num_epochs, num_minibatches).
+      env: an auto-resetting env (`AutoReset`, with ``keep_final_obs=True`` for truncation
+        bootstrapping); env_params its params.
+      model: a baseline network (see `neonav_jax.models.baselines`).
+    Returns:
+      the update function (pure; jit or scan it). Metrics are scalars.
+    """
+    ppo = rl_cfg.algorithm == "ppo"
+    epochs = rl_cfg.num_epochs if ppo else 1
+    minibatches = rl_cfg.num_minibatches if ppo else 1
+    num_heads = _num_heads(model)
+    step_env = jax.vmap(env.step, in_axes=(0, 0, 0, None))
+
+    def apply(state, params, rnn, inputs):
+        return model.apply(_variables(state, params), rnn, inputs, train=False)
+
+    def env_step(carry: RLCarry, key: jax.Array):
+        k_act, k_env = jax.random.split(key)
+        state = carry.train_state
+        b = carry.prev_action.shape[0]
+        inputs = obs_to_inputs(carry.obs, carry.prev_action, carry.reset, num_heads)
+        rnn, out = apply(state, state.params, carry.rnn, inputs)
+        logits, value = out.logits[0], out.value[0]
+        action = jax.random.categorical(k_act, logits).astype(jnp.int32)
+        log_prob = jnp.take_along_axis(jax.nn.log_softmax(logits), action[:, None], -1)[:, 0]
+        obs, env_state, reward, terminated, truncated, info = step_env(
+            jax.random.split(k_env, b), carry.env_state, action, env_params
+        )
+        cut = truncated & ~terminated
+        if "final_obs" in info:
+
+            def final_value(_):
+                fin = obs_to_inputs(info["final_obs"], action, jnp.zeros((b,), bool), num_heads)
+                return apply(state, state.params, rnn, fin)[1].value[0]
+
+            bootstrap = jax.lax.cond(
+                jnp.any(cut), final_value, lambda _: jnp.zeros((b,), jnp.float32), None
+            )
+            bootstrap = jnp.where(cut, bootstrap, 0.0)
+        else:  # no final observation: bootstrap with V(s_t), the closest value at hand
+            bootstrap = jnp.where(cut, jax.lax.stop_gradient(value), 0.0)
+        done = terminated | truncated
+        tr = Transition(
+            inputs=jax.tree_util.tree_map(lambda x: x[0], inputs),
+            action=action,
+            log_prob=log_prob,
+            value=value,
+            reward=reward.astype(jnp.float32),
+            terminated=terminated,
+            truncated=truncated,
+            bootstrap=bootstrap,
+            success=info["success"] & done,
+            episode_return=info["episode_return"],
+            episode_length=info["episode_length"],
+        )
+        carry = carry.replace(
+            env_state=env_state,
+            obs=obs,
+            rnn=rnn,
+            reset=done,
+            prev_action=jnp.where(done, -1, action),
+        )
+        return carry, tr
+
+    def loss_fn(params, state, rnn0, traj: Transition, adv, ret):
+        _, out = apply(state, params, rnn0, traj.inputs)
+        return actor_critic_loss(
+            out.logits,
+            out.value,
+            traj.action,
+            traj.log_prob,
+            traj.value,
+            adv,
+            ret,
+            ppo=ppo,
+            clip_eps=rl_cfg.clip_eps,
+            vf_coef=rl_cfg.vf_coef,
+            ent_coef=rl_cfg.ent_coef,
+        )
+
+    grad_fn = jax.value_and_grad(loss_fn, has_aux=True)
+
+    def update(carry: RLCarry, key: jax.Array):
+        k_roll, k_perm = jax.random.split(key)
+        rnn0 = carry.rnn
+        carry, traj = jax.lax.scan(env_step, carry, jax.random.split(k_roll, rl_cfg.rollout_length))
+        state = carry.train_state
+        last = obs_to_inputs(carry.obs, carry.prev_action, carry.reset, num_heads)
+        last_value = apply(state, state.params, carry.rnn, last)[1].value[0]
+        adv, ret = compute_gae(
+            traj.reward,
+            traj.value,
+            last_value,
+            traj.terminated,
+            traj.truncated,
+            traj.bootstrap,
+            rl_cfg.gamma,
+            rl_cfg.gae_lambda,
+        )
+        if ppo:  # per-update advantage normalisation, as PureJaxRL's PPO
+            adv_used = (adv - adv.mean()) / (adv.std() + 1e-8)
+        else:
+            adv_used = adv
+        b = carry.prev_action.shape[0]
+
+        def epoch(state, k):
+            perm = jax.random.permutation(k, b) if minibatches > 1 else jnp.arange(b)
+            split = lambda x, axis: jnp.stack(
+                jnp.split(jnp.take(x, perm, axis=axis), minibatches, axis=axis)
+            )
+            mb_traj = jax.tree_util.tree_map(lambda x: split(x, 1), traj)
+            mb_rnn = jax.tree_util.tree_map(lambda x: split(x, 0), rnn0)
+            mb_adv, mb_ret = split(adv_used, 1), split(ret, 1)
+
+            def minibatch(state, xs):
+                t, r, a, rt = xs
+                (_, m), grads = grad_fn(state.params, state, r, t, a, rt)
+                m = dict(m, grad_norm=_global_norm(grads))
+                return state.apply_gradients(grads=grads), m
+
+            return jax.lax.scan(minibatch, state, (mb_traj, mb_rnn, mb_adv, mb_ret))
+
+        state, m = jax.lax.scan(epoch, state, jax.random.split(k_perm, epochs))
+        m = jax.tree_util.tree_map(jnp.mean, m)
+        done = traj.terminated | traj.truncated
+        n_done = done.sum()
+        metrics = {
+            **m,
+            "value": traj.value.mean(),
+            "advantage": adv.mean(),
+            "reward": traj.reward.mean(),
+            "episodes_done": n_done,
+            "success": traj.success.sum(),
+            "return_sum": jnp.where(done, traj.episode_return, 0.0).sum(),
+            "length_sum": jnp.where(done, traj.episode_length, 0).sum(),
+        }
+        return carry.replace(train_state=state), metrics
+
+    return update
+
+
+def _global_norm(tree) -> jax.Array:
+    return jnp.sqrt(
+        sum(jnp.sum(jnp.square(x.astype(jnp.float32))) for x in jax.tree_util.tree_leaves(tree))
+    )
+
+
+def make_train_chunk(rl_cfg, env, env_params, model, num_updates: int) -> Callable:
+    """``chunk(carry, base_key, start) -> (carry, metrics [num_updates])``: a scan of updates,
+    update i drawing ``fold_in(base_key, start + i)``."""
+    update = make_update(rl_cfg, env, env_params, model)
+
+    def chunk(carry: RLCarry, base_key: jax.Array, start: jax.Array):
+        def body(c, i):
+            return update(c, jax.random.fold_in(base_key, start + i))
+
+        return jax.lax.scan(body, carry, jnp.arange(num_updates))
+
+    return chunk
+
+
+# ----------------------------------------------------------------------------- evaluation
+def make_policy(model, variables: dict, greedy: bool = False) -> Callable:
+    """Adapter from a baseline to `evaluate.run_episodes`' policy interface.
+
+    ``policy(policy_state, obs, prev_action, key) -> (action [B] int32, policy_state)``, with
+    obs a dict of ``[B, ...]`` and prev_action ``[B]`` (-1 at an episode's start, where the
+    recurrent state is zeroed). ``policy_state`` is the model's carry; ``None`` (or anything
+    whose leaves do not fit) starts from `model.initialize_carry`. TD-A3C with several heads
+    needs ``obs["room_type"]`` (wrap the env in `WithRoomType`). Actions are sampled (the
+    actor-critic's own policy) unless ``greedy``.
+    """
+    num_heads = _num_heads(model)
+
+    def policy(policy_state, obs, prev_action, key):
+        b = prev_action.shape[0]
+        if num_heads > 1 and "room_type" not in obs:
+            raise ValueError(
+                "TD-A3C's scene-specific heads need obs['room_type']: evaluate "
+                "with the env wrapped in neonav_jax.train.rl.WithRoomType"
+            )
+        init = model.initialize_carry(b)
+        fits = (
+            policy_state is not None
+            and jax.tree_util.tree_structure(policy_state) == jax.tree_util.tree_structure(init)
+            and all(
+                a.shape == c.shape
+                for a, c in zip(
+                    jax.tree_util.tree_leaves(policy_state),
+                    jax.tree_util.tree_leaves(init),
+                    strict=True,
+                )
+            )
+        )
+        rnn = policy_state if fits else init
+        inputs = obs_to_inputs(obs, prev_action, prev_action < 0, num_heads)
+        rnn, out = model.apply(variables, rnn, inputs, train=False)
+        logits = out.logits[0]
+        if greedy:
+            action = jnp.argmax(logits, -1)
+        else:
+            action = jax.random.categorical(key, logits)
+        return action.astype(jnp.int32), rnn
+
+    return policy
+
+
+def _evaluate(config, env, policy, episodes: int, key=None) -> tuple[Any, dict]:
+    from neonav_jax import evaluate
+
+    key = jax.random.PRNGKey(config.eval.seed) if key is None else key
+    records = evaluate.run_episodes(
+        env, env.default_params, policy, key, episodes, config.eval.max_steps
+    )
+    return records, evaluate.summary_tables(records, env.bank)
+
+
+def final_evaluation(config, env, policy, workdir: Path, label: str, split: str = "test") -> dict:
+    """The baseline and the random walk on the same episodes of ``env``; tables printed and
+    saved as `trainer.final_evaluation` does: ``eval/episodes.json``, ``tables.json`` and
+    ``tables.md`` for the test split, ``eval/<split>_*`` for another."""
+    from neonav_jax import evaluate
+
+    episodes = config.eval.episodes if split == "test" else config.eval.train_episodes
+    t0 = time.perf_counter()
+    learner, learner_tables = _evaluate(config, env, policy, episodes)
+    learner_s = time.perf_counter() - t0
+    tables = {"learner": learner_tables}
+    names = {label: learner_tables}
+    if config.model.variant != "random_walk":
+        _, tables["random_walk"] = _evaluate(config, env, evaluate.random_policy, episodes)
+        names["random walk"] = tables["random_walk"]
+    out = workdir / "eval"
+    out.mkdir(exist_ok=True)
+    prefix = "" if split == "test" else f"{split}_"
+    (out / f"{prefix}episodes.json").write_text(
+        json.dumps(evaluate.records_to_json(learner, env.bank))
+    )
+    (out / f"{prefix}tables.json").write_text(json.dumps(tables, indent=2))
+    md = evaluate.comparison_markdown(names)
+    (out / f"{prefix}tables.md").write_text(md)
+    print(
+        f"\n{split.capitalize()}-split evaluation ({episodes} episodes, max "
+        f"{config.eval.max_steps} steps, {jax.devices()[0].device_kind}, "
+        f"{learner_s:.1f} s for the {label} episodes):\n"
+    )
+    print(md)
+    return tables
+
+
+def _setup(config, world=None):
+    """Model, wrapped train env, its params, test env and a fresh carry (also the template a
+    checkpoint restores into)."""
+    from neonav_jax.env import AutoReset
+    from neonav_jax.train import trainer
+
+    train_env, test_env = trainer.build_world(config) if world is None else world
+    model = build_model(config)
+    env = WithRoomType(AutoReset(train_env, keep_final_obs=config.rl.bootstrap_truncated))
+    env_params = train_env.default_params
+    root = jax.random.PRNGKey(config.seed)
+    k_init, k_env, k_train = jax.random.split(root, 3)
+    sample_obs, _ = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(k_env, 2), env_params)
+    state = create_train_state(model, config.optimizer, k_init, sample_obs)
+    carry = init_carry(env, env_params, model, state, k_env, config.num_envs)
+    return model, env, env_params, train_env, test_env, carry, k_train
+
+
+def restore_policy(
+    config, workdir: str | Path, step: int | None = None, greedy: bool = False, *, world=None
+) -> tuple[Callable, int]:
+    """The policy of a baseline workdir's checkpoint (default: latest) -> ``(policy, step)``,
+    for `experiments.evaluate` (evaluate TD-A3C on ``WithRoomType(env)``). A random-walk
+    config gives `evaluate.random_policy`."""
+    if config.model.variant == "random_walk":
+        from neonav_jax import evaluate
+
+        return evaluate.random_policy, 0
+    model, *_, carry, _ = _setup(config, world)
+    ckpt = Checkpointer(Path(workdir) / "checkpoints", keep=config.keep_checkpoints)
+    try:
+        step, carry = ckpt.restore(carry, step)
+    finally:
+        ckpt.close()
+    return make_policy(model, _variables(carry.train_state), greedy), step
+
+
+# ----------------------------------------------------------------------------- main loop
+def train_and_evaluate_rl(config, workdir: str | Path, force: bool = False, *, world=None) -> dict:
+    """Train a baseline (``config.trainer == "rl"``) or evaluate the random walk ("none").
+
+    The workdir layout, resume, SIGINT and non-finite handling are the main job's
+    (`trainer.train_and_evaluate`): ``config.json``, ``checkpoints/``, ``metrics.jsonl``,
+    ``timing.jsonl``, ``tensorboard/``, ``learning_curves.png``, ``eval/``.
+
+    Args:
+      config: a baselines config (experiments/configs/baselines/*.py).
+      workdir: the run folder; an existing one of the same config is resumed.
+      force: start over in a workdir made by another config.
+      world: ``(train_env, test_env)`` to use instead of `trainer.build_world(config)` (tests).
+    Returns:
+      ``{"learner": ..., "random_walk": ...}`` test tables plus ``train`` (the same on the
+      train rooms) and ``frames``; or ``{"interrupted_at": step}``.
+    """
+    from neonav_jax.train import trainer
+
+    _check(config)
+    workdir = Path(workdir)
+    resume = trainer.prepare_workdir(config, workdir, force)
+    label = config.model.variant
+    if config.trainer == "none":
+        from neonav_jax import evaluate
+
+        train_env, test_env = trainer.build_world(config) if world is None else world
+        final_evaluation(config, train_env, evaluate.random_policy, workdir, label, "train")
+        return final_evaluation(config, test_env, evaluate.random_policy, workdir, label)
+
+    model, env, env_params, train_env, test_env, carry, k_train = _setup(config, world)
+    ckpt = Checkpointer(workdir / "checkpoints", keep=config.keep_checkpoints)
+    start = 0
+    if resume and ckpt.latest_step() is not None:
+        start, carry = ckpt.restore(carry)
+        print(f"resumed from {workdir / 'checkpoints' / str(start)}")
+    elif not resume:
+        import shutil
+
+        for s in ckpt.all_steps():
+            shutil.rmtree(ckpt.directory / str(s), ignore_errors=True)
+        ckpt = Checkpointer(workdir / "checkpoints", keep=config.keep_checkpoints)
+    writer = MetricWriter(workdir, tensorboard=config.tensorboard)
+    writer.truncate_after(start)
+    writer.truncate_after(start, "timing.jsonl")
+
+    chunk = jax.jit(
+        make_train_chunk(config.rl, env, env_params, model, config.steps_per_chunk),
+        donate_argnums=(0,),
+    )
+    frames_per_update = config.num_envs * config.rl.rollout_length
+    from tqdm.auto import tqdm
+
+    bar = tqdm(
+        total=config.total_steps,
+        initial=start,
+        unit="update",
+        dynamic_ncols=True,
+        desc=f"train {label}",
+    )
+    step, summary = start, {}
+    with trainer._Interrupt() as interrupt:
+        while step < config.total_steps:
+            t0 = time.perf_counter()
+            new_carry, metrics = chunk(carry, k_train, jnp.asarray(step, jnp.int32))
+            metrics = jax.device_get(metrics)
+            dt = time.perf_counter() - t0
+            bad = {
+                k: int(np.argmax(~np.isfinite(v)))
+                for k, v in metrics.items()
+                if k.startswith("loss") and not np.all(np.isfinite(v))
+            }
+            if bad:
+                name, offset = next(iter(bad.items()))
+                writer.close()
+                bar.close()
+                raise NonFiniteError(
+                    f"step {step + offset}: loss term {name!r} is not finite; stopped, the last "
+                    f"good checkpoint ({ckpt.latest_step()}) is kept. Lower the learning rate."
+                )
+            carry = new_carry
+            step += config.steps_per_chunk
+            summary = _summarise(metrics)
+            writer.write(step, {f"train/{k}": v for k, v in summary.items()})
+            fps = frames_per_update * config.steps_per_chunk / dt
+            writer.write(step, {"frames_per_s": fps, "chunk_s": dt}, name="timing.jsonl")
+            bar.update(config.steps_per_chunk)
+            bar.set_postfix(
+                loss=f"{summary['loss']:.3f}", sr=f"{summary['sr']:.2f}", fps=f"{fps:,.0f}"
+            )
+            if config.eval_every and step % config.eval_every == 0 and step < config.total_steps:
+                policy = make_policy(model, _variables(carry.train_state))
+                _, ev = _evaluate(
+                    config, WithRoomType(test_env), policy, config.eval.episodes_during_training
+                )
+                writer.write(step, {f"eval/{k}": v for k, v in ev["overall"].items()})
+            if step % config.checkpoint_every == 0 or step == config.total_steps:
+                ckpt.save(step, carry)
+            if interrupt.hit:
+                ckpt.save(step, carry)
+                bar.close()
+                print(
+                    f"interrupted at step {step}: saved {workdir / 'checkpoints' / str(step)};"
+                    " rerun the same command to resume"
+                )
+                writer.close()
+                ckpt.close()
+                return {"interrupted_at": step}
+    bar.close()
+    ckpt.close()
+    frames = step * frames_per_update
+    if summary:
+        print(
+            f"{label}: {step} updates, {frames:,} frames; train-room SR over the last chunk's "
+            f"{summary['episodes_done']:.0f} episodes: {summary['sr']:.3f}"
+        )
+    records = read_jsonl(workdir / "metrics.jsonl")
+    plot_curves(
+        records,
+        workdir / "learning_curves.png",
+        keys=[k for k in records[-1] if k.startswith("train/")] if records else None,
+    )
+    policy = make_policy(model, _variables(carry.train_state))
+    train_tables = final_evaluation(
+        config, WithRoomType(train_env), policy, workdir, label, "train"
+    )
+    result = final_evaluation(config, WithRoomType(test_env), policy, workdir, label)
+    writer.write(step, {f"eval/{k}": v for k, v in result["learner"]["overall"].items()})
+    writer.write(
+        step, {f"eval_train/{k}": v for k, v in train_tables["learner"]["overall"].items()}
+    )
+    writer.close()
+    return {**result, "train": train_tables, "frames": frames}
+
+
+def _summarise(metrics: dict) -> dict:
+    """Chunk means of the per-update metrics; episode counts summed, SR and mean return/length
+    over the episodes that ended in the chunk."""
+    sums = ("episodes_done", "success", "return_sum", "length_sum")
+    out = {k: float(np.asarray(v).mean()) for k, v in metrics.items() if k not in sums}
+    n = float(np.asarray(metrics["episodes_done"]).sum())
+    out["episodes_done"] = n
+    out["sr"] = float(np.asarray(metrics["success"]).sum()) / max(n, 1.0)
+    out["episode_return"] = float(np.asarray(metrics["return_sum"]).sum()) / max(n, 1.0)
+    out["episode_length"] = float(np.asarray(metrics["length_sum"]).sum()) / max(n, 1.0)
+    return out

@@ -1,0 +1,454 @@
+"""The actor-critic trainer: GAE against NumPy, the A2C/PPO loss on known answers, a two-state
+problem whose value is solved by hand, one jitted update per baseline, and exact resume.
+
+The world here is a corridor stand-in with NavEnv's interface (reset_state / step_state /
+observe / goal_view, wrapped by the real `AutoReset`), so these tests do not wait on renders.
+"""
+
+from __future__ import annotations
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import ml_collections
+import numpy as np
+import pytest
+from flax import struct
+
+from neonav_jax.env import AutoReset
+from neonav_jax.models.baselines import ACOutput, build_baseline
+from neonav_jax.train import rl
+from neonav_jax.train.checkpoint import Checkpointer
+
+S = 8  # image side of the fake world
+MOVE_AHEAD, MOVE_BACK, STOP = 0, 1, 6
+
+
+# ----------------------------------------------------------------------------- fake world
+@struct.dataclass
+class CorridorState:
+    scene: jax.Array
+    pos: jax.Array
+    goal: jax.Array
+    time: jax.Array
+    ret: jax.Array
+    goal_rgb: jax.Array
+
+
+@struct.dataclass
+class CorridorParams:
+    max_steps: int = 100
+    reward_success: float = 10.0
+    reward_step: float = -0.01
+    reward_collision: float = -0.1
+
+
+@struct.dataclass
+class _Bank:
+    room_type: jax.Array
+
+
+class Corridor:
+    """Cells 0..length-1 on a line; MoveAhead +1, MoveBack -1 (blocked at the ends: collision),
+    Stop ends the episode (success at the goal cell); the other actions wait. Start 0, goal
+    length-1. The image is the cell index * 30 in every pixel (goal view: the goal's)."""
+
+    def __init__(self, length: int = 2, max_steps: int = 100, num_scenes: int = 2):
+        self.length = length
+        self._params = CorridorParams(max_steps=max_steps)
+        self.bank = _Bank(room_type=jnp.arange(num_scenes, dtype=jnp.int32) % 4)
+        self.num_scenes = num_scenes
+
+    @property
+    def default_params(self):
+        return self._params
+
+    def _image(self, cell):
+        return jnp.full((S, S, 3), cell * 30, jnp.uint8)
+
+    def reset_state(self, key, params):
+        scene = jax.random.randint(key, (), 0, self.num_scenes)
+        i32 = lambda v: jnp.asarray(v, jnp.int32)
+        return CorridorState(
+            scene=i32(scene),
+            pos=i32(0),
+            goal=i32(self.length - 1),
+            time=i32(0),
+            ret=jnp.float32(0),
+            goal_rgb=jnp.zeros((S, S, 3), jnp.uint8),
+        )
+
+    def goal_view(self, state, params):
+        return self._image(state.goal)
+
+    def observe(self, state, params):
+        return {"rgb": self._image(state.pos), "goal_rgb": state.goal_rgb}
+
+    def optimal_actions(self, state):
+        return jnp.zeros((7,), bool)
+
+    def geodesic_distance(self, state):
+        return jnp.abs(state.goal - state.pos)
+
+    def reset(self, key, params):
+        state = self.reset_state(key, params)
+        state = state.replace(goal_rgb=self.goal_view(state, params))
+        return self.observe(state, params), state
+
+    def step_state(self, key, state, action, params):
+        delta = jnp.where(action == MOVE_AHEAD, 1, jnp.where(action == MOVE_BACK, -1, 0))
+        target = state.pos + delta
+        collided = (target < 0) | (target >= self.length)
+        pos = jnp.where(collided, state.pos, target).astype(jnp.int32)
+        terminated = action == STOP
+        success = terminated & (pos == state.goal)
+        time = state.time + 1
+        truncated = ~terminated & (time >= params.max_steps)
+        reward = (
+            params.reward_step
+            + params.reward_collision * collided
+            + params.reward_success * success
+        ).astype(jnp.float32)
+        new = state.replace(pos=pos, time=time, ret=state.ret + reward)
+        done = terminated | truncated
+        info = {
+            "success": success,
+            "done": done,
+            "episode_return": new.ret,
+            "episode_length": new.time,
+            "optimal_actions": jnp.zeros((7,), bool),
+            "geodesic_distance": self.geodesic_distance(new),
+        }
+        return new, reward, terminated, truncated, info
+
+    def step(self, key, state, action, params):
+        state, r, te, tr, info = self.step_state(key, state, action, params)
+        return self.observe(state, params), state, r, te, tr, info
+
+
+def uniform_values(gamma: float, params: CorridorParams) -> np.ndarray:
+    """V of the uniform policy on the two-cell corridor, from its Bellman equations by hand.
+
+    p = 1/7 per action; r = step reward, c = collision penalty, R = success bonus.
+      V0 = p(r + g V1)             MoveAhead -> cell 1
+         + p(r + c + g V0)         MoveBack: blocked
+         + p r                     Stop: ends (failure)
+         + 4p(r + g V0)            MoveLeft/Right, RotateLeft/Right: wait
+      V1 = p(r + c + g V1)         MoveAhead: blocked
+         + p(r + g V0)             MoveBack -> cell 0
+         + p(r + R)                Stop: success
+         + 4p(r + g V1)
+    i.e. A [V0, V1] = b with the matrix below.
+    """
+    p, r, c, big = 1 / 7, params.reward_step, params.reward_collision, params.reward_success
+    a = np.array([[1 - 5 * p * gamma, -p * gamma], [-p * gamma, 1 - 5 * p * gamma]])
+    b = np.array([r + p * c, r + p * c + p * big])
+    return np.linalg.solve(a, b)
+
+
+class Tabular(nn.Module):
+    """A lookup table over corridor cells (read from the image): logits and value per cell.
+
+    With ``learn_policy=False`` the policy is uniform and only the value table trains."""
+
+    num_cells: int = 2
+    learn_policy: bool = True
+
+    def initialize_carry(self, batch_size):
+        return jnp.zeros((batch_size, 1), jnp.float32)
+
+    @nn.compact
+    def __call__(self, carry, inputs, *, train=False):
+        cell = inputs.rgb[..., 0, 0, 0].astype(jnp.int32) // 30
+        onehot = jax.nn.one_hot(cell, self.num_cells)
+        v_table = self.param("v", nn.initializers.zeros, (self.num_cells,))
+        value = onehot @ v_table
+        if self.learn_policy:
+            logits = onehot @ self.param("pi", nn.initializers.zeros, (self.num_cells, 7))
+        else:
+            logits = jnp.zeros(cell.shape + (7,))
+        return carry, ACOutput(logits, value, {})
+
+
+class TinyConv(nn.Module):
+    """A stand-in backbone with the interface's signature and a BatchNorm."""
+
+    @nn.compact
+    def __call__(self, x, train=False):
+        x = nn.Conv(4, (3, 3), (2, 2))(x)
+        x = nn.BatchNorm(use_running_average=not train)(x)
+        x = nn.relu(x)
+        return x.mean((1, 2)), x
+
+
+def rl_config(**over) -> ml_collections.ConfigDict:
+    c = ml_collections.ConfigDict(
+        dict(
+            algorithm="a2c",
+            rollout_length=5,
+            gamma=0.9,
+            gae_lambda=1.0,
+            ent_coef=0.01,
+            vf_coef=0.5,
+            clip_eps=0.2,
+            num_epochs=2,
+            num_minibatches=2,
+            bootstrap_truncated=True,
+        )
+    )
+    c.update(over)
+    return c
+
+
+def opt_config(lr=1e-2):
+    return ml_collections.ConfigDict(
+        dict(
+            name="adam",
+            learning_rate=lr,
+            momentum=0.9,
+            weight_decay=0.0,
+            grad_clip=0.0,
+            warmup_steps=0,
+        )
+    )
+
+
+def setup(model, key, *, length=2, max_steps=100, num_envs=8, lr=1e-2, keep_final=True):
+    base = Corridor(length=length, max_steps=max_steps)
+    env = rl.WithRoomType(AutoReset(base, keep_final_obs=keep_final))
+    params = base.default_params
+    k_init, k_env = jax.random.split(key)
+    obs, _ = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(k_env, 2), params)
+    state = rl.create_train_state(model, opt_config(lr), k_init, obs)
+    carry = rl.init_carry(env, params, model, state, k_env, num_envs)
+    return env, params, carry
+
+
+# ----------------------------------------------------------------------------- GAE
+def gae_numpy(reward, value, last_value, terminated, truncated, bootstrap, gamma, lam):
+    t_len, b = reward.shape
+    adv = np.zeros((t_len, b))
+    for j in range(b):
+        running = 0.0
+        for t in reversed(range(t_len)):
+            if terminated[t, j]:
+                nxt, running = 0.0, 0.0
+            elif truncated[t, j]:
+                nxt, running = bootstrap[t, j], 0.0
+            else:
+                nxt = value[t + 1, j] if t + 1 < t_len else last_value[j]
+            delta = reward[t, j] + gamma * nxt - value[t, j]
+            running = delta + gamma * lam * running
+            adv[t, j] = running
+    return adv, adv + value
+
+
+@pytest.mark.parametrize("lam", [0.0, 0.95, 1.0])
+def test_gae_matches_numpy_reference(rng, lam):
+    t_len, b, gamma = 7, 5, 0.9
+    reward = rng.normal(size=(t_len, b)).astype(np.float32)
+    value = rng.normal(size=(t_len, b)).astype(np.float32)
+    last = rng.normal(size=(b,)).astype(np.float32)
+    term = rng.random((t_len, b)) < 0.2
+    trunc = ~term & (rng.random((t_len, b)) < 0.2)
+    boot = np.where(trunc, rng.normal(size=(t_len, b)), 0).astype(np.float32)
+    adv, ret = rl.compute_gae(
+        *map(jnp.asarray, (reward, value, last, term, trunc, boot)), gamma, lam
+    )
+    adv_np, ret_np = gae_numpy(reward, value, last, term, trunc, boot, gamma, lam)
+    np.testing.assert_allclose(adv, adv_np, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(ret, ret_np, rtol=1e-5, atol=1e-5)
+
+
+def test_gae_truncation_bootstraps_but_termination_does_not():
+    # One env, two steps, each ending an episode; V = 0 everywhere except the bootstrap.
+    z = jnp.zeros((2, 1))
+    adv, _ = rl.compute_gae(
+        z + 1.0,
+        z,
+        jnp.zeros(1),
+        jnp.array([[True], [False]]),
+        jnp.array([[False], [True]]),
+        jnp.array([[5.0], [5.0]]),
+        0.5,
+        1.0,
+    )
+    np.testing.assert_allclose(adv[:, 0], [1.0, 1.0 + 0.5 * 5.0])
+
+
+# ----------------------------------------------------------------------------- loss
+def test_a2c_policy_gradient_is_the_score_function_times_advantage():
+    logits = jnp.array([[0.3, -0.2, 0.0, 0.1, 0.5, -1.0, 0.2]])
+    action, adv = jnp.array([4]), jnp.array([2.0])
+
+    def loss(z):
+        return rl.actor_critic_loss(
+            z,
+            jnp.zeros(1),
+            action,
+            jnp.zeros(1),
+            jnp.zeros(1),
+            adv,
+            jnp.zeros(1),
+            ppo=False,
+            clip_eps=0.2,
+            vf_coef=0.0,
+            ent_coef=0.0,
+        )[0]
+
+    grad = jax.grad(loss)(logits)
+    expected = -(jax.nn.one_hot(action, 7) - jax.nn.softmax(logits)) * adv[:, None]
+    np.testing.assert_allclose(grad, expected, rtol=1e-5, atol=1e-6)
+
+
+def test_ppo_matches_a2c_at_ratio_one_and_clips_beyond():
+    logits = jnp.array([[0.3, -0.2, 0.0, 0.1, 0.5, -1.0, 0.2]])
+    action, adv = jnp.array([2]), jnp.array([1.5])
+    logp = jax.nn.log_softmax(logits)[0, 2]
+    kw = dict(clip_eps=0.2, vf_coef=0.0, ent_coef=0.0)
+
+    def loss(z, old, ppo):
+        return rl.actor_critic_loss(
+            z, jnp.zeros(1), action, old, jnp.zeros(1), adv, jnp.zeros(1), ppo=ppo, **kw
+        )[0]
+
+    g_a2c = jax.grad(loss)(logits, jnp.array([logp]), False)
+    g_ppo = jax.grad(loss)(logits, jnp.array([logp]), True)
+    np.testing.assert_allclose(g_ppo, g_a2c, rtol=1e-5, atol=1e-6)
+    # ratio = e^1 > 1 + eps with a positive advantage: the clipped surrogate has no gradient
+    g_clip = jax.grad(loss)(logits, jnp.array([logp - 1.0]), True)
+    np.testing.assert_allclose(g_clip, 0.0, atol=1e-7)
+    _, m = rl.actor_critic_loss(
+        logits,
+        jnp.zeros(1),
+        action,
+        jnp.array([logp - 1.0]),
+        jnp.zeros(1),
+        adv,
+        jnp.zeros(1),
+        ppo=True,
+        **kw,
+    )
+    assert float(m["clip_frac"]) == 1.0
+    np.testing.assert_allclose(m["loss_policy"], -(1 + 0.2) * 1.5, rtol=1e-6)
+
+
+def test_value_loss_and_entropy_by_hand():
+    logits = jnp.zeros((2, 7))  # uniform: entropy log 7
+    _, m = rl.actor_critic_loss(
+        logits,
+        jnp.array([1.0, 2.0]),
+        jnp.array([0, 1]),
+        jnp.zeros(2),
+        jnp.zeros(2),
+        jnp.zeros(2),
+        jnp.array([3.0, 2.0]),
+        ppo=False,
+        clip_eps=0.2,
+        vf_coef=0.5,
+        ent_coef=0.01,
+    )
+    np.testing.assert_allclose(m["loss_value"], 0.5 * (4.0 + 0.0) / 2, rtol=1e-6)
+    np.testing.assert_allclose(m["entropy"], np.log(7), rtol=1e-6)
+    np.testing.assert_allclose(m["loss"], 0.5 * 1.0 - 0.01 * np.log(7), rtol=1e-6)
+
+
+# ----------------------------------------------------------------------------- two-state value
+class TimeoutAsTermination:
+    """The mistake PureJaxRL's STYLE note warns of: a time-out reported as a termination."""
+
+    def __init__(self, env):
+        self.env = env
+
+    def __getattr__(self, name):
+        if name == "env":
+            raise AttributeError(name)
+        return getattr(self.env, name)
+
+    def step(self, key, state, action, params):
+        obs, state, r, te, tr, info = self.env.step(key, state, action, params)
+        return obs, state, r, te | tr, jnp.zeros_like(tr), info
+
+
+def _train_uniform_values(key, timeout_as_termination: bool = False, updates: int = 400):
+    model = Tabular(learn_policy=False)
+    env, params, carry = setup(model, key, max_steps=3, num_envs=64, lr=0.03)
+    if timeout_as_termination:
+        env = TimeoutAsTermination(env)
+    cfg = rl_config(rollout_length=6, gamma=0.9, gae_lambda=0.9)
+    chunk = jax.jit(rl.make_train_chunk(cfg, env, params, model, updates))
+    carry, metrics = chunk(carry, key, jnp.int32(0))
+    return np.asarray(carry.train_state.params["v"]), metrics
+
+
+def test_a2c_learns_the_hand_computed_value_of_a_two_state_problem(key):
+    """Episodes are cut after 3 steps; with the cut bootstrapped the critic converges to the
+    infinite-horizon V of the uniform policy (time is not in the state). Treating the cut as a
+    termination lands far from it, so the check can fail."""
+    truth = uniform_values(0.9, CorridorParams())
+    tol = 0.08 * np.abs(truth).max()
+    v, metrics = _train_uniform_values(key)
+    assert np.isfinite(np.asarray(metrics["loss"])).all()
+    np.testing.assert_allclose(v, truth, atol=tol)
+    wrong, _ = _train_uniform_values(key, timeout_as_termination=True)
+    assert np.abs(wrong - truth).max() > 2 * tol, (wrong, truth)
+
+
+def test_a2c_and_ppo_solve_the_corridor(key):
+    for algo in ("a2c", "ppo"):
+        model = Tabular(num_cells=4)
+        env, params, carry = setup(model, key, length=4, max_steps=20, num_envs=16, lr=0.05)
+        cfg = rl_config(algorithm=algo, rollout_length=8, gamma=0.95, gae_lambda=0.95)
+        chunk = jax.jit(rl.make_train_chunk(cfg, env, params, model, 150))
+        carry, m = chunk(carry, key, jnp.int32(0))
+        done, succ = np.asarray(m["episodes_done"]), np.asarray(m["success"])
+        early = succ[:20].sum() / max(done[:20].sum(), 1)
+        late = succ[-20:].sum() / max(done[-20:].sum(), 1)
+        assert late > 0.9 and late > early + 0.3, (algo, early, late)
+
+
+# ----------------------------------------------------------------------------- baselines
+@pytest.mark.parametrize("variant", ["td_a3c", "gla3c", "lstm_nav", "hausr"])
+def test_one_jitted_update_per_baseline(key, variant):
+    kw = dict(hidden_dim=16) | ({} if variant == "td_a3c" else {"lstm_dim": 8})
+    model = build_baseline(variant, backbone=TinyConv(), **kw)
+    env, params, carry = setup(model, key, max_steps=3, num_envs=4)
+    cfg = rl_config(algorithm="ppo", rollout_length=4)
+    update = jax.jit(rl.make_update(cfg, env, params, model))
+    before = carry.train_state.params
+    new, metrics = update(carry, key)
+    assert int(new.train_state.step) == cfg.num_epochs * cfg.num_minibatches
+    for k in ("loss", "loss_policy", "loss_value", "entropy"):
+        assert np.isfinite(float(metrics[k])), k
+    changed = jax.tree_util.tree_map(
+        lambda a, b: bool(jnp.any(a != b)), before, new.train_state.params
+    )
+    assert any(jax.tree_util.tree_leaves(changed))
+    # recurrent state: one [B, H] per LSTM slot, and zeroed where an episode starts
+    assert jax.tree_util.tree_structure(new.rnn) == jax.tree_util.tree_structure(carry.rnn)
+
+
+def test_chunks_resume_exactly_through_a_checkpoint(key, tmp_path):
+    model = build_baseline("lstm_nav", backbone=TinyConv(), hidden_dim=8, lstm_dim=8)
+    env, params, carry = setup(model, key, max_steps=4, num_envs=4)
+    cfg = rl_config(algorithm="ppo", rollout_length=3)
+    chunk = jax.jit(rl.make_train_chunk(cfg, env, params, model, 2))
+    base = jax.random.PRNGKey(7)
+    straight = carry
+    for start in (0, 2, 4):
+        straight, _ = chunk(straight, base, jnp.int32(start))
+    c, _ = chunk(carry, base, jnp.int32(0))
+    ckpt = Checkpointer(tmp_path / "ckpt")
+    ckpt.save(2, c)
+    ckpt.close()
+    template = setup(model, jax.random.PRNGKey(99), max_steps=4, num_envs=4)[2]
+    step, resumed = Checkpointer(tmp_path / "ckpt").restore(template)
+    assert step == 2
+    for start in (2, 4):
+        resumed, _ = chunk(resumed, base, jnp.int32(start))
+    same = jax.tree_util.tree_map(
+        lambda a, b: np.array_equal(np.asarray(a), np.asarray(b)),
+        straight.train_state.params,
+        resumed.train_state.params,
+    )
+    assert all(jax.tree_util.tree_leaves(same))
