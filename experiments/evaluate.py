@@ -16,8 +16,11 @@ from pathlib import Path
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m experiments.evaluate", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="python -m experiments.evaluate",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("--workdir", required=True)
     p.add_argument("--checkpoint", type=int, default=None, help="step (default: latest)")
     p.add_argument("--split", default="test", choices=["train", "test", "all"])
@@ -26,14 +29,19 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--strip", type=int, default=4, help="episodes drawn in strip.png (0: none)")
     args = p.parse_args(argv)
 
+    from neonav_jax.train.evaluation import evaluate_workdir
+
     from neonav_jax.train.checkpoint import CheckpointError
     from neonav_jax.train.config import ConfigError
-    from neonav_jax.train.evaluation import evaluate_workdir
 
     try:
         out = evaluate_workdir(
-            Path(args.workdir), checkpoint=args.checkpoint, split=args.split,
-            episodes=args.episodes, max_steps=args.max_steps, strip=args.strip,
+            Path(args.workdir),
+            checkpoint=args.checkpoint,
+            split=args.split,
+            episodes=args.episodes,
+            max_steps=args.max_steps,
+            strip=args.strip,
         )
     except (CheckpointError, ConfigError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)

@@ -14,18 +14,24 @@ import sys
 
 
 def parse_args(argv: list[str] | None = None):
-    parser = argparse.ArgumentParser(prog="python -m experiments.train", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="python -m experiments.train",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     parser.add_argument("--config", required=True, help="config file with get_config()")
     parser.add_argument("--workdir", required=True, help="run folder (resumed if it exists)")
-    parser.add_argument("--force", action="store_true",
-                        help="use a workdir made by another config (its checkpoints are ignored)")
+    parser.add_argument(
+        "--force",
+        action="store_true",
+        help="use a workdir made by another config (its checkpoints are ignored)",
+    )
     args, rest = parser.parse_known_args(argv)
     overrides = []
     for item in rest:
         if not item.startswith("--config."):
             parser.error(f"unrecognised argument {item!r} (overrides look like --config.KEY=VALUE)")
-        overrides.append(item[len("--config."):])
+        overrides.append(item[len("--config.") :])
     return args, overrides
 
 

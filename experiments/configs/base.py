@@ -17,7 +17,14 @@ def get_config() -> ml_collections.ConfigDict:
     c.env.renderer = "fused"  # fused (pure-JAX ray-box kernel) | mjx (mujoco.mjx.ray)
     c.env.image_size = 64  # pixels, square; the paper's 64x64
     c.env.n_headings = 4  # 90 degree turns (8: 45 degrees)
-    c.env.max_steps = 100  # episode limit; the paper's Table 4 uses 1000
+    c.env.success_distance = 0.5  # metres from a goal pose where Stop succeeds (NeoNav ~0.5)
+    c.env.heading_tolerance_deg = 90.0
+    c.env.success_on_arrival = False  # True: success on reaching the goal, no Stop needed
+    # Numeric world parameters (neonav_jax.env.EnvParams fields; vmappable).
+    c.env_params = ml_collections.ConfigDict()
+    c.env_params.max_steps = 100  # episode limit while training
+    c.env_params.min_start_distance = 1  # expert steps from start to goal, at least
+    c.env_params.max_start_distance = 1_000_000
 
     # Scenes: the paper's split, first 20 of each room type train, last 10 test.
     c.data = ml_collections.ConfigDict()
@@ -28,21 +35,30 @@ def get_config() -> ml_collections.ConfigDict:
 
     # Model (neonav_jax.models.build_model(variant, **kwargs)).
     c.model = ml_collections.ConfigDict()
-    c.model.variant = "neonav"
-    c.model.kwargs = ml_collections.ConfigDict()
+    c.model.variant = "neonav"  # a key of neonav_jax.models.VARIANTS
+    c.model.backbone_kwargs = ml_collections.ConfigDict()  # e.g. width, stage_sizes (tiny nets)
+    c.model.kwargs = ml_collections.ConfigDict(
+        dict(generator="pixel", latent_dim=400, hidden_dim=1024)
+    )
 
     # Loss (neonav_jax.losses): equation (4) weights; epsilon for the Sinkhorn variant.
     c.loss = ml_collections.ConfigDict()
     c.loss.weights = ml_collections.ConfigDict(
-        dict(alpha=0.01, beta=0.0001, gamma=1.0, epsilon=0.1)
+        dict(alpha=0.01, beta=0.0001, gamma=1.0, epsilon=1.0)
     )
-    c.loss.kwargs = ml_collections.ConfigDict()
+    c.loss.kwargs = ml_collections.ConfigDict(dict(num_samples=16, ce="soft"))
 
     # Optimisation. NeoNav's public code: SGD lr 1e-5 momentum 0.9 batch 64; we default to Adam,
     # which trains the from-scratch backbones far faster at these budgets (see README).
     c.optimizer = ml_collections.ConfigDict(
-        dict(name="adam", learning_rate=3e-4, momentum=0.9, weight_decay=0.0, grad_clip=1.0,
-             warmup_steps=0)
+        dict(
+            name="adam",
+            learning_rate=3e-4,
+            momentum=0.9,
+            weight_decay=0.0,
+            grad_clip=1.0,
+            warmup_steps=0,
+        )
     )
     c.num_envs = 256  # B: envs stepped together; one env step of B envs = one minibatch
     c.total_steps = 20_000  # optimizer steps; frames = total_steps * num_envs

@@ -47,9 +47,7 @@ def _parse_value(text: str, old: Any, key: str) -> Any:
     except (ValueError, SyntaxError):
         if old is None:
             return text
-        raise ConfigError(
-            f"config.{key}: cannot parse {text!r} as {type(old).__name__}"
-        ) from None
+        raise ConfigError(f"config.{key}: cannot parse {text!r} as {type(old).__name__}") from None
     if old is None:
         return value
     if isinstance(old, bool):
@@ -123,7 +121,7 @@ RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "optimizer.name": _one_of("sgd", "adam", "adamw"),
     "dagger_prob": _prob,
     "env.image_size": _positive_int,
-    "env.max_steps": _positive_int,
+    "env_params.max_steps": _positive_int,
     "env.renderer": _one_of("fused", "mjx"),
     "env.n_headings": (lambda v: v in (4, 8), "4 or 8"),
     "loss.alpha": _nonneg,

@@ -46,6 +46,8 @@ def init_carry(env, env_params, train_state: TrainState, key: jax.Array, num_env
         jax.random.split(key, num_envs), env_params
     )
     labels = jax.vmap(env.optimal_actions)(env_state)
+    # obs["goal_rgb"] may be env_state.goal_rgb itself: copy so the carry can be donated.
+    obs = jax.tree_util.tree_map(jnp.copy, obs)
     return Carry(
         train_state=train_state,
         env_state=env_state,
@@ -60,8 +62,11 @@ def expert_action(key: jax.Array, labels: jax.Array) -> jax.Array:
     logits = jnp.where(labels, 0.0, -jnp.inf)
     # A state with no optimal action (unreachable goal) cannot happen in a compiled bank; fall
     # back to Stop rather than produce NaN.
-    logits = jnp.where(labels.any(-1, keepdims=True), logits, jnp.where(
-        jnp.arange(NUM_ACTIONS) == NUM_ACTIONS - 1, 0.0, -jnp.inf))
+    logits = jnp.where(
+        labels.any(-1, keepdims=True),
+        logits,
+        jnp.where(jnp.arange(NUM_ACTIONS) == NUM_ACTIONS - 1, 0.0, -jnp.inf),
+    )
     return jax.random.categorical(key, logits).astype(jnp.int32)
 
 
@@ -79,8 +84,9 @@ def make_train_step(loss_fn: Callable) -> Callable:
 
 
 def _global_norm(tree) -> jax.Array:
-    return jnp.sqrt(sum(jnp.sum(jnp.square(x.astype(jnp.float32)))
-                        for x in jax.tree_util.tree_leaves(tree)))
+    return jnp.sqrt(
+        sum(jnp.sum(jnp.square(x.astype(jnp.float32))) for x in jax.tree_util.tree_leaves(tree))
+    )
 
 
 def make_train_chunk(

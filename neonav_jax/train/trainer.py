@@ -20,7 +20,13 @@ from neonav_jax.train import imitation
 from neonav_jax.train.checkpoint import Checkpointer
 from neonav_jax.train.config import ConfigError, to_json
 from neonav_jax.train.state import TrainState, make_optimizer
-from neonav_jax.train.writer import MetricWriter, NonFiniteError, check_finite, plot_curves, read_jsonl
+from neonav_jax.train.writer import (
+    MetricWriter,
+    NonFiniteError,
+    check_finite,
+    plot_curves,
+    read_jsonl,
+)
 
 __all__ = ["train_and_evaluate", "WorkdirError", "NonFiniteError", "build_world", "build_learner"]
 
@@ -49,43 +55,59 @@ def _per_type_prefix(rooms, n):
 
 
 def build_world(config):
-    """Train and test environments (same config, different banks) and their params."""
-    from neonav_jax.env import EnvConfig, NavEnv
+    """Train and test environments (same config, different banks) and their shared params.
+
+    `config.env` holds `EnvConfig` fields (static: renderer, image size, headings, success
+    radius); `config.env_params` holds `EnvParams` fields (numeric: episode limit, rewards).
+    """
+    from neonav_jax.env import EnvConfig, EnvParams, NavEnv
 
     env_cfg = EnvConfig(**config.env.to_dict())
     train_env = NavEnv(build_bank(config.data, config.data.train_split), env_cfg)
     test_env = NavEnv(build_bank(config.data, config.data.test_split), env_cfg)
-    return train_env, test_env
+    params = EnvParams(**config.env_params.to_dict())
+    return train_env, test_env, params
 
 
 # ----------------------------------------------------------------------------- learner
 def build_learner(config):
-    """Model plus pure `loss_fn`, `act_fn` and `init_fn` closures bound to the config."""
-    from neonav_jax import losses
-    from neonav_jax.models import build_model
+    """Model plus pure `loss_fn` and `act_fn` closures bound to the config.
 
-    model = build_model(config.model.variant, **config.model.kwargs.to_dict())
-    weights = losses.LossWeights(**config.loss.weights.to_dict())
-    loss_kwargs = config.loss.kwargs.to_dict()
+    `loss_fn(params, batch_stats, batch, key) -> (J, (metrics, new_batch_stats))`;
+    `act_fn(params, batch_stats, obs, prev_action) -> logits [B, 7]` (greedy inference path).
+    """
+    from neonav_jax import losses
+    from neonav_jax.models import build_variant
+
+    model_kwargs = config.model.kwargs.to_dict()
+    if config.precision == "bfloat16":
+        model_kwargs["dtype"] = jnp.bfloat16
+    backbone_kwargs = config.model.backbone_kwargs.to_dict()
+    if config.precision == "bfloat16":
+        backbone_kwargs["dtype"] = jnp.bfloat16
+    model, loss_kwargs = build_variant(
+        config.model.variant, backbone_kwargs=backbone_kwargs, **model_kwargs
+    )
+    objective = losses.make_loss_fn(model, **loss_kwargs, **config.loss.kwargs.to_dict())
+    weights = losses.LossWeights.create(**config.loss.weights.to_dict())
 
     def loss_fn(params, batch_stats, batch, key):
-        return losses.loss_fn(model, params, batch_stats, batch, key, weights, **loss_kwargs)
+        total, aux = objective(params, batch, key, weights, batch_stats)
+        return total, (aux.metrics, aux.batch_stats)
 
     def act_fn(params, batch_stats, obs, prev_action):
-        return model.apply(
-            {"params": params, "batch_stats": batch_stats},
-            obs["rgb"], obs["goal_rgb"], prev_action, method=model.act,
-        )
+        variables = {"params": params}
+        if batch_stats:
+            variables["batch_stats"] = batch_stats
+        return model.apply(variables, obs["rgb"], obs["goal_rgb"], prev_action, method="act")
 
     return model, loss_fn, act_fn
 
 
-def create_train_state(model, config, key, sample_obs) -> TrainState:
-    variables = model.init(
-        {"params": key, "sample": key},
-        sample_obs["rgb"], sample_obs["goal_rgb"], jnp.full(sample_obs["rgb"].shape[:1], -1),
-        method=model.act,
-    )
+def create_train_state(model, config, key) -> TrainState:
+    from neonav_jax.models import init_variables
+
+    variables = init_variables(model, key, image_size=config.env.image_size)
     return TrainState.create(
         apply_fn=model.apply,
         params=variables["params"],
@@ -145,15 +167,11 @@ def train_and_evaluate(config, workdir: str | Path, force: bool = False) -> dict
         raise ConfigError("config.checkpoint_every must be a multiple of config.steps_per_chunk")
     resume = prepare_workdir(config, workdir, force)
 
-    train_env, test_env = build_world(config)
-    env_params = train_env.default_params
+    train_env, test_env, env_params = build_world(config)
     model, loss_fn, act_fn = build_learner(config)
     root = jax.random.PRNGKey(config.seed)
     k_init, k_env, k_train = jax.random.split(root, 3)
-    sample_obs, _ = jax.vmap(train_env.reset, in_axes=(0, None))(
-        jax.random.split(k_env, 2), env_params
-    )
-    state = create_train_state(model, config, k_init, sample_obs)
+    state = create_train_state(model, config, k_init)
     carry = imitation.init_carry(train_env, env_params, state, k_env, config.num_envs)
 
     ckpt = Checkpointer(workdir / "checkpoints", keep=config.keep_checkpoints)
@@ -178,8 +196,13 @@ def train_and_evaluate(config, workdir: str | Path, force: bool = False) -> dict
         donate_argnums=(0,),
     )
     frames_per_step = config.num_envs
-    bar = tqdm(total=config.total_steps, initial=start, unit="step", dynamic_ncols=True,
-               desc=f"train {config.model.variant}")
+    bar = tqdm(
+        total=config.total_steps,
+        initial=start,
+        unit="step",
+        dynamic_ncols=True,
+        desc=f"train {config.model.variant}",
+    )
     step = start
     with _Interrupt() as interrupt:
         while step < config.total_steps:
@@ -190,8 +213,11 @@ def train_and_evaluate(config, workdir: str | Path, force: bool = False) -> dict
             try:
                 check_finite(step, {k: v for k, v in metrics.items() if k.startswith("loss")})
             except NonFiniteError:
-                bad = {k: int(np.argmax(~np.isfinite(v))) for k, v in metrics.items()
-                       if k.startswith("loss") and not np.all(np.isfinite(v))}
+                bad = {
+                    k: int(np.argmax(~np.isfinite(v)))
+                    for k, v in metrics.items()
+                    if k.startswith("loss") and not np.all(np.isfinite(v))
+                }
                 name, offset = next(iter(bad.items()))
                 writer.close()
                 raise NonFiniteError(
@@ -205,27 +231,40 @@ def train_and_evaluate(config, workdir: str | Path, force: bool = False) -> dict
             fps = frames_per_step * config.steps_per_chunk / dt
             writer.write(step, {"frames_per_s": fps, "chunk_s": dt}, name="timing.jsonl")
             bar.update(config.steps_per_chunk)
-            bar.set_postfix(loss=f"{summary['loss']:.3f}", acc=f"{summary.get('accuracy', 0):.2f}",
-                            fps=f"{fps:,.0f}")
+            bar.set_postfix(
+                loss=f"{summary['loss']:.3f}",
+                acc=f"{summary.get('accuracy', 0):.2f}",
+                fps=f"{fps:,.0f}",
+            )
             if config.eval_every and step % config.eval_every == 0 and step < config.total_steps:
-                ev = evaluate_policy(config, test_env, carry.train_state, act_fn,
-                                     config.eval.episodes_during_training)
+                ev = evaluate_policy(
+                    config,
+                    test_env,
+                    carry.train_state,
+                    act_fn,
+                    config.eval.episodes_during_training,
+                )
                 writer.write(step, {f"eval/{k}": v for k, v in ev["overall"].items()})
             if step % config.checkpoint_every == 0 or step == config.total_steps:
                 ckpt.save(step, carry)
             if interrupt.hit:
                 ckpt.save(step, carry)
                 bar.close()
-                print(f"interrupted at step {step}: saved {workdir / 'checkpoints' / str(step)}; "
-                      "rerun the same command to resume")
+                print(
+                    f"interrupted at step {step}: saved {workdir / 'checkpoints' / str(step)}; "
+                    "rerun the same command to resume"
+                )
                 writer.close()
                 ckpt.close()
                 return {"interrupted_at": step}
     bar.close()
     ckpt.close()
     records = read_jsonl(workdir / "metrics.jsonl")
-    plot_curves(records, workdir / "learning_curves.png",
-                keys=[k for k in records[-1] if k.startswith("train/")] if records else None)
+    plot_curves(
+        records,
+        workdir / "learning_curves.png",
+        keys=[k for k in records[-1] if k.startswith("train/")] if records else None,
+    )
     result = final_evaluation(config, test_env, carry.train_state, act_fn, workdir)
     writer.write(step, {f"eval/{k}": v for k, v in result["learner"]["overall"].items()})
     writer.close()
@@ -260,7 +299,11 @@ def evaluate_policy(config, env, train_state, act_fn, episodes: int, key=None) -
 
     key = jax.random.PRNGKey(config.eval.seed) if key is None else key
     records = evaluate.run_episodes(
-        env, env.default_params, make_policy(act_fn, train_state), key, episodes,
+        env,
+        env.default_params,
+        make_policy(act_fn, train_state),
+        key,
+        episodes,
         config.eval.max_steps,
     )
     return evaluate.summary_tables(records, env.bank)
@@ -274,7 +317,11 @@ def final_evaluation(config, env, train_state, act_fn, workdir: Path) -> dict:
     params = env.default_params
     t0 = time.perf_counter()
     learner = evaluate.run_episodes(
-        env, params, make_policy(act_fn, train_state), key, config.eval.episodes,
+        env,
+        params,
+        make_policy(act_fn, train_state),
+        key,
+        config.eval.episodes,
         config.eval.max_steps,
     )
     learner_s = time.perf_counter() - t0
@@ -293,8 +340,10 @@ def final_evaluation(config, env, train_state, act_fn, workdir: Path) -> dict:
         {config.model.variant: tables["learner"], "random walk": tables["random_walk"]}
     )
     (out / "tables.md").write_text(md)
-    print(f"\nTest-split evaluation ({config.eval.episodes} episodes, max "
-          f"{config.eval.max_steps} steps, {jax.devices()[0].device_kind}, "
-          f"{learner_s:.1f} s for the learner's episodes):\n")
+    print(
+        f"\nTest-split evaluation ({config.eval.episodes} episodes, max "
+        f"{config.eval.max_steps} steps, {jax.devices()[0].device_kind}, "
+        f"{learner_s:.1f} s for the learner's episodes):\n"
+    )
     print(md)
     return tables

@@ -58,9 +58,20 @@ def test_every_committed_config_validates():
 
 def test_cli_bad_key_exits_2_with_one_line(tmp_path):
     proc = subprocess.run(
-        [sys.executable, "-m", "experiments.train", "--config", str(BASE),
-         "--workdir", str(tmp_path / "w"), "--config.num_envs=0"],
-        cwd=ROOT, capture_output=True, text=True, timeout=120,
+        [
+            sys.executable,
+            "-m",
+            "experiments.train",
+            "--config",
+            str(BASE),
+            "--workdir",
+            str(tmp_path / "w"),
+            "--config.num_envs=0",
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     assert proc.returncode == 2, proc.stderr
     lines = [line for line in proc.stderr.strip().splitlines() if line]
