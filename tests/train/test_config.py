@@ -50,7 +50,12 @@ def test_validation_rejects_bad_values(override, needle):
 
 def test_every_committed_config_validates():
     configs = sorted((ROOT / "experiments" / "configs").rglob("*.py"))
-    configs = [p for p in configs if p.name != "__init__.py"]
+    # Shared helpers (common.py, _*.py) are not configs of their own.
+    configs = [
+        p
+        for p in configs
+        if p.name not in ("__init__.py", "common.py") and not p.name.startswith("_")
+    ]
     assert len(configs) >= 2
     for path in configs:
         validate(load_config(path))
