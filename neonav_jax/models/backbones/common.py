@@ -1,0 +1,135 @@
+"""Layers shared by the backbones, each matching its PyTorch/timm counterpart exactly.
+
+Padding is explicit (torch's symmetric ``padding=p``), pooling reproduces torch's
+``ceil_mode`` and ``count_include_pad`` rules, and BatchNorm uses torch's eps (1e-5) and
+momentum (0.1, i.e. Flax ``momentum=0.9``), so imported timm weights give timm's outputs.
+
+Dtypes: ``dtype`` is the compute dtype (float32 or bfloat16); parameters and batch statistics
+are always float32 (``param_dtype``; Flax's BatchNorm keeps its statistics in float32).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+__all__ = [
+    "BN_EPS",
+    "BN_MOMENTUM",
+    "Dtype",
+    "avg_pool_ceil",
+    "avg_pool_torch",
+    "batch_norm",
+    "conv",
+    "global_avg_pool",
+    "make_divisible",
+    "max_pool_torch",
+]
+
+Dtype = Any
+
+BN_EPS = 1e-5  # torch.nn.BatchNorm2d default
+BN_MOMENTUM = 0.9  # Flax convention: new = m * old + (1 - m) * batch; torch momentum 0.1
+
+# torch/timm ResNet init: kaiming_normal_(mode="fan_out", nonlinearity="relu")
+_conv_init = nn.initializers.variance_scaling(2.0, "fan_out", "normal")
+
+
+def conv(
+    features: int,
+    kernel: int,
+    stride: int = 1,
+    *,
+    padding: int | None = None,
+    groups: int = 1,
+    bias: bool = False,
+    dtype: Dtype = jnp.float32,
+    name: str | None = None,
+) -> nn.Conv:
+    """A square conv with torch's symmetric padding (default ``kernel // 2``), float32 params.
+
+    Kernel layout: Flax ``[kh, kw, in // groups, out]`` (torch ``[out, in // groups, kh, kw]``).
+    """
+    p = kernel // 2 if padding is None else padding
+    return nn.Conv(
+        features,
+        (kernel, kernel),
+        strides=(stride, stride),
+        padding=((p, p), (p, p)),
+        feature_group_count=groups,
+        use_bias=bias,
+        dtype=dtype,
+        param_dtype=jnp.float32,
+        kernel_init=_conv_init,
+        name=name,
+    )
+
+
+def batch_norm(
+    train: bool, *, dtype: Dtype = jnp.float32, zero_init: bool = False, name: str | None = None
+) -> nn.BatchNorm:
+    """torch-equivalent BatchNorm over the last axis; statistics in the ``batch_stats`` collection.
+
+    ``zero_init`` starts the scale at 0 (timm's ``zero_init_last`` for a block's last BN).
+    """
+    return nn.BatchNorm(
+        use_running_average=not train,
+        momentum=BN_MOMENTUM,
+        epsilon=BN_EPS,
+        dtype=dtype,
+        param_dtype=jnp.float32,
+        scale_init=nn.initializers.zeros if zero_init else nn.initializers.ones,
+        name=name,
+    )
+
+
+def max_pool_torch(x: jax.Array, window: int = 3, stride: int = 2, padding: int = 1) -> jax.Array:
+    """``nn.MaxPool2d(window, stride, padding)`` on ``[B, H, W, C]`` (padding acts as -inf)."""
+    p = ((padding, padding), (padding, padding))
+    return nn.max_pool(x, (window, window), (stride, stride), padding=p)
+
+
+def avg_pool_torch(x: jax.Array, window: int = 3, stride: int = 2, padding: int = 1) -> jax.Array:
+    """``nn.AvgPool2d(window, stride, padding)`` (count_include_pad=True, floor mode)."""
+    p = ((padding, padding), (padding, padding))
+    return nn.avg_pool(x, (window, window), (stride, stride), padding=p, count_include_pad=True)
+
+
+def _ceil_extra(size: int, window: int, stride: int) -> int:
+    """Right padding that turns floor-mode pooling into torch's ceil mode (no left padding)."""
+    out = math.ceil((size - window) / stride) + 1
+    if (out - 1) * stride >= size:  # torch drops a last window that starts in the padding
+        out -= 1
+    return max(0, (out - 1) * stride + window - size)
+
+
+def avg_pool_ceil(x: jax.Array, window: int = 2, stride: int = 2) -> jax.Array:
+    """``nn.AvgPool2d(window, stride, ceil_mode=True, count_include_pad=False)`` on NHWC.
+
+    timm's avg-down shortcut; for an odd size the last window averages only the real pixels
+    (5 -> 3, where floor mode would give 2).
+    """
+    ph = _ceil_extra(x.shape[1], window, stride)
+    pw = _ceil_extra(x.shape[2], window, stride)
+    return nn.avg_pool(
+        x, (window, window), (stride, stride), padding=((0, ph), (0, pw)), count_include_pad=False
+    )
+
+
+def global_avg_pool(x: jax.Array) -> jax.Array:
+    """``[B, H, W, C]`` -> ``[B, C]`` float32 mean (accumulated in float32 for bf16 inputs)."""
+    return jnp.mean(x.astype(jnp.float32), axis=(1, 2))
+
+
+def make_divisible(v: float, divisor: int = 8, min_value: int | None = None) -> int:
+    """timm's ``make_divisible``: round ``v`` to a multiple of ``divisor``, at least ``min_value``,
+    never more than 10% below ``v``."""
+    min_value = min_value or divisor
+    new_v = max(min_value, int(v + divisor / 2) // divisor * divisor)
+    if new_v < 0.9 * v:
+        new_v += divisor
+    return new_v
