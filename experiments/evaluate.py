@@ -29,11 +29,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--strip", type=int, default=4, help="episodes drawn in strip.png (0: none)")
     args = p.parse_args(argv)
 
-    from neonav_jax.train.evaluation import evaluate_workdir
-
+    from neonav_jax.train.cache import enable_compilation_cache
     from neonav_jax.train.checkpoint import CheckpointError
     from neonav_jax.train.config import ConfigError
+    from neonav_jax.train.evaluation import evaluate_workdir
 
+    enable_compilation_cache()
     try:
         out = evaluate_workdir(
             Path(args.workdir),

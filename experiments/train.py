@@ -45,6 +45,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     from neonav_jax.train import trainer
+    from neonav_jax.train.cache import enable_compilation_cache
+
+    enable_compilation_cache()
 
     try:
         trainer.train_and_evaluate(config, args.workdir, force=args.force)

@@ -77,4 +77,5 @@ def get_config() -> ml_collections.ConfigDict:
     c.eval.episodes_during_training = 200
     c.eval.max_steps = 100
     c.eval.seed = 1234
+    c.eval.at_end = True  # evaluate the learner and the random walk when training ends
     return c

@@ -41,13 +41,16 @@ class Checkpointer:
     def all_steps(self) -> list[int]:
         return sorted(self._manager.all_steps())
 
-    def save(self, step: int, tree: Any, *, wait: bool = True) -> None:
-        self._manager.save(step, args=ocp.args.StandardSave(tree), force=True)
+    def save(self, step: int, items: dict[str, Any], *, wait: bool = True) -> None:
+        """Save named pytrees (e.g. ``{"train_state": ..., "world": ...}``) as one step."""
+        args = ocp.args.Composite(**{k: ocp.args.StandardSave(v) for k, v in items.items()})
+        self._manager.save(step, args=args, force=True)
         if wait:
             self._manager.wait_until_finished()
 
-    def restore(self, like: Any, step: int | None = None) -> tuple[int, Any]:
-        """Restore `step` (default: latest) into the structure, shapes and dtypes of `like`."""
+    def restore(self, like: dict[str, Any], step: int | None = None) -> tuple[int, dict]:
+        """Restore `step` (default: latest) into the structure, shapes and dtypes of `like`,
+        a dict of some or all of the saved items (the evaluator restores only the learner)."""
         step = self.latest_step() if step is None else step
         if step is None:
             raise CheckpointError(f"no checkpoint in {self.directory}")
@@ -55,9 +58,17 @@ class Checkpointer:
             raise CheckpointError(
                 f"no checkpoint for step {step} in {self.directory}; have {self.all_steps()}"
             )
-        abstract = jax.tree_util.tree_map(ocp.utils.to_shape_dtype_struct, like)
+        args = ocp.args.Composite(
+            **{
+                k: ocp.args.StandardRestore(
+                    jax.tree_util.tree_map(ocp.utils.to_shape_dtype_struct, v)
+                )
+                for k, v in like.items()
+            }
+        )
         try:
-            tree = self._manager.restore(step, args=ocp.args.StandardRestore(abstract))
+            restored = self._manager.restore(step, args=args)
+            tree = {k: restored[k] for k in like}
         except Exception as e:  # orbax raises many types for a damaged folder
             raise CheckpointError(
                 f"checkpoint {self.directory / str(step)} is unreadable ({type(e).__name__}: "

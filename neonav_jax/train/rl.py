@@ -46,7 +46,10 @@ __all__ = [
     "compute_gae",
     "create_train_state",
     "init_carry",
+    "BaselinePolicy",
+    "final_evaluation",
     "make_policy",
+    "run_policy",
     "make_train_chunk",
     "make_update",
     "restore_policy",
@@ -302,14 +305,22 @@ def actor_critic_loss(
 
 # ----------------------------------------------------------------------------- model/state
 def build_model(config):
-    """The baseline network of ``config.model`` (variant plus kwargs)."""
+    """The baseline network of ``config.model``: ``variant`` over ``backbone`` (a name for
+    `get_backbone`, with ``backbone_kwargs``), the network's own ``kwargs``; ``precision``
+    bfloat16 sets the compute dtype of both (params stay float32)."""
     from neonav_jax.models.baselines import build_baseline
 
     kwargs = config.model.kwargs.to_dict()
-    if config.get("precision", "float32") == "bfloat16":
+    backbone_kwargs = config.model.backbone_kwargs.to_dict()
+    if config.precision == "bfloat16":
         kwargs["dtype"] = jnp.bfloat16
-        kwargs["backbone_kwargs"] = dict(kwargs.get("backbone_kwargs", {}), dtype=jnp.bfloat16)
-    return build_baseline(config.model.variant, **kwargs)
+        backbone_kwargs["dtype"] = jnp.bfloat16
+    return build_baseline(
+        config.model.variant,
+        backbone=config.model.backbone,
+        backbone_kwargs=backbone_kwargs,
+        **kwargs,
+    )
 
 
 def _num_heads(model) -> int:
@@ -522,75 +533,78 @@ def make_train_chunk(rl_cfg, env, env_params, model, num_updates: int) -> Callab
 
 
 # ----------------------------------------------------------------------------- evaluation
-def make_policy(model, variables: dict, greedy: bool = False) -> Callable:
-    """Adapter from a baseline to `evaluate.run_episodes`' policy interface.
+class BaselinePolicy:
+    """A baseline as an `evaluate.run_episodes` policy.
 
-    ``policy(policy_state, obs, prev_action, key) -> (action [B] int32, policy_state)``, with
-    obs a dict of ``[B, ...]`` and prev_action ``[B]`` (-1 at an episode's start, where the
-    recurrent state is zeroed). ``policy_state`` is the model's carry; ``None`` (or anything
-    whose leaves do not fit) starts from `model.initialize_carry`. TD-A3C with several heads
-    needs ``obs["room_type"]`` (wrap the env in `WithRoomType`). Actions are sampled (the
-    actor-critic's own policy) unless ``greedy``.
+    ``policy(policy_state, obs, prev_action, key) -> (action [E] int32, policy_state)``: obs a
+    dict of ``[E, ...]``, prev_action ``[E]`` (-1 at an episode's start, where the recurrent
+    state is zeroed), policy_state the model's carry. Start it from
+    ``policy.initial_state(E)`` (pass it as ``run_episodes(..., policy_state=...)``; a scan
+    needs the carry's shape from the first step). TD-A3C with several heads reads
+    ``obs["room_type"]``: run it on ``WithRoomType(env)``. Actions are drawn from the policy
+    (the actor-critic's own behaviour) unless ``greedy``.
     """
-    num_heads = _num_heads(model)
 
-    def policy(policy_state, obs, prev_action, key):
-        b = prev_action.shape[0]
-        if num_heads > 1 and "room_type" not in obs:
+    def __init__(self, model, variables: dict, greedy: bool = False):
+        self.model = model
+        self.variables = variables
+        self.greedy = greedy
+        self.num_heads = _num_heads(model)
+
+    def initial_state(self, num_envs: int):
+        return self.model.initialize_carry(num_envs)
+
+    def __call__(self, policy_state, obs, prev_action, key):
+        if self.num_heads > 1 and "room_type" not in obs:
             raise ValueError(
-                "TD-A3C's scene-specific heads need obs['room_type']: evaluate "
-                "with the env wrapped in neonav_jax.train.rl.WithRoomType"
+                "TD-A3C's scene-specific heads need obs['room_type']: evaluate with the env "
+                "wrapped in neonav_jax.train.rl.WithRoomType"
             )
-        init = model.initialize_carry(b)
-        fits = (
-            policy_state is not None
-            and jax.tree_util.tree_structure(policy_state) == jax.tree_util.tree_structure(init)
-            and all(
-                a.shape == c.shape
-                for a, c in zip(
-                    jax.tree_util.tree_leaves(policy_state),
-                    jax.tree_util.tree_leaves(init),
-                    strict=True,
-                )
-            )
-        )
-        rnn = policy_state if fits else init
-        inputs = obs_to_inputs(obs, prev_action, prev_action < 0, num_heads)
-        rnn, out = model.apply(variables, rnn, inputs, train=False)
+        if policy_state is None:
+            raise ValueError("start the policy from policy.initial_state(num_episodes)")
+        inputs = obs_to_inputs(obs, prev_action, prev_action < 0, self.num_heads)
+        rnn, out = self.model.apply(self.variables, policy_state, inputs, train=False)
         logits = out.logits[0]
-        if greedy:
+        if self.greedy:
             action = jnp.argmax(logits, -1)
         else:
             action = jax.random.categorical(key, logits)
         return action.astype(jnp.int32), rnn
 
-    return policy
+
+def make_policy(model, variables: dict, greedy: bool = False) -> BaselinePolicy:
+    """See `BaselinePolicy`."""
+    return BaselinePolicy(model, variables, greedy)
 
 
-def _evaluate(config, env, policy, episodes: int, key=None) -> tuple[Any, dict]:
+def run_policy(env, params, policy, key, episodes: int, max_steps: int):
+    """`evaluate.run_episodes` with the policy's initial state (None for a stateless one)."""
     from neonav_jax import evaluate
 
-    key = jax.random.PRNGKey(config.eval.seed) if key is None else key
-    records = evaluate.run_episodes(
-        env, env.default_params, policy, key, episodes, config.eval.max_steps
-    )
-    return records, evaluate.summary_tables(records, env.bank)
+    init = getattr(policy, "initial_state", None)
+    state = None if init is None else init(episodes)
+    return evaluate.run_episodes(env, params, policy, key, episodes, max_steps, state)
 
 
-def final_evaluation(config, env, policy, workdir: Path, label: str, split: str = "test") -> dict:
-    """The baseline and the random walk on the same episodes of ``env``; tables printed and
-    saved as `trainer.final_evaluation` does: ``eval/episodes.json``, ``tables.json`` and
-    ``tables.md`` for the test split, ``eval/<split>_*`` for another."""
+def final_evaluation(
+    config, env, params, policy, workdir: Path, label: str, split: str = "test"
+) -> dict:
+    """The baseline and the random walk on the same episodes of ``env`` (key
+    ``config.eval.seed``); tables printed and saved as `trainer.final_evaluation` does:
+    ``eval/episodes.json``, ``tables.json``, ``tables.md`` for the test split and
+    ``eval/<split>_*`` for another."""
     from neonav_jax import evaluate
 
     episodes = config.eval.episodes if split == "test" else config.eval.train_episodes
+    key = jax.random.PRNGKey(config.eval.seed)
     t0 = time.perf_counter()
-    learner, learner_tables = _evaluate(config, env, policy, episodes)
+    learner = run_policy(env, params, policy, key, episodes, config.eval.max_steps)
     learner_s = time.perf_counter() - t0
-    tables = {"learner": learner_tables}
-    names = {label: learner_tables}
+    tables = {"learner": evaluate.summary_tables(learner, env.bank)}
+    names = {label: tables["learner"]}
     if config.model.variant != "random_walk":
-        _, tables["random_walk"] = _evaluate(config, env, evaluate.random_policy, episodes)
+        rw = run_policy(env, params, evaluate.random_policy, key, episodes, config.eval.max_steps)
+        tables["random_walk"] = evaluate.summary_tables(rw, env.bank)
         names["random walk"] = tables["random_walk"]
     out = workdir / "eval"
     out.mkdir(exist_ok=True)
@@ -610,16 +624,20 @@ def final_evaluation(config, env, policy, workdir: Path, label: str, split: str 
     return tables
 
 
-def _setup(config, world=None):
-    """Model, wrapped train env, its params, test env and a fresh carry (also the template a
-    checkpoint restores into)."""
-    from neonav_jax.env import AutoReset
+def _world(config, world):
     from neonav_jax.train import trainer
 
-    train_env, test_env = trainer.build_world(config) if world is None else world
+    return trainer.build_world(config) if world is None else world
+
+
+def _setup(config, world=None):
+    """Model, the wrapped train env, env params, the raw train and test envs, a fresh carry
+    (also the template a checkpoint restores into) and the training key."""
+    from neonav_jax.env import AutoReset
+
+    train_env, test_env, env_params = _world(config, world)
     model = build_model(config)
     env = WithRoomType(AutoReset(train_env, keep_final_obs=config.rl.bootstrap_truncated))
-    env_params = train_env.default_params
     root = jax.random.PRNGKey(config.seed)
     k_init, k_env, k_train = jax.random.split(root, 3)
     sample_obs, _ = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(k_env, 2), env_params)
@@ -630,10 +648,10 @@ def _setup(config, world=None):
 
 def restore_policy(
     config, workdir: str | Path, step: int | None = None, greedy: bool = False, *, world=None
-) -> tuple[Callable, int]:
+):
     """The policy of a baseline workdir's checkpoint (default: latest) -> ``(policy, step)``,
-    for `experiments.evaluate` (evaluate TD-A3C on ``WithRoomType(env)``). A random-walk
-    config gives `evaluate.random_policy`."""
+    for `experiments.evaluate`: run it with `run_policy` on ``WithRoomType(env)``. A
+    random-walk config gives ``(evaluate.random_policy, 0)``."""
     if config.model.variant == "random_walk":
         from neonav_jax import evaluate
 
@@ -653,13 +671,15 @@ def train_and_evaluate_rl(config, workdir: str | Path, force: bool = False, *, w
 
     The workdir layout, resume, SIGINT and non-finite handling are the main job's
     (`trainer.train_and_evaluate`): ``config.json``, ``checkpoints/``, ``metrics.jsonl``,
-    ``timing.jsonl``, ``tensorboard/``, ``learning_curves.png``, ``eval/``.
+    ``timing.jsonl``, ``tensorboard/``, ``learning_curves.png``, ``eval/``. At the end the
+    policy and the random walk are evaluated on the same episodes of the train rooms
+    (``config.eval.train_episodes``) and of the test rooms (``config.eval.episodes``).
 
     Args:
       config: a baselines config (experiments/configs/baselines/*.py).
       workdir: the run folder; an existing one of the same config is resumed.
       force: start over in a workdir made by another config.
-      world: ``(train_env, test_env)`` to use instead of `trainer.build_world(config)` (tests).
+      world: ``(train_env, test_env, env_params)`` instead of `trainer.build_world(config)`.
     Returns:
       ``{"learner": ..., "random_walk": ...}`` test tables plus ``train`` (the same on the
       train rooms) and ``frames``; or ``{"interrupted_at": step}``.
@@ -673,9 +693,12 @@ def train_and_evaluate_rl(config, workdir: str | Path, force: bool = False, *, w
     if config.trainer == "none":
         from neonav_jax import evaluate
 
-        train_env, test_env = trainer.build_world(config) if world is None else world
-        final_evaluation(config, train_env, evaluate.random_policy, workdir, label, "train")
-        return final_evaluation(config, test_env, evaluate.random_policy, workdir, label)
+        train_env, test_env, params = _world(config, world)
+        train = final_evaluation(
+            config, train_env, params, evaluate.random_policy, workdir, label, "train"
+        )
+        test = final_evaluation(config, test_env, params, evaluate.random_policy, workdir, label)
+        return {**test, "train": train, "frames": 0}
 
     model, env, env_params, train_env, test_env, carry, k_train = _setup(config, world)
     ckpt = Checkpointer(workdir / "checkpoints", keep=config.keep_checkpoints)
@@ -739,9 +762,17 @@ def train_and_evaluate_rl(config, workdir: str | Path, force: bool = False, *, w
             )
             if config.eval_every and step % config.eval_every == 0 and step < config.total_steps:
                 policy = make_policy(model, _variables(carry.train_state))
-                _, ev = _evaluate(
-                    config, WithRoomType(test_env), policy, config.eval.episodes_during_training
+                records = run_policy(
+                    WithRoomType(test_env),
+                    env_params,
+                    policy,
+                    jax.random.PRNGKey(config.eval.seed),
+                    config.eval.episodes_during_training,
+                    config.eval.max_steps,
                 )
+                from neonav_jax import evaluate
+
+                ev = evaluate.summary_tables(records, test_env.bank)
                 writer.write(step, {f"eval/{k}": v for k, v in ev["overall"].items()})
             if step % config.checkpoint_every == 0 or step == config.total_steps:
                 ckpt.save(step, carry)
@@ -760,8 +791,8 @@ def train_and_evaluate_rl(config, workdir: str | Path, force: bool = False, *, w
     frames = step * frames_per_update
     if summary:
         print(
-            f"{label}: {step} updates, {frames:,} frames; train-room SR over the last chunk's "
-            f"{summary['episodes_done']:.0f} episodes: {summary['sr']:.3f}"
+            f"{label}: {step} updates, {frames:,} frames; SR of the training episodes that "
+            f"ended in the last chunk ({summary['episodes_done']:.0f}): {summary['sr']:.3f}"
         )
     records = read_jsonl(workdir / "metrics.jsonl")
     plot_curves(
@@ -770,16 +801,14 @@ def train_and_evaluate_rl(config, workdir: str | Path, force: bool = False, *, w
         keys=[k for k in records[-1] if k.startswith("train/")] if records else None,
     )
     policy = make_policy(model, _variables(carry.train_state))
-    train_tables = final_evaluation(
-        config, WithRoomType(train_env), policy, workdir, label, "train"
+    train = final_evaluation(
+        config, WithRoomType(train_env), env_params, policy, workdir, label, "train"
     )
-    result = final_evaluation(config, WithRoomType(test_env), policy, workdir, label)
+    result = final_evaluation(config, WithRoomType(test_env), env_params, policy, workdir, label)
     writer.write(step, {f"eval/{k}": v for k, v in result["learner"]["overall"].items()})
-    writer.write(
-        step, {f"eval_train/{k}": v for k, v in train_tables["learner"]["overall"].items()}
-    )
+    writer.write(step, {f"eval_train/{k}": v for k, v in train["learner"]["overall"].items()})
     writer.close()
-    return {**result, "train": train_tables, "frames": frames}
+    return {**result, "train": train, "frames": frames}
 
 
 def _summarise(metrics: dict) -> dict:

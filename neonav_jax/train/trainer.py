@@ -6,7 +6,6 @@ Python loop only logs, evaluates and checkpoints; all the work is in `imitation.
 
 from __future__ import annotations
 
-import json
 import signal
 import time
 from pathlib import Path
@@ -16,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm.auto import tqdm
 
-from neonav_jax.train import imitation
+from neonav_jax.train import evaluation, imitation
 from neonav_jax.train.checkpoint import Checkpointer
 from neonav_jax.train.config import ConfigError, to_json
 from neonav_jax.train.state import TrainState, make_optimizer
@@ -177,7 +176,8 @@ def train_and_evaluate(config, workdir: str | Path, force: bool = False) -> dict
     ckpt = Checkpointer(workdir / "checkpoints", keep=config.keep_checkpoints)
     start = 0
     if resume and ckpt.latest_step() is not None:
-        start, carry = ckpt.restore(carry)
+        start, items = ckpt.restore(_items(carry))
+        carry = _from_items(items)
         print(f"resumed from {workdir / 'checkpoints' / str(start)}")
     elif not resume:
         for s in ckpt.all_steps():
@@ -237,18 +237,19 @@ def train_and_evaluate(config, workdir: str | Path, force: bool = False) -> dict
                 fps=f"{fps:,.0f}",
             )
             if config.eval_every and step % config.eval_every == 0 and step < config.total_steps:
-                ev = evaluate_policy(
+                ev = evaluation.evaluate_policy(
                     config,
                     test_env,
+                    env_params,
                     carry.train_state,
                     act_fn,
                     config.eval.episodes_during_training,
                 )
                 writer.write(step, {f"eval/{k}": v for k, v in ev["overall"].items()})
             if step % config.checkpoint_every == 0 or step == config.total_steps:
-                ckpt.save(step, carry)
+                ckpt.save(step, _items(carry))
             if interrupt.hit:
-                ckpt.save(step, carry)
+                ckpt.save(step, _items(carry))
                 bar.close()
                 print(
                     f"interrupted at step {step}: saved {workdir / 'checkpoints' / str(step)}; "
@@ -265,10 +266,27 @@ def train_and_evaluate(config, workdir: str | Path, force: bool = False) -> dict
         workdir / "learning_curves.png",
         keys=[k for k in records[-1] if k.startswith("train/")] if records else None,
     )
-    result = final_evaluation(config, test_env, carry.train_state, act_fn, workdir)
+    if not config.eval.at_end:
+        writer.close()
+        return {}
+    result = evaluation.final_evaluation(
+        config, test_env, env_params, carry.train_state, act_fn, workdir / "eval"
+    )
     writer.write(step, {f"eval/{k}": v for k, v in result["learner"]["overall"].items()})
     writer.close()
     return result
+
+
+def _items(carry: imitation.Carry) -> dict:
+    """The learner and the world as separate checkpoint items (evaluation reads only the first)."""
+    world = dict(
+        env_state=carry.env_state, obs=carry.obs, labels=carry.labels, prev_action=carry.prev_action
+    )
+    return {"train_state": carry.train_state, "world": world}
+
+
+def _from_items(items: dict) -> imitation.Carry:
+    return imitation.Carry(train_state=items["train_state"], **items["world"])
 
 
 def _summarise(metrics: dict) -> dict:
@@ -277,73 +295,3 @@ def _summarise(metrics: dict) -> dict:
         v = np.asarray(v)
         out[k] = float(v.sum()) if k in ("episodes_done", "success") else float(v.mean())
     return out
-
-
-# ----------------------------------------------------------------------------- evaluation
-def make_policy(act_fn, train_state, greedy: bool = True):
-    """Adapter from the learner to `evaluate.run_episodes`' policy interface."""
-
-    def policy(policy_state, obs, prev_action, key):
-        logits = act_fn(train_state.params, train_state.batch_stats, obs, prev_action)
-        if greedy:
-            action = jnp.argmax(logits, -1)
-        else:
-            action = jax.random.categorical(key, logits)
-        return action.astype(jnp.int32), policy_state
-
-    return policy
-
-
-def evaluate_policy(config, env, train_state, act_fn, episodes: int, key=None) -> dict:
-    from neonav_jax import evaluate
-
-    key = jax.random.PRNGKey(config.eval.seed) if key is None else key
-    records = evaluate.run_episodes(
-        env,
-        env.default_params,
-        make_policy(act_fn, train_state),
-        key,
-        episodes,
-        config.eval.max_steps,
-    )
-    return evaluate.summary_tables(records, env.bank)
-
-
-def final_evaluation(config, env, train_state, act_fn, workdir: Path) -> dict:
-    """The learner and the random walk on the same test episodes; tables printed and saved."""
-    from neonav_jax import evaluate
-
-    key = jax.random.PRNGKey(config.eval.seed)
-    params = env.default_params
-    t0 = time.perf_counter()
-    learner = evaluate.run_episodes(
-        env,
-        params,
-        make_policy(act_fn, train_state),
-        key,
-        config.eval.episodes,
-        config.eval.max_steps,
-    )
-    learner_s = time.perf_counter() - t0
-    rw = evaluate.run_episodes(
-        env, params, evaluate.random_policy, key, config.eval.episodes, config.eval.max_steps
-    )
-    tables = {
-        "learner": evaluate.summary_tables(learner, env.bank),
-        "random_walk": evaluate.summary_tables(rw, env.bank),
-    }
-    out = workdir / "eval"
-    out.mkdir(exist_ok=True)
-    (out / "episodes.json").write_text(json.dumps(evaluate.records_to_json(learner, env.bank)))
-    (out / "tables.json").write_text(json.dumps(tables, indent=2))
-    md = evaluate.comparison_markdown(
-        {config.model.variant: tables["learner"], "random walk": tables["random_walk"]}
-    )
-    (out / "tables.md").write_text(md)
-    print(
-        f"\nTest-split evaluation ({config.eval.episodes} episodes, max "
-        f"{config.eval.max_steps} steps, {jax.devices()[0].device_kind}, "
-        f"{learner_s:.1f} s for the learner's episodes):\n"
-    )
-    print(md)
-    return tables

@@ -1,0 +1,24 @@
+"""XLA's persistent compilation cache, so a rerun (a resume, an evaluation) skips compiling."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import jax
+
+__all__ = ["enable_compilation_cache"]
+
+
+def enable_compilation_cache(path: str | os.PathLike | None = None) -> Path | None:
+    """Cache compiled programs under `path` (default `$NEONAV_JAX_CACHE` or
+    `~/.cache/neonav_jax/xla`); `NEONAV_JAX_CACHE=off` disables it."""
+    path = path or os.environ.get("NEONAV_JAX_CACHE", "~/.cache/neonav_jax/xla")
+    if str(path).lower() in ("off", "0", "none", ""):
+        return None
+    path = Path(path).expanduser()
+    path.mkdir(parents=True, exist_ok=True)
+    jax.config.update("jax_compilation_cache_dir", str(path))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    return path

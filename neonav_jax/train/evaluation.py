@@ -1,0 +1,272 @@
+"""Closed-loop evaluation of a trained learner: tables on held-out scenes, and episode strips.
+
+The learner and the random walk run on the same episodes (same key, same env params), so
+their rows compare like with like. `evaluate_workdir` is what `experiments.evaluate` calls.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = [
+    "make_policy",
+    "eval_params",
+    "evaluate_policy",
+    "final_evaluation",
+    "evaluate_workdir",
+    "rollout_trace",
+    "draw_strip",
+]
+
+
+def make_policy(act_fn, train_state, greedy: bool = True):
+    """Adapter from the learner to the `evaluate.run_episodes` policy interface."""
+
+    def policy(policy_state, obs, prev_action, key):
+        logits = act_fn(train_state.params, train_state.batch_stats, obs, prev_action)
+        action = jnp.argmax(logits, -1) if greedy else jax.random.categorical(key, logits)
+        return action.astype(jnp.int32), policy_state
+
+    return policy
+
+
+def eval_params(config, env_params, max_steps: int | None = None):
+    """Training env params with the evaluation episode limit."""
+    steps = int(max_steps or config.eval.max_steps)
+    return env_params.replace(max_steps=steps)
+
+
+def evaluate_policy(config, env, env_params, train_state, act_fn, episodes: int) -> dict:
+    from neonav_jax import evaluate
+
+    params = eval_params(config, env_params)
+    records = evaluate.run_episodes(
+        env,
+        params,
+        make_policy(act_fn, train_state),
+        jax.random.PRNGKey(config.eval.seed),
+        episodes,
+        params.max_steps,
+    )
+    return evaluate.summary_tables(records, env.bank)
+
+
+def final_evaluation(
+    config,
+    env,
+    env_params,
+    train_state,
+    act_fn,
+    out: Path,
+    *,
+    episodes: int | None = None,
+    max_steps: int | None = None,
+    name: str | None = None,
+    verbose: bool = True,
+) -> dict:
+    """The learner and the random walk on the same episodes; tables printed and written to
+    `out/{tables.md, tables.json, episodes.json}`."""
+    from neonav_jax import evaluate
+
+    episodes = int(episodes or config.eval.episodes)
+    params = eval_params(config, env_params, max_steps)
+    key = jax.random.PRNGKey(config.eval.seed)
+    t0 = time.perf_counter()
+    learner = evaluate.run_episodes(
+        env, params, make_policy(act_fn, train_state), key, episodes, params.max_steps
+    )
+    learner_s = time.perf_counter() - t0
+    rw = evaluate.run_episodes(env, params, evaluate.random_policy, key, episodes, params.max_steps)
+    name = name or config.model.variant
+    tables = {
+        "learner": evaluate.summary_tables(learner, env.bank),
+        "random_walk": evaluate.summary_tables(rw, env.bank),
+        "meta": {
+            "variant": name,
+            "episodes": episodes,
+            "max_steps": int(params.max_steps),
+            "device": jax.devices()[0].device_kind,
+            "scenes": list(env.bank.scene_names),
+        },
+    }
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "episodes.json").write_text(json.dumps(evaluate.records_to_json(learner, env.bank)))
+    (out / "episodes_random_walk.json").write_text(
+        json.dumps(evaluate.records_to_json(rw, env.bank))
+    )
+    (out / "tables.json").write_text(json.dumps(tables, indent=2, default=float))
+    md = evaluate.comparison_markdown(
+        {name: tables["learner"], "random walk": tables["random_walk"]}
+    )
+    detail = tables["learner"]["markdown"]
+    (out / "tables.md").write_text(f"{md}\n\n## {name}: per room type and per target\n\n{detail}\n")
+    if verbose:
+        print(
+            f"\nEvaluation on {len(env.bank.scene_names)} held-out scenes: {episodes} episodes, "
+            f"max {params.max_steps} steps, {jax.devices()[0].device_kind} "
+            f"({learner_s:.1f} s for the learner's episodes, compilation included):\n"
+        )
+        print(md)
+        print(f"\n(per room type and per target: {out / 'tables.md'})")
+    return tables
+
+
+# ----------------------------------------------------------------------------- strips
+def rollout_trace(env, params, policy_fn, key, num_episodes: int, max_steps: int) -> list[dict]:
+    """A few episodes step by step on the host (for pictures, not for metrics).
+
+    Returns one dict per episode: ``scene`` int, ``frames [T+1, S, S, 3] uint8``, ``goal_rgb``,
+    ``poses [T+1, 3]`` (row, col, heading), ``actions [T]``, ``success`` bool.
+    """
+    reset = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))
+    step = jax.jit(jax.vmap(env.step, in_axes=(0, 0, 0, None)))
+    policy = jax.jit(policy_fn)
+    k_reset, k_run = jax.random.split(key)
+    obs, state = reset(jax.random.split(k_reset, num_episodes), params)
+    prev = jnp.full((num_episodes,), -1, jnp.int32)
+    frames, poses, actions, done_at = [obs["rgb"]], [_pose(state)], [], np.full(num_episodes, -1)
+    success = np.zeros(num_episodes, bool)
+    pstate = None
+    for t in range(max_steps):
+        k_act, k_step = jax.random.split(jax.random.fold_in(k_run, t))
+        action, pstate = policy(pstate, obs, prev, k_act)
+        obs, state, _, term, trunc, info = step(
+            jax.random.split(k_step, num_episodes), state, action, params
+        )
+        frames.append(obs["rgb"])
+        poses.append(_pose(state))
+        actions.append(action)
+        done = np.asarray(term | trunc)
+        newly = done & (done_at < 0)
+        success[newly] = np.asarray(info["success"])[newly]
+        done_at[newly] = t + 1
+        prev = action
+        if (done_at >= 0).all():
+            break
+    frames, poses, actions = (
+        np.stack([np.asarray(a) for a in x], 1) for x in (frames, poses, actions)
+    )
+    out = []
+    goal_rgb = np.asarray(state.goal_rgb)
+    for i in range(num_episodes):
+        end = done_at[i] if done_at[i] >= 0 else frames.shape[1] - 1
+        out.append(
+            dict(
+                scene=int(state.scene[i]),
+                frames=frames[i, : end + 1],
+                poses=poses[i, : end + 1],
+                actions=actions[i, :end],
+                goal_rgb=goal_rgb[i],
+                success=bool(success[i]),
+                goal=np.asarray(state.goal[i]),
+                target=int(state.target[i]),
+            )
+        )
+    return out
+
+
+def _pose(state) -> np.ndarray:
+    return np.concatenate([np.asarray(state.pos), np.asarray(state.heading)[:, None]], -1)
+
+
+def draw_strip(bank, episodes: list[dict], out: Path, frames_per_episode: int = 5) -> Path:
+    """One row per episode: the goal view, first-person frames along the way, and the top-down
+    path over the free cells (like the paper's Figure 13)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from neonav_jax.scenes import categories
+
+    n = len(episodes)
+    cols = frames_per_episode + 2
+    fig, axes = plt.subplots(n, cols, figsize=(1.9 * cols, 2.0 * n), squeeze=False)
+    for row, ep in zip(axes, episodes, strict=True):
+        s = ep["scene"]
+        name = bank.scene_names[s] if bank.scene_names else str(s)
+        tcat = int(np.asarray(bank.target_category)[s, ep["target"]])
+        tname = categories.CATEGORIES[tcat] if tcat >= 0 else "?"
+        row[0].imshow(ep["goal_rgb"])
+        row[0].set_title(f"goal: {tname}", fontsize=7)
+        idx = np.linspace(0, len(ep["frames"]) - 1, frames_per_episode).round().astype(int)
+        for ax, t in zip(row[1:-1], idx, strict=True):
+            ax.imshow(ep["frames"][t])
+            ax.set_title(f"t={t}", fontsize=7)
+        ax = row[-1]
+        free = np.asarray(bank.free[s])
+        ax.imshow(free, origin="lower", cmap="Greys_r", vmin=-0.5, vmax=1.2)
+        p = ep["poses"]
+        ax.plot(p[:, 1], p[:, 0], "-", color="tab:blue", lw=1.5)
+        ax.plot(p[0, 1], p[0, 0], "o", color="tab:green", ms=4)
+        ax.plot(p[-1, 1], p[-1, 0], "x", color="tab:red", ms=5)
+        g = ep["goal"]
+        gp = np.asarray(bank.goal_pose)[s, ep["target"], int(g)] if np.ndim(g) == 0 else g
+        ax.plot(gp[1], gp[0], "*", color="gold", ms=8, mec="k", mew=0.4)
+        ax.set_title(f"{name} {'success' if ep['success'] else 'fail'}", fontsize=7)
+        for a in row:
+            a.set_xticks([])
+            a.set_yticks([])
+    fig.tight_layout()
+    out = Path(out)
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return out
+
+
+# ----------------------------------------------------------------------------- workdir
+def evaluate_workdir(
+    workdir: Path,
+    checkpoint: int | None = None,
+    split: str = "test",
+    episodes: int | None = None,
+    max_steps: int | None = None,
+    strip: int = 4,
+) -> Path:
+    """Restore the learner of `workdir` (latest or `checkpoint`) and evaluate it on `split`."""
+    from neonav_jax.env import EnvConfig, EnvParams, NavEnv
+    from neonav_jax.train import trainer
+    from neonav_jax.train.checkpoint import Checkpointer
+    from neonav_jax.train.config import from_json
+
+    path = Path(workdir) / "config.json"
+    if not path.exists():
+        raise FileNotFoundError(f"{path} not found: is {workdir} a training workdir?")
+    config = from_json(path.read_text())
+    ckpt = Checkpointer(Path(workdir) / "checkpoints", keep=config.keep_checkpoints)
+    model, _, act_fn = trainer.build_learner(config)
+    like = trainer.create_train_state(model, config, jax.random.PRNGKey(0))
+    step, items = ckpt.restore({"train_state": like}, step=checkpoint)
+    train_state = items["train_state"]
+    env = NavEnv(trainer.build_bank(config.data, split), EnvConfig(**config.env.to_dict()))
+    env_params = EnvParams(**config.env_params.to_dict())
+    max_steps = int(max_steps or config.eval.max_steps)
+    out = Path(workdir) / "eval" / f"{split}-step{step}-max{max_steps}"
+    final_evaluation(
+        config, env, env_params, train_state, act_fn, out, episodes=episodes, max_steps=max_steps
+    )
+    if strip:
+        params = eval_params(config, env_params, max_steps)
+        trace = rollout_trace(
+            env,
+            params,
+            make_policy(act_fn, train_state),
+            jax.random.PRNGKey(config.eval.seed + 1),
+            strip,
+            max_steps,
+        )
+        draw_strip(env.bank, trace, out / "strip.png")
+    (out / "checkpoint.json").write_text(
+        json.dumps(
+            {"step": step, **dataclasses.asdict(EnvConfig(**config.env.to_dict()))}, default=str
+        )
+    )
+    return out
