@@ -77,13 +77,18 @@ def cast_fused(
       ``(t [R] f32, ids [R] int32)``: the distance in units of |dir| (planar depth for
       `camera_dirs`), +inf / -1 where nothing is hit.
     """
-    inv = _safe_inv(dirs)[:, None, :]  # [R, 1, 3]
-    lo = (box_center - box_half - origin)[None]  # [1, K, 3], per image, not per ray
-    hi = (box_center + box_half - origin)[None]
-    t1 = lo * inv
-    t2 = hi * inv
-    t_near = jnp.max(jnp.minimum(t1, t2), axis=-1)  # [R, K]
-    t_far = jnp.min(jnp.maximum(t1, t2), axis=-1)
+    inv = _safe_inv(dirs)  # [R, 3]
+    lo = box_center - box_half - origin  # [K, 3], per image, not per ray
+    hi = box_center + box_half - origin
+    # One [R, K] plane per axis (no size-3 minor axis to reduce over): XLA fuses the three
+    # slabs, the tests and the reductions over K into one loop.
+    t_near = t_far = None
+    for a in range(3):
+        t1 = inv[:, None, a] * lo[None, :, a]
+        t2 = inv[:, None, a] * hi[None, :, a]
+        near, far = jnp.minimum(t1, t2), jnp.maximum(t1, t2)
+        t_near = near if t_near is None else jnp.maximum(t_near, near)
+        t_far = far if t_far is None else jnp.minimum(t_far, far)
     hit = box_valid[None] & (t_far >= jnp.maximum(t_near, 0.0))
     t = jnp.where(hit, jnp.where(t_near >= 0.0, t_near, t_far), jnp.inf)
     ids = jnp.argmin(t, axis=-1).astype(jnp.int32)
