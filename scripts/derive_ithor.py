@@ -42,8 +42,12 @@ from neonav_jax.scenes import categories as C  # noqa: E402
 from neonav_jax.scenes import schema  # noqa: E402
 from neonav_jax.scenes.bank import CELL_SIZE, ROOM_TYPES  # noqa: E402
 
-KEYS = {"kitchen": "kitchens", "living_room": "living_rooms", "bedroom": "bedrooms",
-        "bathroom": "bathrooms"}  # fmt: skip
+KEYS = {
+    "kitchen": "kitchens",
+    "living_room": "living_rooms",
+    "bedroom": "bedrooms",
+    "bathroom": "bathrooms",
+}
 FIRST = {"kitchen": 1, "living_room": 201, "bedroom": 301, "bathroom": 401}
 CLOSED_CONTAINERS = {"Fridge", "Drawer", "Cabinet", "Safe", "Microwave"}
 ROOM_COLORS = {  # floor, wall, ceiling base colours per room type (jittered per room)
@@ -55,6 +59,7 @@ ROOM_COLORS = {  # floor, wall, ceiling base colours per room type (jittered per
 DEFAULT_MAX_TARGETS = 5  # 4 per room type + "Table"
 DEFAULT_MAX_GOALS = 8
 WALL_TOUCH = 0.3  # a floor object within this of a wall counts as "against the wall"
+CONTAINED = 0.9  # an object with this share of its footprint inside a larger one is "in" it
 
 
 def _r(x: float) -> float:
@@ -110,39 +115,81 @@ def derive_room(scene: list, name: str, rtype: str) -> tuple[dict, dict]:
             dropped["outside the room"] += 1
             continue
         parents = ["Floor" if p == floor_id else p for p in o.get("parentReceptacles") or ()]
-        objs.append({"id": o["objectId"], "category": o["objectType"],
-                     "center": [_r(v) for v in center],
-                     "size": [_r(s["x"]), _r(s["z"]), _r(s["y"])], "parents": parents})  # fmt: skip
+        objs.append(
+            {
+                "id": o["objectId"],
+                "category": o["objectType"],
+                "center": [_r(v) for v in center],
+                "size": [_r(s["x"]), _r(s["z"]), _r(s["y"])],
+                "parents": parents,
+            }
+        )
     kept = {o["id"] for o in objs}
     for o in objs:
         o["parents"] = [p for p in dict.fromkeys(o["parents"]) if p == "Floor" or p in kept]
     top = max(o["center"][2] + o["size"][2] / 2 for o in objs)
     wall_h = max(2.5, math.ceil((top + 0.05) * 10) / 10)
-    room = {"id": name, "room_type": rtype,
-            "floor": {"min": [_r(x0), _r(y0)], "max": [_r(x1), _r(y1)]},
-            "wall_height": _r(wall_h), "colors": _colors(name, rtype), "objects": objs}  # fmt: skip
+    room = {
+        "id": name,
+        "room_type": rtype,
+        "floor": {"min": [_r(x0), _r(y0)], "max": [_r(x1), _r(y1)]},
+        "wall_height": _r(wall_h),
+        "colors": _colors(name, rtype),
+        "objects": objs,
+    }
     return room, dropped
 
 
-def placement_kind(o: schema.SceneObject) -> str:
-    """'wall' (hung / not standing on anything), 'floor' (on the floor), 'on' (on an object)."""
+def _container(o: schema.SceneObject, room: schema.Room) -> schema.SceneObject | None:
+    """The largest object whose footprint holds `CONTAINED` of `o`'s footprint, if any."""
+    area = o.size[0] * o.size[1]
+    best = None
+    for x in room.objects:
+        if x.id == o.id or x.size[0] * x.size[1] <= area or x.category in C.WALL_HUNG:
+            continue
+        ov = 1.0
+        for i in range(2):
+            lo = max(o.center[i] - o.size[i] / 2, x.center[i] - x.size[i] / 2)
+            hi = min(o.center[i] + o.size[i] / 2, x.center[i] + x.size[i] / 2)
+            ov *= max(hi - lo, 0.0)
+        if (
+            area > 0
+            and ov >= CONTAINED * area
+            and (best is None or x.size[0] * x.size[1] > best[0])
+        ):
+            best = (x.size[0] * x.size[1], x)
+    return None if best is None else best[1]
+
+
+def placement(o: schema.SceneObject, room: schema.Room) -> tuple[str, str | None]:
+    """(kind, parent category): 'wall' (hung / fixed to a wall), 'floor' (on the floor), 'on'
+    (rests on an object, a parent edge) or 'in' (no edge, but inside a larger object's
+    footprint, e.g. a Drawer in a Dresser or a Cabinet in a CounterTop)."""
     if o.category in C.WALL_HUNG:
-        return "wall"
-    others = [p for p in o.parents if p != schema.FLOOR_PARENT]
+        return "wall", None
+    cats = {x.id: x.category for x in room.objects}
+    others = [p for p in o.parents if p != schema.FLOOR_PARENT and p in cats]
     if others:
-        return "on"
+        return "on", cats[others[0]]
+    box = _container(o, room)
+    if box is not None:
+        return "in", box.category
     if schema.FLOOR_PARENT in o.parents or o.bottom < 0.05:
-        return "floor"
-    return "wall"
+        return "floor", None
+    return "wall", None
 
 
 def measure_stats(rooms: list[schema.Room]) -> dict:
     stats = {"per_type": {}}
     max_rows = max(int(math.floor((r.floor[3] - r.floor[1]) / CELL_SIZE + 1e-6)) for r in rooms)
     max_cols = max(int(math.floor((r.floor[2] - r.floor[0]) / CELL_SIZE + 1e-6)) for r in rooms)
-    stats["bank_shape"] = {"rows": max_rows, "cols": max_cols,
-                           "boxes": max(len(r.objects) for r in rooms) + 6,
-                           "targets": DEFAULT_MAX_TARGETS, "goals": DEFAULT_MAX_GOALS}  # fmt: skip
+    stats["bank_shape"] = {
+        "rows": max_rows,
+        "cols": max_cols,
+        "boxes": max(len(r.objects) for r in rooms) + 6,
+        "targets": DEFAULT_MAX_TARGETS,
+        "goals": DEFAULT_MAX_GOALS,
+    }
     for rtype in ROOM_TYPES:
         rs = [r for r in rooms if r.room_type == rtype]
         cats = sorted({o.category for r in rs for o in r.objects})
@@ -150,23 +197,21 @@ def measure_stats(rooms: list[schema.Room]) -> dict:
         for cat in cats:
             counts = [sum(o.category == cat for o in r.objects) for r in rs]
             inst = [(r, o) for r in rs for o in r.objects if o.category == cat]
-            kinds = collections.Counter(placement_kind(o) for _, o in inst)
+            places = [placement(o, r) for r, o in inst]
+            kinds = collections.Counter(k for k, _ in places)
             kind = kinds.most_common(1)[0][0]
             hsz = np.array([[max(o.size[:2]), min(o.size[:2]), o.size[2]] for _, o in inst])
             bottoms = np.array([o.bottom for _, o in inst])
             near = []
             for r, o in inst:
-                gap = min(o.center[0] - o.size[0] / 2 - r.floor[0],
-                          r.floor[2] - o.center[0] - o.size[0] / 2,
-                          o.center[1] - o.size[1] / 2 - r.floor[1],
-                          r.floor[3] - o.center[1] - o.size[1] / 2)  # fmt: skip
+                gap = min(
+                    o.center[0] - o.size[0] / 2 - r.floor[0],
+                    r.floor[2] - o.center[0] - o.size[0] / 2,
+                    o.center[1] - o.size[1] / 2 - r.floor[1],
+                    r.floor[3] - o.center[1] - o.size[1] / 2,
+                )
                 near.append(gap < WALL_TOUCH)
-            parent_cats = collections.Counter()
-            for r, o in inst:
-                ids = {x.id: x.category for x in r.objects}
-                for p in o.parents:
-                    if p in ids:
-                        parent_cats[ids[p]] += 1
+            parent_cats = collections.Counter(p for k, p in places if k == kind and p)
             cmax = max(counts)
             per_cat[cat] = {
                 "presence": [_r(np.mean([c >= i for c in counts])) for i in range(1, cmax + 1)],
@@ -177,6 +222,8 @@ def measure_stats(rooms: list[schema.Room]) -> dict:
                 "size_max": [_r(v) for v in hsz.max(0)],
                 "bottom_mean": _r(bottoms.mean()),
                 "bottom_std": _r(bottoms.std()),
+                "bottom_min": _r(bottoms.min()),
+                "bottom_max": _r(bottoms.max()),
                 "against_wall": _r(np.mean(near)),
                 "parents": dict(parent_cats.most_common()),
             }
@@ -206,17 +253,22 @@ def main(argv=None) -> int:
             rooms_json.append(room)
             dropped.update(d)
     rooms = [schema.room_from_dict(r, source=f"derived {r['id']}") for r in rooms_json]
-    out = {"version": 1,
-           "source": "procthor==0.0.1.dev2 procthor/databases/ai2thor-object-metadata.json "
-                     "(Apache-2.0, Allen Institute for AI), derived by scripts/derive_ithor.py",
-           "rooms": rooms_json, "stats": measure_stats(rooms)}  # fmt: skip
+    out = {
+        "version": 1,
+        "source": "procthor==0.0.1.dev2 procthor/databases/ai2thor-object-metadata.json "
+        "(Apache-2.0, Allen Institute for AI), derived by scripts/derive_ithor.py",
+        "rooms": rooms_json,
+        "stats": measure_stats(rooms),
+    }
     data = json.dumps(out, separators=(",", ":"), sort_keys=False).encode()
     with gzip.GzipFile(args.out, "wb", compresslevel=9, mtime=0) as f:
         f.write(data)
     n_obj = sum(len(r.objects) for r in rooms)
     size = Path(args.out).stat().st_size
-    print(f"wrote {args.out}: {len(rooms)} rooms, {n_obj} objects, {size / 1024:.0f} KiB; "
-          f"dropped {dict(dropped)}")  # fmt: skip
+    print(
+        f"wrote {args.out}: {len(rooms)} rooms, {n_obj} objects, {size / 1024:.0f} KiB; "
+        f"dropped {dict(dropped)}"
+    )
     return 0
 
 

@@ -58,16 +58,26 @@ def structural_boxes(floor, wall_height, colors):
     cx, cy, hx, hy = (x0 + x1) / 2, (y0 + y1) / 2, (x1 - x0) / 2, (y1 - y0) / 2
     t, ht, hz = WALL_THICKNESS, WALL_THICKNESS / 2, wall_height / 2
     z = xp.zeros_like(cx)
-    center = xp.stack([
-        xp.stack([cx, cy, z - ht]), xp.stack([cx, cy, wall_height + ht]),
-        xp.stack([cx, y0 - ht, hz]), xp.stack([x1 + ht, cy, hz]),
-        xp.stack([cx, y1 + ht, hz]), xp.stack([x0 - ht, cy, hz]),
-    ])  # fmt: skip
-    half = xp.stack([
-        xp.stack([hx, hy, z + ht]), xp.stack([hx, hy, z + ht]),
-        xp.stack([hx + t, z + ht, hz]), xp.stack([z + ht, hy + t, hz]),
-        xp.stack([hx + t, z + ht, hz]), xp.stack([z + ht, hy + t, hz]),
-    ])  # fmt: skip
+    center = xp.stack(
+        [
+            xp.stack([cx, cy, z - ht]),
+            xp.stack([cx, cy, wall_height + ht]),
+            xp.stack([cx, y0 - ht, hz]),
+            xp.stack([x1 + ht, cy, hz]),
+            xp.stack([cx, y1 + ht, hz]),
+            xp.stack([x0 - ht, cy, hz]),
+        ]
+    )
+    half = xp.stack(
+        [
+            xp.stack([hx, hy, z + ht]),
+            xp.stack([hx, hy, z + ht]),
+            xp.stack([hx + t, z + ht, hz]),
+            xp.stack([z + ht, hy + t, hz]),
+            xp.stack([hx + t, z + ht, hz]),
+            xp.stack([z + ht, hy + t, hz]),
+        ]
+    )
     category = xp.asarray([C.FLOOR_ID, C.CEILING_ID] + [C.WALL_ID] * 4, dtype=xp.int32)
     fc, wc, cc = colors
     color = xp.stack([fc, cc, wc, wc, wc, wc])
@@ -87,8 +97,12 @@ def room_boxes(room: Room) -> dict[str, np.ndarray]:
         center, half = np.concatenate([center, oc]), np.concatenate([half, oh])
         category = np.concatenate([category, ocat])
         color = np.concatenate([color, C.CATEGORY_COLORS[ocat]])
-    return {"center": center.astype(np.float32), "half": half.astype(np.float32),
-            "category": category.astype(np.int32), "color": color.astype(np.float32)}  # fmt: skip
+    return {
+        "center": center.astype(np.float32),
+        "half": half.astype(np.float32),
+        "category": category.astype(np.int32),
+        "color": color.astype(np.float32),
+    }
 
 
 def compile_bank(
@@ -137,42 +151,88 @@ def compile_bank(
     origin = np.array([r.floor[:2] for r in rooms], np.float32)
     room_type = np.array([ROOM_TYPES.index(r.room_type) for r in rooms], np.int32)
     wall_height = np.array([r.wall_height for r in rooms], np.float32)
-    return derive_bank(center, half, category, color, valid, origin, shapes, room_type,
-                       wall_height, grid_hw=hw, max_targets=max_targets, max_goals=max_goals,
-                       options=opts, names=tuple(r.id for r in rooms))  # fmt: skip
+    return derive_bank(
+        center,
+        half,
+        category,
+        color,
+        valid,
+        origin,
+        shapes,
+        room_type,
+        wall_height,
+        grid_hw=hw,
+        max_targets=max_targets,
+        max_goals=max_goals,
+        options=opts,
+        names=tuple(r.id for r in rooms),
+    )
 
 
-def derive_bank(center, half, category, color, valid, origin, shape, room_type, wall_height, *,
-                grid_hw, max_targets, max_goals, options, names=()) -> SceneBank:  # fmt: skip
+def derive_bank(
+    center,
+    half,
+    category,
+    color,
+    valid,
+    origin,
+    shape,
+    room_type,
+    wall_height,
+    *,
+    grid_hw,
+    max_targets,
+    max_goals,
+    options,
+    names=(),
+    batch_size=None,
+) -> SceneBank:
     """Assemble a `SceneBank` from padded box arrays ``[N, K, ...]`` via `grid.compile_scene`.
 
-    Traceable (jit-able) when called with jax arrays; `compile_bank` and `procedural` use it.
+    Traceable (usable inside jit); `compile_bank` and `procedural` share it. `batch_size`
+    compiles that many scenes at a time (`lax.map`), bounding memory for large N.
     """
-    fn = jax.vmap(
-        lambda c, h, cat, v, o, s, rt: compile_scene(
-            c, h, cat, v, o, s, rt, grid_hw=tuple(grid_hw), max_targets=max_targets,
-            max_goals=max_goals, opts=options,
+
+    def one(args):
+        return compile_scene(
+            *args,
+            grid_hw=tuple(grid_hw),
+            max_targets=max_targets,
+            max_goals=max_goals,
+            opts=options,
         )
-    )  # fmt: skip
-    if not isinstance(center, jax.core.Tracer):
-        fn = jax.jit(fn)
-    out = fn(center, half, category, valid, origin, shape, room_type)
+
+    xs = (center, half, category, valid, origin, shape, room_type)
+    if batch_size is None:
+        fn = jax.jit(jax.vmap(lambda *a: one(a)))
+    else:
+        fn = jax.jit(lambda *a: jax.lax.map(one, a, batch_size=batch_size))
+    out = fn(*xs)
     return SceneBank(
-        free=out["free"], origin=jnp.asarray(origin, jnp.float32),
-        shape=jnp.asarray(shape, jnp.int32), box_center=jnp.asarray(center, jnp.float32),
-        box_half=jnp.asarray(half, jnp.float32), box_category=jnp.asarray(category, jnp.int32),
-        box_color=jnp.asarray(color, jnp.float32), box_valid=jnp.asarray(valid, bool),
-        box_blocks=out["box_blocks"], target_id=out["target_id"],
-        target_category=out["target_category"], target_box=out["target_box"],
-        goal_pose=out["goal_pose"], goal_valid=out["goal_valid"],
+        free=out["free"],
+        origin=jnp.asarray(origin, jnp.float32),
+        shape=jnp.asarray(shape, jnp.int32),
+        box_center=jnp.asarray(center, jnp.float32),
+        box_half=jnp.asarray(half, jnp.float32),
+        box_category=jnp.asarray(category, jnp.int32),
+        box_color=jnp.asarray(color, jnp.float32),
+        box_valid=jnp.asarray(valid, bool),
+        box_blocks=out["box_blocks"],
+        target_id=out["target_id"],
+        target_category=out["target_category"],
+        target_box=out["target_box"],
+        goal_pose=out["goal_pose"],
+        goal_valid=out["goal_valid"],
         room_type=jnp.asarray(room_type, jnp.int32),
-        wall_height=jnp.asarray(wall_height, jnp.float32), scene_names=tuple(names),
+        wall_height=jnp.asarray(wall_height, jnp.float32),
+        scene_names=tuple(names),
         n_headings=options.n_headings,
-    )  # fmt: skip
+    )
 
 
-def pad_bank(bank: SceneBank, grid_hw=None, max_boxes=None, max_targets=None,
-             max_goals=None) -> SceneBank:  # fmt: skip
+def pad_bank(
+    bank: SceneBank, grid_hw=None, max_boxes=None, max_targets=None, max_goals=None
+) -> SceneBank:
     """`bank` padded (never cropped) to larger H, W, K, T, G, so two banks can be concatenated."""
     h, w = bank.grid_shape if grid_hw is None else grid_hw
     k = bank.max_boxes if max_boxes is None else max_boxes
@@ -185,13 +245,16 @@ def pad_bank(bank: SceneBank, grid_hw=None, max_boxes=None, max_targets=None,
 
     def p(a, widths, value=0):
         a = jnp.asarray(a)
-        return jnp.pad(a, [(0, 0)] + widths + [(0, 0)] * (a.ndim - 1 - len(widths)),
-                       constant_values=value)  # fmt: skip
+        return jnp.pad(
+            a, [(0, 0)] + widths + [(0, 0)] * (a.ndim - 1 - len(widths)), constant_values=value
+        )
 
     return bank.replace(
         free=p(bank.free, [(0, dh), (0, dw)], False),
-        box_center=p(bank.box_center, [(0, dk)]), box_half=p(bank.box_half, [(0, dk)]),
-        box_category=p(bank.box_category, [(0, dk)], -1), box_color=p(bank.box_color, [(0, dk)]),
+        box_center=p(bank.box_center, [(0, dk)]),
+        box_half=p(bank.box_half, [(0, dk)]),
+        box_category=p(bank.box_category, [(0, dk)], -1),
+        box_color=p(bank.box_color, [(0, dk)]),
         box_valid=p(bank.box_valid, [(0, dk)], False),
         box_blocks=p(bank.box_blocks, [(0, dk)], False),
         target_id=p(bank.target_id, [(0, dt)], -1),
@@ -199,7 +262,7 @@ def pad_bank(bank: SceneBank, grid_hw=None, max_boxes=None, max_targets=None,
         target_box=p(bank.target_box, [(0, dt)], -1),
         goal_pose=p(bank.goal_pose, [(0, dt), (0, dg)]),
         goal_valid=p(bank.goal_valid, [(0, dt), (0, dg)], False),
-    )  # fmt: skip
+    )
 
 
 def concat_banks(*banks: SceneBank) -> SceneBank:

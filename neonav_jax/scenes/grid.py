@@ -56,7 +56,8 @@ class GridOptions:
     Attributes:
       agent_radius: metres; the agent's footprint disc. 0.2 m gives one connected free region
         per iTHOR room with sensible free areas (docs/scenes.md).
-      agent_height: metres; objects whose bottom is at or above this do not block.
+      agent_height: metres; objects whose bottom is at or above this do not block (1.2 m:
+        counter tops at 0.9-1.1 m block, wall cabinets from about 1.25 m up do not).
       n_headings: 4 (90 degree turns) or 8 (45 degree turns).
       fov_deg: horizontal field of view used to decide that a pose faces its target.
       max_goal_dist: metres from the cell centre to the target's footprint for a goal pose.
@@ -64,7 +65,7 @@ class GridOptions:
     """
 
     agent_radius: float = 0.2
-    agent_height: float = 1.0
+    agent_height: float = 1.2
     n_headings: int = 4
     fov_deg: float = 90.0
     max_goal_dist: float = 1.0
@@ -179,8 +180,18 @@ def select_targets(box_category, box_valid, room_type, max_targets: int):
     return slots.at[dest].set(order, mode="drop")
 
 
-def goal_poses(free, origin, box_center, box_half, box_category, box_valid, target_ids, *,
-               opts: GridOptions, max_goals: int):  # fmt: skip
+def goal_poses(
+    free,
+    origin,
+    box_center,
+    box_half,
+    box_category,
+    box_valid,
+    target_ids,
+    *,
+    opts: GridOptions,
+    max_goals: int,
+):
     """Target boxes and goal poses for one scene (see the module docstring for the rules).
 
     Returns:
@@ -228,9 +239,20 @@ def goal_poses(free, origin, box_center, box_half, box_category, box_valid, targ
     return target_box, pose, valid
 
 
-def compile_scene(box_center, box_half, box_category, box_valid, origin, shape, room_type, *,
-                  grid_hw: tuple[int, int], max_targets: int, max_goals: int,
-                  opts: GridOptions):  # fmt: skip
+def compile_scene(
+    box_center,
+    box_half,
+    box_category,
+    box_valid,
+    origin,
+    shape,
+    room_type,
+    *,
+    grid_hw: tuple[int, int],
+    max_targets: int,
+    max_goals: int,
+    opts: GridOptions,
+):
     """One scene's derived arrays from its padded boxes (vmap over scenes outside).
 
     Args:
@@ -241,13 +263,30 @@ def compile_scene(box_center, box_half, box_category, box_valid, origin, shape, 
       target_box ``[T] int32``, goal_pose ``[T, G, 3] int32``, goal_valid ``[T, G] bool``.
     """
     blocks = blocking_mask(box_center, box_half, box_category, box_valid, opts.agent_height)
-    free = occupancy(box_center, box_half, blocks, origin, shape, grid_hw=grid_hw,
-                     agent_radius=opts.agent_radius)  # fmt: skip
+    free = occupancy(
+        box_center, box_half, blocks, origin, shape, grid_hw=grid_hw, agent_radius=opts.agent_radius
+    )
     free = largest_component(free)
     tid = select_targets(box_category, box_valid, room_type, max_targets)
-    tbox, pose, valid = goal_poses(free, origin, box_center, box_half, box_category, box_valid,
-                                   tid, opts=opts, max_goals=max_goals)  # fmt: skip
+    tbox, pose, valid = goal_poses(
+        free,
+        origin,
+        box_center,
+        box_half,
+        box_category,
+        box_valid,
+        tid,
+        opts=opts,
+        max_goals=max_goals,
+    )
     tcat = jnp.where(tbox >= 0, box_category[jnp.clip(tbox, 0)], -1)
     tid = jnp.where(tbox >= 0, tid, -1)
-    return {"free": free, "box_blocks": blocks, "target_id": tid, "target_category": tcat,
-            "target_box": tbox, "goal_pose": pose, "goal_valid": valid}  # fmt: skip
+    return {
+        "free": free,
+        "box_blocks": blocks,
+        "target_id": tid,
+        "target_category": tcat,
+        "target_box": tbox,
+        "goal_pose": pose,
+        "goal_valid": valid,
+    }

@@ -59,8 +59,11 @@ def ithor_names(
     for t in types:
         if t not in ROOM_TYPES:
             raise ValueError(f"unknown room type {t!r}; expected some of {ROOM_TYPES}")
-    idx = {"train": range(TRAIN_PER_TYPE), "test": range(TRAIN_PER_TYPE, SCENES_PER_TYPE),
-           "all": range(SCENES_PER_TYPE)}[split]  # fmt: skip
+    idx = {
+        "train": range(TRAIN_PER_TYPE),
+        "test": range(TRAIN_PER_TYPE, SCENES_PER_TYPE),
+        "all": range(SCENES_PER_TYPE),
+    }[split]
     return [f"FloorPlan{FIRST_SCENE[t] + i}" for t in ROOM_TYPES if t in types for i in idx]
 
 

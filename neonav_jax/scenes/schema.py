@@ -249,16 +249,23 @@ def room_to_dict(room: Room) -> dict:
     return {
         "id": room.id,
         "room_type": room.room_type,
-        "floor": {"min": [_r(room.floor[0]), _r(room.floor[1])],
-                  "max": [_r(room.floor[2]), _r(room.floor[3])]},
+        "floor": {
+            "min": [_r(room.floor[0]), _r(room.floor[1])],
+            "max": [_r(room.floor[2]), _r(room.floor[3])],
+        },
         "wall_height": _r(room.wall_height),
         "colors": {k: [_r(c) for c in v] for k, v in room.colors.items()},
         "objects": [
-            {"id": o.id, "category": o.category, "center": [_r(c) for c in o.center],
-             "size": [_r(s) for s in o.size], "parents": list(o.parents)}
+            {
+                "id": o.id,
+                "category": o.category,
+                "center": [_r(c) for c in o.center],
+                "size": [_r(s) for s in o.size],
+                "parents": list(o.parents),
+            }
             for o in room.objects
         ],
-    }  # fmt: skip
+    }
 
 
 def _open(path: Path, mode: str):
