@@ -59,7 +59,10 @@ class LossWeights(NamedTuple):
     """The weights of J; defaults: the paper's alpha, beta, gamma = 0.01, 0.0001, 1.
 
     epsilon: the Sinkhorn entropic regularisation (absolute, in units of the squared-Euclidean
-    latent cost; unused by the KL objective). The paper gives no value; 1.0 is our default.
+    latent cost; unused by the KL objective). The paper gives no value; our default 10.0 is
+    about 1% of the typical squared distance between samples of a freshly initialised model's
+    400-D posterior and prior (sigmas near 0.7), where Sinkhorn converges in tens of
+    iterations (``python -m experiments.benchmark loss`` prints the count per epsilon).
     Build with `LossWeights.create(...)` to get float32 arrays (any leading batch shape).
     """
 
@@ -69,7 +72,7 @@ class LossWeights(NamedTuple):
     epsilon: jax.Array
 
     @classmethod
-    def create(cls, alpha=0.01, beta=1e-4, gamma=1.0, epsilon=1.0) -> LossWeights:
+    def create(cls, alpha=0.01, beta=1e-4, gamma=1.0, epsilon=10.0) -> LossWeights:
         return cls(*(jnp.asarray(v, jnp.float32) for v in (alpha, beta, gamma, epsilon)))
 
 

@@ -1,0 +1,192 @@
+"""Loss terms against independent references: NumPy KL, POT Sinkhorn, closed-form Gaussian W2."""
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import numpy as np
+import ot
+import pytest
+
+from neonav_jax import losses
+from neonav_jax.models import build_variant, dummy_batch, init_variables
+
+
+# -- KL ---------------------------------------------------------------------------------------
+def _np_kl(mq, sq, mp, sp):
+    return np.sum(np.log(sp / sq) + (sq**2 + (mq - mp) ** 2) / (2 * sp**2) - 0.5, axis=-1)
+
+
+def test_gaussian_kl_matches_numpy(rng):
+    b, d = 6, 33
+    mq, mp = rng.normal(size=(2, b, d))
+    sq, sp = rng.uniform(0.1, 2.0, size=(2, b, d))
+    got = losses.gaussian_kl(*(jnp.asarray(a, jnp.float32) for a in (mq, sq, mp, sp)))
+    np.testing.assert_allclose(np.asarray(got), _np_kl(mq, sq, mp, sp), rtol=1e-5)
+    same = losses.gaussian_kl(jnp.asarray(mq), jnp.asarray(sq), jnp.asarray(mq), jnp.asarray(sq))
+    np.testing.assert_allclose(np.asarray(same), 0.0, atol=1e-5)
+
+
+# -- Sinkhorn ---------------------------------------------------------------------------------
+def _pot(x, y, eps):
+    res = ot.solve_sample(
+        np.float64(x), np.float64(y), reg=eps, debias=True, max_iter=100000, tol=1e-12
+    )
+    return res.value
+
+
+@pytest.mark.parametrize(
+    "k, m, d, eps, shift",
+    [
+        (16, 16, 400, 10.0, 0.3),
+        (16, 16, 400, 100.0, 0.1),
+        (8, 12, 5, 1.0, 0.5),
+        (16, 16, 3, 0.5, 1.0),
+    ],
+)
+def test_sinkhorn_matches_pot(rng, k, m, d, eps, shift):
+    x = rng.normal(size=(k, d)).astype(np.float32)
+    y = (1.3 * rng.normal(size=(m, d)) + shift).astype(np.float32)
+    got = float(losses.sinkhorn_divergence(jnp.asarray(x), jnp.asarray(y), eps))
+    ref = _pot(x, y, eps)
+    assert ref > 0
+    assert abs(got - ref) <= 1e-4 * abs(ref), (got, ref)
+
+
+def test_sinkhorn_identical_clouds_is_zero(rng):
+    x = jnp.asarray(rng.normal(size=(16, 400)), jnp.float32)
+    mean_cost = float(jnp.mean(jnp.sum((x[:, None] - x[None]) ** 2, -1)))
+    val = float(losses.sinkhorn_divergence(x, x, 10.0))
+    assert abs(val) <= 1e-5 * mean_cost, (val, mean_cost)
+    # and a distinct cloud is far from zero on the same scale (the check can fail)
+    y = x + 0.5
+    assert float(losses.sinkhorn_divergence(x, y, 10.0)) > 1e-2 * mean_cost
+
+
+def test_sinkhorn_gradients_match_finite_differences(rng):
+    x0 = rng.normal(size=(6, 4))
+    y0 = 1.2 * rng.normal(size=(7, 4)) + 0.4
+    v = rng.normal(size=x0.shape)
+    with jax.enable_x64(True):
+        f = lambda x: losses.sinkhorn_divergence(
+            x, jnp.asarray(y0), 0.5, threshold=1e-10, max_iterations=20000
+        )
+        x = jnp.asarray(x0)
+        g = np.asarray(jax.jit(jax.grad(f))(x))
+        h = 1e-5
+        fd = (float(f(x + h * v)) - float(f(x - h * v))) / (2 * h)
+    assert np.all(np.isfinite(g))
+    np.testing.assert_allclose(np.sum(g * v), fd, rtol=1e-4)
+
+
+def test_latent_sinkhorn_grads_finite_and_gaussian_w2(key):
+    # Debiased Sinkhorn -> W2^2 as eps -> 0 and K grows; for diagonal Gaussians
+    # W2^2 = |mu1 - mu2|^2 + sum (s1 - s2)^2 (squared Euclidean cost, no 1/2).
+    mq = jnp.array([[3.0, 0.0]])
+    mp = jnp.zeros((1, 2))
+    sq = jnp.array([[1.0, 0.5]])
+    sp = jnp.array([[0.5, 1.0]])
+    w2 = float(jnp.sum((mq - mp) ** 2) + jnp.sum((sq - sp) ** 2))
+    fn = jax.jit(
+        lambda *a: losses.latent_sinkhorn(key, *a, 0.05, num_samples=256, max_iterations=5000)[0]
+    )
+    val = float(fn(mq, sq, mp, sp))
+    assert abs(val - w2) <= 0.1 * w2, (val, w2)
+    grads = jax.grad(fn, argnums=(0, 1, 2, 3))(mq, sq, mp, sp)
+    assert all(np.all(np.isfinite(np.asarray(g))) for g in grads)
+    # pulling q's mean towards p lowers the divergence: d/d mq[0] > 0
+    assert float(grads[0][0, 0]) > 0
+    # common noise: identical q and p give exactly 0
+    same = losses.latent_sinkhorn(key, mq, sq, mq, sq, 0.05, num_samples=16, common_noise=True)
+    assert abs(float(same[0])) < 1e-5
+
+
+# -- cross-entropy ----------------------------------------------------------------------------
+def test_action_cross_entropy_modes(rng):
+    logits = rng.normal(size=(5, 7)).astype(np.float32)
+    labels = np.zeros((5, 7), bool)
+    labels[0, 2] = True
+    labels[1, [0, 3]] = True
+    labels[2, [1, 4, 6]] = True
+    labels[3, :] = True  # row 4 stays empty
+    logp = logits - np.log(np.sum(np.exp(logits), -1, keepdims=True))
+    p = np.exp(logp)
+    soft_ref = np.array(
+        [-np.mean(logp[i, labels[i]]) if labels[i].any() else 0.0 for i in range(5)]
+    )
+    set_ref = np.array(
+        [-np.log(np.sum(p[i, labels[i]])) if labels[i].any() else 0.0 for i in range(5)]
+    )
+    soft = losses.action_cross_entropy(jnp.asarray(logits), jnp.asarray(labels), "soft")
+    sset = losses.action_cross_entropy(jnp.asarray(logits), jnp.asarray(labels), "set")
+    np.testing.assert_allclose(np.asarray(soft), soft_ref, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(sset), set_ref, rtol=1e-5, atol=1e-6)
+    assert np.all(
+        np.isfinite(
+            np.asarray(
+                jax.grad(
+                    lambda z: jnp.sum(losses.action_cross_entropy(z, jnp.asarray(labels), "set"))
+                )(jnp.asarray(logits))
+            )
+        )
+    )
+    acc = losses.action_accuracy(jnp.asarray(logits), jnp.asarray(labels))
+    np.testing.assert_array_equal(np.asarray(acc), labels[np.arange(5), logits.argmax(-1)])
+
+
+# -- the totals, vmapped over weights -----------------------------------------------------------
+class _TinyBackbone(nn.Module):
+    @nn.compact
+    def __call__(self, x, train=False):
+        x = nn.Conv(4, (3, 3), strides=(4, 4))(x)
+        x = nn.relu(nn.BatchNorm(use_running_average=not train)(x))
+        return nn.Dense(16)(jnp.mean(x, (1, 2))), x
+
+
+def _batch(key, b=3, s=32):
+    batch = dummy_batch(b, s)
+    ks = jax.random.split(key, 3)
+    for k, name in zip(ks, ("obs", "goal", "next_obs"), strict=True):
+        batch[name] = jax.random.randint(k, batch[name].shape, 0, 256).astype(jnp.uint8)
+    batch["labels"] = batch["labels"].at[:, 1].set(True).at[0, 3].set(True)
+    batch["action"] = jnp.array([1, 3, 5])
+    return batch
+
+
+@pytest.mark.parametrize("variant", ["neonav_sinkhorn", "neonav"])
+def test_loss_vmaps_over_weights(key, variant):
+    model, loss_kwargs = build_variant(
+        variant,
+        backbone=_TinyBackbone(),
+        generator="feature",
+        latent_dim=8,
+        hidden_dim=16,
+        classifier_dims=(16, 16, 8),
+    )
+    k_init, k_batch, k_loss = jax.random.split(key, 3)
+    variables = init_variables(model, k_init, image_size=32)
+    loss_fn = losses.make_loss_fn(model, num_samples=4, **loss_kwargs)
+    batch = _batch(k_batch)
+    weights = losses.LossWeights.create(
+        alpha=[0.01, 1.0, 0.5],
+        beta=[1e-4, 1.0, 2.0],
+        gamma=[1.0, 0.0, 0.3],
+        epsilon=[1.0, 0.1, 5.0],
+    )
+    call = lambda w: loss_fn(variables["params"], batch, k_loss, w, variables["batch_stats"])
+    vals, aux = jax.jit(jax.vmap(call))(weights)
+    assert vals.shape == (3,)
+    div = "sinkhorn" if variant == "neonav_sinkhorn" else "kl"
+    m = aux.metrics
+    np.testing.assert_allclose(
+        np.asarray(vals),
+        np.asarray(weights.alpha * m["recon"] + weights.beta * m[div] + weights.gamma * m["ce"]),
+        rtol=1e-5,
+    )
+    single_fn = jax.jit(call)
+    for i in range(3):
+        single, _ = single_fn(jax.tree.map(lambda a, i=i: a[i], weights))
+        np.testing.assert_allclose(float(single), float(vals[i]), rtol=1e-5)
+    if div == "sinkhorn":  # epsilon matters for Sinkhorn
+        assert len(set(np.round(np.asarray(m["sinkhorn"]), 6))) == 3
+    else:  # and is ignored by KL
+        np.testing.assert_allclose(np.asarray(m["kl"]), float(m["kl"][0]), rtol=1e-6)
