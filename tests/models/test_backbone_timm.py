@@ -110,6 +110,7 @@ def test_tiny_parity(name):
     model = randomize_bn(make_timm())
     module = get_backbone(name, **kwargs)
     errors = compare(module, model, sizes=(64, 80, 45))
+    print(f"tiny {name} vs timm: relative errors (feature map, logits) {errors}")
     assert all(e < RTOL for pair in errors.values() for e in pair), errors
 
 
