@@ -106,8 +106,11 @@ class _ScannedLSTM(nn.Module):
 
 
 def _zero_lstm_carry(batch_size: int, features: int):
-    z = jnp.zeros((batch_size, features), jnp.float32)
-    return (z, z)  # (c, h), the layout of nn.OptimizedLSTMCell
+    # (c, h), the layout of nn.OptimizedLSTMCell; two buffers, so a donated carry can be donated
+    return (
+        jnp.zeros((batch_size, features), jnp.float32),
+        jnp.zeros((batch_size, features), jnp.float32),
+    )
 
 
 class _ActorCritic(nn.Module):

@@ -53,6 +53,7 @@ __all__ = [
     "make_train_chunk",
     "make_update",
     "restore_policy",
+    "evaluate_workdir_rl",
     "train_and_evaluate_rl",
 ]
 
@@ -355,6 +356,8 @@ def init_carry(
     obs, env_state = jax.vmap(env.reset, in_axes=(0, None))(
         jax.random.split(key, num_envs), env_params
     )
+    # obs["goal_rgb"] is env_state.goal_rgb's buffer; copies, so that the carry can be donated
+    obs = jax.tree_util.tree_map(jnp.copy, obs)
     return RLCarry(
         train_state=train_state,
         env_state=env_state,
@@ -587,38 +590,63 @@ def run_policy(env, params, policy, key, episodes: int, max_steps: int):
 
 
 def final_evaluation(
-    config, env, params, policy, workdir: Path, label: str, split: str = "test"
+    config,
+    env,
+    env_params,
+    policy,
+    out: Path,
+    *,
+    episodes: int | None = None,
+    max_steps: int | None = None,
+    name: str | None = None,
+    where: str = "held-out",
 ) -> dict:
-    """The baseline and the random walk on the same episodes of ``env`` (key
-    ``config.eval.seed``); tables printed and saved as `trainer.final_evaluation` does:
-    ``eval/episodes.json``, ``tables.json``, ``tables.md`` for the test split and
-    ``eval/<split>_*`` for another."""
+    """The baseline and the random walk on the same episodes (key ``config.eval.seed``, params
+    `evaluation.eval_params`, as the main job's `evaluation.final_evaluation`); tables printed
+    and written to ``out/{tables.md, tables.json, episodes.json, episodes_random_walk.json}``."""
     from neonav_jax import evaluate
+    from neonav_jax.train.evaluation import eval_params
 
-    episodes = config.eval.episodes if split == "test" else config.eval.train_episodes
+    episodes = int(episodes or config.eval.episodes)
+    params = eval_params(config, env_params, max_steps)
     key = jax.random.PRNGKey(config.eval.seed)
+    name = name or config.model.variant
     t0 = time.perf_counter()
-    learner = run_policy(env, params, policy, key, episodes, config.eval.max_steps)
+    learner = run_policy(env, params, policy, key, episodes, params.max_steps)
     learner_s = time.perf_counter() - t0
-    tables = {"learner": evaluate.summary_tables(learner, env.bank)}
-    names = {label: tables["learner"]}
-    if config.model.variant != "random_walk":
-        rw = run_policy(env, params, evaluate.random_policy, key, episodes, config.eval.max_steps)
-        tables["random_walk"] = evaluate.summary_tables(rw, env.bank)
-        names["random walk"] = tables["random_walk"]
-    out = workdir / "eval"
-    out.mkdir(exist_ok=True)
-    prefix = "" if split == "test" else f"{split}_"
-    (out / f"{prefix}episodes.json").write_text(
-        json.dumps(evaluate.records_to_json(learner, env.bank))
+    rw = (
+        learner
+        if policy is evaluate.random_policy
+        else run_policy(env, params, evaluate.random_policy, key, episodes, params.max_steps)
     )
-    (out / f"{prefix}tables.json").write_text(json.dumps(tables, indent=2))
-    md = evaluate.comparison_markdown(names)
-    (out / f"{prefix}tables.md").write_text(md)
+    tables = {
+        "learner": evaluate.summary_tables(learner, env.bank),
+        "random_walk": evaluate.summary_tables(rw, env.bank),
+        "meta": {
+            "variant": name,
+            "episodes": episodes,
+            "max_steps": int(params.max_steps),
+            "device": jax.devices()[0].device_kind,
+            "scenes": list(env.bank.scene_names),
+        },
+    }
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "episodes.json").write_text(json.dumps(evaluate.records_to_json(learner, env.bank)))
+    (out / "episodes_random_walk.json").write_text(
+        json.dumps(evaluate.records_to_json(rw, env.bank))
+    )
+    (out / "tables.json").write_text(json.dumps(tables, indent=2, default=float))
+    rows = {name: tables["learner"]}
+    if policy is not evaluate.random_policy:
+        rows["random walk"] = tables["random_walk"]
+    md = evaluate.comparison_markdown(rows)
+    detail = tables["learner"]["markdown"]
+    (out / "tables.md").write_text(f"{md}\n\n## {name}: per room type and per target\n\n{detail}\n")
     print(
-        f"\n{split.capitalize()}-split evaluation ({episodes} episodes, max "
-        f"{config.eval.max_steps} steps, {jax.devices()[0].device_kind}, "
-        f"{learner_s:.1f} s for the {label} episodes):\n"
+        f"\nEvaluation on {len(env.bank.scene_names)} {where} scenes: {episodes} episodes, max "
+        f"{params.max_steps} steps, {jax.devices()[0].device_kind} ({learner_s:.1f} s for "
+        f"{name}'s episodes, compilation included):\n"
     )
     print(md)
     return tables
@@ -628,6 +656,12 @@ def _world(config, world):
     from neonav_jax.train import trainer
 
     return trainer.build_world(config) if world is None else world
+
+
+def _sample_obs(config, n: int = 2) -> dict:
+    s = config.env.image_size
+    img = jnp.zeros((n, s, s, 3), jnp.uint8)
+    return {"rgb": img, "goal_rgb": img, "room_type": jnp.zeros((n,), jnp.int32)}
 
 
 def _setup(config, world=None):
@@ -640,29 +674,71 @@ def _setup(config, world=None):
     env = WithRoomType(AutoReset(train_env, keep_final_obs=config.rl.bootstrap_truncated))
     root = jax.random.PRNGKey(config.seed)
     k_init, k_env, k_train = jax.random.split(root, 3)
-    sample_obs, _ = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(k_env, 2), env_params)
-    state = create_train_state(model, config.optimizer, k_init, sample_obs)
+    state = create_train_state(model, config.optimizer, k_init, _sample_obs(config))
     carry = init_carry(env, env_params, model, state, k_env, config.num_envs)
     return model, env, env_params, train_env, test_env, carry, k_train
 
 
-def restore_policy(
-    config, workdir: str | Path, step: int | None = None, greedy: bool = False, *, world=None
-):
-    """The policy of a baseline workdir's checkpoint (default: latest) -> ``(policy, step)``,
-    for `experiments.evaluate`: run it with `run_policy` on ``WithRoomType(env)``. A
-    random-walk config gives ``(evaluate.random_policy, 0)``."""
+def _items(carry: RLCarry) -> dict:
+    """The learner and the world as separate checkpoint items (evaluation reads the first),
+    the layout of the main job's checkpoints."""
+    world = dict(
+        env_state=carry.env_state,
+        obs=carry.obs,
+        prev_action=carry.prev_action,
+        reset=carry.reset,
+        rnn=carry.rnn,
+    )
+    return {"train_state": carry.train_state, "world": world}
+
+
+def _from_items(items: dict) -> RLCarry:
+    return RLCarry(train_state=items["train_state"], **items["world"])
+
+
+def restore_policy(config, workdir: str | Path, step: int | None = None, greedy: bool = False):
+    """The policy of a baseline workdir's checkpoint (default: latest) -> ``(policy, step)``;
+    run it with `run_policy` on ``WithRoomType(env)``. A random-walk config gives
+    ``(evaluate.random_policy, 0)``."""
     if config.model.variant == "random_walk":
         from neonav_jax import evaluate
 
         return evaluate.random_policy, 0
-    model, *_, carry, _ = _setup(config, world)
+    model = build_model(config)
+    like = create_train_state(model, config.optimizer, jax.random.PRNGKey(0), _sample_obs(config))
     ckpt = Checkpointer(Path(workdir) / "checkpoints", keep=config.keep_checkpoints)
     try:
-        step, carry = ckpt.restore(carry, step)
+        step, items = ckpt.restore({"train_state": like}, step=step)
     finally:
         ckpt.close()
-    return make_policy(model, _variables(carry.train_state), greedy), step
+    return make_policy(model, _variables(items["train_state"]), greedy), step
+
+
+def evaluate_workdir_rl(
+    config,
+    workdir: Path,
+    checkpoint: int | None = None,
+    split: str = "test",
+    episodes: int | None = None,
+    max_steps: int | None = None,
+) -> Path:
+    """`evaluation.evaluate_workdir` for a baseline workdir (``config.trainer`` "rl" or
+    "none"): the same episodes and the same files, under
+    ``eval/<split>-step<N>-max<M>/``."""
+    from neonav_jax.env import EnvConfig, EnvParams, NavEnv
+    from neonav_jax.train import trainer
+
+    policy, step = restore_policy(config, workdir, checkpoint)
+    env = WithRoomType(
+        NavEnv(trainer.build_bank(config.data, split), EnvConfig(**config.env.to_dict()))
+    )
+    env_params = EnvParams(**config.env_params.to_dict())
+    max_steps = int(max_steps or config.eval.max_steps)
+    out = Path(workdir) / "eval" / f"{split}-step{step}-max{max_steps}"
+    final_evaluation(
+        config, env, env_params, policy, out, episodes=episodes, max_steps=max_steps, where=split
+    )
+    return out
 
 
 # ----------------------------------------------------------------------------- main loop
@@ -670,10 +746,11 @@ def train_and_evaluate_rl(config, workdir: str | Path, force: bool = False, *, w
     """Train a baseline (``config.trainer == "rl"``) or evaluate the random walk ("none").
 
     The workdir layout, resume, SIGINT and non-finite handling are the main job's
-    (`trainer.train_and_evaluate`): ``config.json``, ``checkpoints/``, ``metrics.jsonl``,
-    ``timing.jsonl``, ``tensorboard/``, ``learning_curves.png``, ``eval/``. At the end the
-    policy and the random walk are evaluated on the same episodes of the train rooms
-    (``config.eval.train_episodes``) and of the test rooms (``config.eval.episodes``).
+    (`trainer.train_and_evaluate`): ``config.json``, ``checkpoints/`` (items ``train_state``
+    and ``world``), ``metrics.jsonl``, ``timing.jsonl``, ``tensorboard/``,
+    ``learning_curves.png``, ``eval/``. At the end the policy and the random walk run on the
+    same episodes of the train rooms (``eval/train/``, ``config.eval.train_episodes``) and of
+    the test rooms (``eval/``, ``config.eval.episodes``); both tables are printed.
 
     Args:
       config: a baselines config (experiments/configs/baselines/*.py).
@@ -681,9 +758,10 @@ def train_and_evaluate_rl(config, workdir: str | Path, force: bool = False, *, w
       force: start over in a workdir made by another config.
       world: ``(train_env, test_env, env_params)`` instead of `trainer.build_world(config)`.
     Returns:
-      ``{"learner": ..., "random_walk": ...}`` test tables plus ``train`` (the same on the
-      train rooms) and ``frames``; or ``{"interrupted_at": step}``.
+      ``{"learner": ..., "random_walk": ..., "meta": ...}`` test tables plus ``train`` (the
+      same on the train rooms) and ``frames``; or ``{"interrupted_at": step}``.
     """
+    from neonav_jax import evaluate
     from neonav_jax.train import trainer
 
     _check(config)
@@ -691,20 +769,25 @@ def train_and_evaluate_rl(config, workdir: str | Path, force: bool = False, *, w
     resume = trainer.prepare_workdir(config, workdir, force)
     label = config.model.variant
     if config.trainer == "none":
-        from neonav_jax import evaluate
-
         train_env, test_env, params = _world(config, world)
         train = final_evaluation(
-            config, train_env, params, evaluate.random_policy, workdir, label, "train"
+            config,
+            train_env,
+            params,
+            evaluate.random_policy,
+            workdir / "eval" / "train",
+            episodes=config.eval.train_episodes,
+            where="train",
         )
-        test = final_evaluation(config, test_env, params, evaluate.random_policy, workdir, label)
+        test = final_evaluation(config, test_env, params, evaluate.random_policy, workdir / "eval")
         return {**test, "train": train, "frames": 0}
 
     model, env, env_params, train_env, test_env, carry, k_train = _setup(config, world)
     ckpt = Checkpointer(workdir / "checkpoints", keep=config.keep_checkpoints)
     start = 0
     if resume and ckpt.latest_step() is not None:
-        start, carry = ckpt.restore(carry)
+        start, items = ckpt.restore(_items(carry))
+        carry = _from_items(items)
         print(f"resumed from {workdir / 'checkpoints' / str(start)}")
     elif not resume:
         import shutil
@@ -761,23 +844,24 @@ def train_and_evaluate_rl(config, workdir: str | Path, force: bool = False, *, w
                 loss=f"{summary['loss']:.3f}", sr=f"{summary['sr']:.2f}", fps=f"{fps:,.0f}"
             )
             if config.eval_every and step % config.eval_every == 0 and step < config.total_steps:
+                from neonav_jax.train.evaluation import eval_params
+
+                params = eval_params(config, env_params)
                 policy = make_policy(model, _variables(carry.train_state))
                 records = run_policy(
                     WithRoomType(test_env),
-                    env_params,
+                    params,
                     policy,
                     jax.random.PRNGKey(config.eval.seed),
                     config.eval.episodes_during_training,
-                    config.eval.max_steps,
+                    params.max_steps,
                 )
-                from neonav_jax import evaluate
-
                 ev = evaluate.summary_tables(records, test_env.bank)
-                writer.write(step, {f"eval/{k}": v for k, v in ev["overall"].items()})
+                _write_eval(writer, step, "eval", ev)
             if step % config.checkpoint_every == 0 or step == config.total_steps:
-                ckpt.save(step, carry)
+                ckpt.save(step, _items(carry))
             if interrupt.hit:
-                ckpt.save(step, carry)
+                ckpt.save(step, _items(carry))
                 bar.close()
                 print(
                     f"interrupted at step {step}: saved {workdir / 'checkpoints' / str(step)};"
@@ -802,13 +886,31 @@ def train_and_evaluate_rl(config, workdir: str | Path, force: bool = False, *, w
     )
     policy = make_policy(model, _variables(carry.train_state))
     train = final_evaluation(
-        config, WithRoomType(train_env), env_params, policy, workdir, label, "train"
+        config,
+        WithRoomType(train_env),
+        env_params,
+        policy,
+        workdir / "eval" / "train",
+        episodes=config.eval.train_episodes,
+        where="train",
     )
-    result = final_evaluation(config, WithRoomType(test_env), env_params, policy, workdir, label)
-    writer.write(step, {f"eval/{k}": v for k, v in result["learner"]["overall"].items()})
-    writer.write(step, {f"eval_train/{k}": v for k, v in train["learner"]["overall"].items()})
+    result = final_evaluation(config, WithRoomType(test_env), env_params, policy, workdir / "eval")
+    _write_eval(writer, step, "eval", result["learner"])
+    _write_eval(writer, step, "eval_train", train["learner"])
     writer.close()
     return {**result, "train": train, "frames": frames}
+
+
+def _write_eval(writer: MetricWriter, step: int, prefix: str, tables: dict) -> None:
+    """Overall evaluation metrics to metrics.jsonl, wall-clock ones to timing.jsonl (so that
+    metrics.jsonl is the same for the same config and seed)."""
+    overall = tables["overall"]
+    writer.write(step, {f"{prefix}/{k}": v for k, v in overall.items() if "wall_time" not in k})
+    writer.write(
+        step,
+        {f"{prefix}/{k}": v for k, v in overall.items() if "wall_time" in k},
+        name="timing.jsonl",
+    )
 
 
 def _summarise(metrics: dict) -> dict:

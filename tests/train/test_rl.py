@@ -1,11 +1,15 @@
 """The actor-critic trainer: GAE against NumPy, the A2C/PPO loss on known answers, a two-state
-problem whose value is solved by hand, one jitted update per baseline, and exact resume.
+problem whose value is solved by hand, one jitted update per baseline, exact resume, and the
+baseline configs end to end on the iTHOR rooms.
 
-The world here is a corridor stand-in with NavEnv's interface (reset_state / step_state /
+Most of the world here is a corridor stand-in with NavEnv's interface (reset_state / step_state /
 observe / goal_view, wrapped by the real `AutoReset`), so these tests do not wait on renders.
 """
 
 from __future__ import annotations
+
+import shutil
+from pathlib import Path
 
 import flax.linen as nn
 import jax
@@ -18,7 +22,11 @@ from flax import struct
 from neonav_jax.env import AutoReset
 from neonav_jax.models.baselines import ACOutput, build_baseline
 from neonav_jax.train import rl
+from neonav_jax.train.cache import enable_compilation_cache
 from neonav_jax.train.checkpoint import Checkpointer
+from neonav_jax.train.config import ConfigError, apply_overrides, load_config, validate
+
+ROOT = Path(__file__).resolve().parents[2]
 
 S = 8  # image side of the fake world
 MOVE_AHEAD, MOVE_BACK, STOP = 0, 1, 6
@@ -439,10 +447,11 @@ def test_chunks_resume_exactly_through_a_checkpoint(key, tmp_path):
         straight, _ = chunk(straight, base, jnp.int32(start))
     c, _ = chunk(carry, base, jnp.int32(0))
     ckpt = Checkpointer(tmp_path / "ckpt")
-    ckpt.save(2, c)
+    ckpt.save(2, rl._items(c))
     ckpt.close()
     template = setup(model, jax.random.PRNGKey(99), max_steps=4, num_envs=4)[2]
-    step, resumed = Checkpointer(tmp_path / "ckpt").restore(template)
+    step, items = Checkpointer(tmp_path / "ckpt").restore(rl._items(template))
+    resumed = rl._from_items(items)
     assert step == 2
     for start in (2, 4):
         resumed, _ = chunk(resumed, base, jnp.int32(start))
@@ -452,3 +461,73 @@ def test_chunks_resume_exactly_through_a_checkpoint(key, tmp_path):
         resumed.train_state.params,
     )
     assert all(jax.tree_util.tree_leaves(same))
+
+
+# ----------------------------------------------------------------------------- end to end
+CONFIGS = ROOT / "experiments" / "configs" / "baselines"
+
+
+@pytest.mark.parametrize("name", ["random_walk", "td_a3c", "gla3c", "lstm_nav", "hausr"])
+def test_configs_load_validate_and_shrink(name):
+    from experiments.configs.baselines import common
+
+    c = load_config(CONFIGS / f"{name}.py")
+    rl._check(c)
+    assert c.trainer == ("none" if name == "random_walk" else "rl")
+    if name != "random_walk":
+        assert c.model.backbone == "resnet50" and c.model.variant == name
+        frames = c.total_steps * c.num_envs * c.rl.rollout_length
+        assert frames == pytest.approx(common.BUDGET_FRAMES, rel=0.01)
+    tiny = apply_overrides(c, common.tiny(c))
+    rl._check(tiny)
+    if name == "random_walk":
+        with pytest.raises(ConfigError, match="random_walk"):
+            rl._check(apply_overrides(tiny, ["trainer=rl"]))
+    else:
+        with pytest.raises(ConfigError, match="rl.algorithm"):
+            rl._check(apply_overrides(c, ["rl.algorithm=a3c"]))
+
+
+def _tiny(name, *extra):
+    from experiments.configs.baselines import common
+
+    c = load_config(CONFIGS / f"{name}.py")
+    return validate(apply_overrides(c, common.tiny(c) + list(extra)))
+
+
+@pytest.mark.slow
+def test_train_resume_and_evaluate_workdir(tmp_path):
+    """A tiny LSTM-Nav run on the iTHOR rooms; a copy of its workdir without the last
+    checkpoint resumes from the one before and ends with the same parameters and metrics."""
+    enable_compilation_cache(tmp_path / "xla")  # the resumed run reuses the first's programs
+    config = _tiny("lstm_nav")
+    a = tmp_path / "a"
+    result = rl.train_and_evaluate_rl(config, a)
+    assert result["frames"] == config.total_steps * config.num_envs * config.rl.rollout_length
+    for f in (
+        "config.json",
+        "metrics.jsonl",
+        "timing.jsonl",
+        "learning_curves.png",
+        "eval/tables.json",
+        "eval/tables.md",
+        "eval/episodes.json",
+        "eval/train/tables.json",
+    ):
+        assert (a / f).exists(), f
+    assert set(result["train"]) >= {"learner", "random_walk"}
+    b = tmp_path / "b"
+    shutil.copytree(a, b, ignore=shutil.ignore_patterns("4", "eval"))
+    assert sorted(p.name for p in (b / "checkpoints").iterdir() if p.name.isdigit()) == ["2"]
+    rl.train_and_evaluate_rl(config, b)
+    assert (a / "metrics.jsonl").read_text() == (b / "metrics.jsonl").read_text()
+    pa, _ = rl.restore_policy(config, a)
+    pb, step = rl.restore_policy(config, b)
+    assert step == config.total_steps
+    same = jax.tree_util.tree_map(lambda x, y: np.array_equal(x, y), pa.variables, pb.variables)
+    assert all(jax.tree_util.tree_leaves(same))
+    # another config in the same workdir is refused
+    from neonav_jax.train.trainer import WorkdirError
+
+    with pytest.raises(WorkdirError):
+        rl.train_and_evaluate_rl(_tiny("lstm_nav", "seed=1"), b)

@@ -1,0 +1,119 @@
+"""What the baseline configs share: the main job's base (world, data, evaluation, logging) with
+the imitation-only keys removed, an actor-critic model over a ResNet-50, and the `rl` group.
+
+GPU-sized: the paper's 64x64 views and full ResNet-50; the budget is `BUDGET_FRAMES`
+env frames (frames = total_steps * num_envs * rl.rollout_length). `TINY` shrinks any of them
+to a CPU smoke run from the command line:
+
+    python -m experiments.train --config experiments/configs/baselines/lstm_nav.py \
+        --workdir runs/lstm_nav_tiny $(python -m experiments.configs.baselines.common lstm_nav)
+"""
+
+import ml_collections
+
+from experiments.configs import base
+
+BUDGET_FRAMES = 2_048_000  # per learned baseline on one GPU
+
+#: Overrides for a CPU smoke run (tests use them, through `tiny`): 32x32 views, 4 scenes, a
+#: tiny backbone and heads, 4 updates of 8 envs, 8 evaluation episodes of at most 20 steps.
+TINY = (
+    "env.image_size=32",
+    "env_params.max_steps=20",
+    "data.max_scenes_per_type=2",
+    "data.room_types=('kitchen','bathroom')",
+    "model.backbone_kwargs.width=8",
+    "model.backbone_kwargs.stage_sizes=(1,1,1,1)",
+    "model.backbone_kwargs.stem_width=8",
+    "model.kwargs.hidden_dim=16",
+    "model.kwargs.lstm_dim=16",
+    "model.kwargs.sf_dim=16",
+    "num_envs=8",
+    "rl.rollout_length=4",
+    "total_steps=4",
+    "steps_per_chunk=2",
+    "checkpoint_every=2",
+    "eval_every=0",
+    "tensorboard=False",
+    "eval.episodes=8",
+    "eval.train_episodes=8",
+    "eval.episodes_during_training=8",
+    "eval.max_steps=20",
+)
+
+
+def tiny(config: ml_collections.ConfigDict) -> list[str]:
+    """The `TINY` overrides whose keys `config` has (TD-A3C has no LSTM, RW no model)."""
+
+    def has(key):
+        node = config
+        for part in key.split("=")[0].split("."):
+            if not isinstance(node, ml_collections.ConfigDict) or part not in node:
+                return False
+            node = node[part]
+        return True
+
+    return [o for o in TINY if has(o)]
+
+
+def world_only(trainer: str) -> ml_collections.ConfigDict:
+    """The base config without the imitation keys (loss, DAgger)."""
+    c = base.get_config()
+    c.trainer = trainer
+    del c["loss"]
+    del c["dagger_prob"]
+    c.eval.train_episodes = 500  # episodes on the train rooms in the final evaluation
+    return c
+
+
+def get_config(variant: str, rollout_length: int = 20, **model_kwargs):
+    """An A2C baseline `variant` (neonav_jax.models.baselines.BASELINES) with its kwargs."""
+    c = world_only("rl")
+    c.model = ml_collections.ConfigDict()
+    c.model.variant = variant
+    c.model.backbone = "resnet50"  # neonav_jax.models.backbones.get_backbone name
+    # Full ResNet-50; the keys are spelled out so that TINY can override them.
+    c.model.backbone_kwargs = ml_collections.ConfigDict(
+        dict(width=64, stage_sizes=(3, 4, 6, 3), stem_width=64)
+    )
+    c.model.kwargs = ml_collections.ConfigDict(model_kwargs)
+
+    # A3C used RMSProp 7e-4; Adam at 3e-4 is steadier for a backbone trained from scratch.
+    c.optimizer = ml_collections.ConfigDict(
+        dict(
+            name="adam",
+            learning_rate=3e-4,
+            momentum=0.9,
+            weight_decay=0.0,
+            grad_clip=0.5,
+            warmup_steps=0,
+        )
+    )
+    c.rl = ml_collections.ConfigDict()
+    c.rl.algorithm = "a2c"  # a2c | ppo
+    c.rl.rollout_length = rollout_length  # env steps per env per update (A3C's t_max)
+    c.rl.gamma = 0.99
+    c.rl.gae_lambda = 0.95  # 1.0: plain n-step returns, as A3C
+    c.rl.ent_coef = 0.01  # Zhu et al.'s entropy weight
+    c.rl.vf_coef = 0.5
+    c.rl.clip_eps = 0.2  # PPO only: ratio and value clipping
+    c.rl.num_epochs = 4  # PPO only
+    c.rl.num_minibatches = 4  # PPO only (splits the env axis)
+    c.rl.bootstrap_truncated = True  # episode-limit cuts bootstrap from V(final obs)
+
+    c.num_envs = 256
+    c.total_steps = BUDGET_FRAMES // (c.num_envs * rollout_length)  # updates
+    c.steps_per_chunk = 20  # updates per jitted call
+    c.log_every = 20
+    c.checkpoint_every = 100
+    c.eval_every = 0
+    return c
+
+
+if __name__ == "__main__":  # print the tiny overrides of one baseline as command-line flags
+    import importlib
+    import sys
+
+    name = sys.argv[1] if len(sys.argv) > 1 else "lstm_nav"
+    cfg = importlib.import_module(f"experiments.configs.baselines.{name}").get_config()
+    print(" ".join(f"--config.{o}" for o in tiny(cfg)))
