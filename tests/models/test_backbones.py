@@ -30,7 +30,7 @@ def n_params(tree) -> int:
 
 def init(module, x):
     """Jitted init with an "rbg" key: XLA compiles threefry-based inits of these many-layer
-    models slowly on CPU (~20 s for a tiny variant against ~4 s)."""
+    models several times more slowly on CPU."""
     return jit(functools.partial(module.init, train=False))(jax.random.key(0, impl="rbg"), x)
 
 
