@@ -5,6 +5,8 @@ from experiments.configs import default
 
 def get_config():
     c = default.get_config()
+    # NeoNav (KL) compiles fastest; the improved variant has its own one-step tests.
+    c.model.variant = "neonav"
     c.env.image_size = 32
     c.data.max_scenes_per_type = 2
     c.data.room_types = ("kitchen", "bathroom")
