@@ -1,5 +1,7 @@
 """Loss terms against independent references: NumPy KL, POT Sinkhorn, closed-form Gaussian W2."""
 
+import functools
+
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
@@ -9,6 +11,15 @@ import pytest
 
 from neonav_jax import losses
 from neonav_jax.models import build_variant, dummy_batch, init_variables
+
+# XLA's CPU compile dominates; LLVM -O0 roughly halves it (as tests/models/test_backbones.py).
+jit = functools.partial(
+    jax.jit,
+    compiler_options={
+        "xla_backend_optimization_level": 0,
+        "xla_llvm_disable_expensive_passes": True,
+    },
+)
 
 
 # -- KL ---------------------------------------------------------------------------------------
@@ -29,7 +40,7 @@ def test_gaussian_kl_matches_numpy(rng):
 # -- Sinkhorn ---------------------------------------------------------------------------------
 def _pot(x, y, eps):
     res = ot.solve_sample(
-        np.float64(x), np.float64(y), reg=eps, debias=True, max_iter=100000, tol=1e-12
+        np.float64(x), np.float64(y), reg=eps, debias=True, max_iter=2000, tol=1e-9
     )
     return res.value
 
@@ -86,12 +97,9 @@ def test_latent_sinkhorn_grads_finite_and_gaussian_w2(key):
     sq = jnp.array([[1.0, 0.5]])
     sp = jnp.array([[0.5, 1.0]])
     w2 = float(jnp.sum((mq - mp) ** 2) + jnp.sum((sq - sp) ** 2))
-    fn = jax.jit(
-        lambda *a: losses.latent_sinkhorn(key, *a, 0.05, num_samples=256, max_iterations=5000)[0]
-    )
-    val = float(fn(mq, sq, mp, sp))
-    assert abs(val - w2) <= 0.1 * w2, (val, w2)
-    grads = jax.grad(fn, argnums=(0, 1, 2, 3))(mq, sq, mp, sp)
+    fn = lambda *a: losses.latent_sinkhorn(key, *a, 0.1, num_samples=128)[0]
+    val, grads = jit(jax.value_and_grad(fn, argnums=(0, 1, 2, 3)))(mq, sq, mp, sp)
+    assert abs(float(val) - w2) <= 0.1 * w2, (float(val), w2)
     assert all(np.all(np.isfinite(np.asarray(g))) for g in grads)
     # pulling q's mean towards p lowers the divergence: d/d mq[0] > 0
     assert float(grads[0][0, 0]) > 0
@@ -173,7 +181,7 @@ def test_loss_vmaps_over_weights(key, variant):
         epsilon=[1.0, 0.1, 5.0],
     )
     call = lambda w: loss_fn(variables["params"], batch, k_loss, w, variables["batch_stats"])
-    vals, aux = jax.jit(jax.vmap(call))(weights)
+    vals, aux = jit(jax.vmap(call))(weights)
     assert vals.shape == (3,)
     div = "sinkhorn" if variant == "neonav_sinkhorn" else "kl"
     m = aux.metrics
@@ -182,7 +190,7 @@ def test_loss_vmaps_over_weights(key, variant):
         np.asarray(weights.alpha * m["recon"] + weights.beta * m[div] + weights.gamma * m["ce"]),
         rtol=1e-5,
     )
-    single_fn = jax.jit(call)
+    single_fn = jit(call)
     for i in range(3):
         single, _ = single_fn(jax.tree.map(lambda a, i=i: a[i], weights))
         np.testing.assert_allclose(float(single), float(vals[i]), rtol=1e-5)

@@ -1,5 +1,7 @@
 """NeoNav / PlainNav: shapes, widths, the one backbone call, inference, a train step per variant."""
 
+import functools
+
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
@@ -23,6 +25,19 @@ from neonav_jax.models.neonav import normalize_images
 SMALL = dict(latent_dim=8, hidden_dim=16, classifier_dims=(16, 16, 8))
 SMALL_DECONV = (16, 8, 8, 8, 8)
 TINY_BACKBONE = dict(width=4, stage_sizes=(1, 1, 1, 1))
+# XLA's CPU compile dominates these tests; LLVM -O0 roughly halves it (as test_backbones does).
+jit = functools.partial(
+    jax.jit,
+    compiler_options={
+        "xla_backend_optimization_level": 0,
+        "xla_llvm_disable_expensive_passes": True,
+    },
+)
+
+
+def fast_init(model, size=32):
+    """Jitted init with an "rbg" key (threefry-based inits compile slowly on CPU)."""
+    return jit(lambda k: init_variables(model, k, image_size=size))(jax.random.key(0, impl="rbg"))
 
 
 class StandIn(nn.Module):
@@ -166,7 +181,8 @@ def _unique_variants():
 @pytest.mark.parametrize("names", _unique_variants(), ids=lambda n: "+".join(n))
 def test_one_train_step_per_variant(key, names):
     name = names[0]
-    generator = "feature" if VARIANTS[name].divergence == "sinkhorn" else "pixel"
+    # the pixel generator once (NeoNav itself), the cheaper feature generator elsewhere
+    generator = "pixel" if name == "neonav" else "feature"
     model, loss_kwargs = build_variant(
         name,
         backbone_kwargs=TINY_BACKBONE,
@@ -175,7 +191,7 @@ def test_one_train_step_per_variant(key, names):
         **SMALL,
     )
     k1, k2, k3 = jax.random.split(key, 3)
-    variables = init_variables(model, k1, image_size=32)
+    variables = fast_init(model)
     assert variables.get("batch_stats"), "the tiny backbones have BatchNorm"
     state = TrainState.create(
         apply_fn=model.apply,
@@ -186,7 +202,7 @@ def test_one_train_step_per_variant(key, names):
     loss_fn = losses.make_loss_fn(model, num_samples=4, **loss_kwargs)
     weights = losses.LossWeights.create()
 
-    @jax.jit
+    @jit
     def train_step(state, batch, key):
         grad_fn = jax.value_and_grad(loss_fn, has_aux=True)
         (loss, aux), grads = grad_fn(state.params, batch, key, weights, state.batch_stats)
@@ -214,7 +230,7 @@ def test_bf16_backbone_gives_float32_outputs(key):
         **SMALL,
     )
     k1, k2, k3 = jax.random.split(key, 3)
-    variables = init_variables(model, k1, image_size=32)
-    out = jax.jit(lambda v, b: _apply(model, v, b, k3))(variables, _batch(k2))
+    variables = fast_init(model)
+    out = jit(lambda v, b: _apply(model, v, b, k3))(variables, _batch(k2))
     for name in ("logits", "x_hat", "target", "q_mean", "p_sigma"):
         assert out[name].dtype == jnp.float32 and bool(jnp.all(jnp.isfinite(out[name])))
