@@ -46,12 +46,18 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     from neonav_jax.train import trainer
     from neonav_jax.train.cache import enable_compilation_cache
+    from neonav_jax.train.checkpoint import CheckpointError
 
     enable_compilation_cache()
 
     try:
-        trainer.train_and_evaluate(config, args.workdir, force=args.force)
-    except (trainer.WorkdirError, ConfigError) as e:
+        if config.trainer in ("rl", "none"):  # the paper's baselines (actor-critic, random walk)
+            from neonav_jax.train.rl import train_and_evaluate_rl
+
+            train_and_evaluate_rl(config, args.workdir, force=args.force)
+        else:
+            trainer.train_and_evaluate(config, args.workdir, force=args.force)
+    except (trainer.WorkdirError, ConfigError, CheckpointError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     except trainer.NonFiniteError as e:

@@ -20,7 +20,7 @@ SEED = 0
 @pytest.fixture(autouse=True)
 def _seed_everything():
     random.seed(SEED)
-    np.random.seed(SEED)
+    np.random.seed(SEED)  # noqa: NPY002 (legacy global state some libraries still read)
     yield
 
 

@@ -41,10 +41,11 @@ def get_config() -> ml_collections.ConfigDict:
         dict(generator="pixel", latent_dim=400, hidden_dim=1024)
     )
 
-    # Loss (neonav_jax.losses): equation (4) weights; epsilon for the Sinkhorn variant.
+    # Loss (neonav_jax.losses): equation (4) weights; epsilon (absolute, squared-Euclidean latent
+    # cost) for the Sinkhorn variant: the paper gives none; 10 converges in ~36 iterations.
     c.loss = ml_collections.ConfigDict()
     c.loss.weights = ml_collections.ConfigDict(
-        dict(alpha=0.01, beta=0.0001, gamma=1.0, epsilon=1.0)
+        dict(alpha=0.01, beta=0.0001, gamma=1.0, epsilon=10.0)
     )
     c.loss.kwargs = ml_collections.ConfigDict(dict(num_samples=16, ce="soft"))
 

@@ -241,8 +241,12 @@ def evaluate_workdir(
     if not path.exists():
         raise FileNotFoundError(f"{path} not found: is {workdir} a training workdir?")
     config = from_json(path.read_text())
+    if config.get("trainer", "imitation") in ("rl", "none"):
+        from neonav_jax.train import rl
+
+        return rl.evaluate_workdir_rl(config, workdir, checkpoint, split, episodes, max_steps)
     ckpt = Checkpointer(Path(workdir) / "checkpoints", keep=config.keep_checkpoints)
-    model, _, act_fn = trainer.build_learner(config)
+    model, _, act_fn, _ = trainer.build_learner(config)
     like = trainer.create_train_state(model, config, jax.random.PRNGKey(0))
     step, items = ckpt.restore({"train_state": like}, step=checkpoint)
     train_state = items["train_state"]

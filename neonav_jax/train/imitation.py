@@ -71,11 +71,14 @@ def expert_action(key: jax.Array, labels: jax.Array) -> jax.Array:
 
 
 def make_train_step(loss_fn: Callable) -> Callable:
-    """`loss_fn(params, batch_stats, batch, key) -> (loss, (metrics, new_batch_stats))`."""
+    """`loss_fn(params, batch_stats, batch, key, weights) -> (loss, (metrics, new_batch_stats))`
+    where `weights` (`losses.LossWeights`) are traced, so sweeps vmap over them."""
 
-    def train_step(state: TrainState, batch: dict, key: jax.Array):
+    def train_step(state: TrainState, batch: dict, key: jax.Array, weights):
         grad_fn = jax.value_and_grad(loss_fn, has_aux=True)
-        (loss, (metrics, batch_stats)), grads = grad_fn(state.params, state.batch_stats, batch, key)
+        (loss, (metrics, batch_stats)), grads = grad_fn(
+            state.params, state.batch_stats, batch, key, weights
+        )
         state = state.apply_gradients(grads=grads, batch_stats=batch_stats)
         metrics = {**metrics, "loss": loss, "grad_norm": _global_norm(grads)}
         return state, metrics
@@ -97,7 +100,10 @@ def make_train_chunk(
     num_steps: int,
     dagger_prob: float = 0.0,
 ) -> Callable:
-    """Builds `chunk(carry, base_key, start_step) -> (carry, metrics)`, `num_steps` scan steps.
+    """Builds `chunk(carry, base_key, start_step, weights) -> (carry, metrics)`: `num_steps`
+    scan steps. Every argument is an array, so `jax.vmap(chunk)` trains several runs at once
+    (seeds via `base_key` and the env states, loss weights via `weights`, learning rates via
+    the optimizer state of `optax.inject_hyperparams`).
 
     Args:
       env: a `NavEnv`; `env_params` its params.
@@ -114,7 +120,7 @@ def make_train_chunk(
     reset_env = jax.vmap(env.reset, in_axes=(0, None))
     optimal = jax.vmap(env.optimal_actions)
 
-    def one_step(carry: Carry, step: jax.Array, base_key: jax.Array):
+    def one_step(carry: Carry, step: jax.Array, base_key: jax.Array, weights):
         key = jax.random.fold_in(base_key, step)
         k_act, k_mix, k_env, k_reset, k_loss = jax.random.split(key, 5)
         b = carry.prev_action.shape[0]
@@ -136,7 +142,7 @@ def make_train_chunk(
             "labels": carry.labels,
             "next_obs": next_obs["rgb"],
         }
-        train_state, metrics = train_step(carry.train_state, batch, k_loss)
+        train_state, metrics = train_step(carry.train_state, batch, k_loss, weights)
         # Auto-reset by select: finished envs start a new episode.
         done = jnp.logical_or(terminated, truncated)
         reset_obs, reset_state = reset_env(jax.random.split(k_reset, b), env_params)
@@ -153,8 +159,8 @@ def make_train_chunk(
         }
         return Carry(train_state, env_state, obs, labels, prev_action), metrics
 
-    def chunk(carry: Carry, base_key: jax.Array, start_step: jax.Array):
+    def chunk(carry: Carry, base_key: jax.Array, start_step: jax.Array, weights):
         steps = start_step + jnp.arange(num_steps)
-        return jax.lax.scan(lambda c, s: one_step(c, s, base_key), carry, steps)
+        return jax.lax.scan(lambda c, s: one_step(c, s, base_key, weights), carry, steps)
 
     return chunk

@@ -19,15 +19,22 @@ class TrainState(train_state.TrainState):
 def make_optimizer(cfg) -> optax.GradientTransformation:
     """`cfg`: the config's `optimizer` group (name, learning_rate, momentum, weight_decay,
     grad_clip, warmup_steps). NeoNav's public code uses SGD with momentum 0.9."""
-    lr = cfg.learning_rate
-    if cfg.get("warmup_steps", 0):
-        lr = optax.linear_schedule(0.0, cfg.learning_rate, cfg.warmup_steps)
+    # inject_hyperparams keeps the learning rate in the optimizer state, so a sweep can vmap
+    # over train states that differ only in it.
     if cfg.name == "sgd":
-        opt = optax.sgd(lr, momentum=cfg.momentum or None)
+        opt = optax.inject_hyperparams(optax.sgd)(
+            learning_rate=cfg.learning_rate, momentum=cfg.momentum or None
+        )
     elif cfg.name == "adam":
-        opt = optax.adam(lr)
+        opt = optax.inject_hyperparams(optax.adam)(learning_rate=cfg.learning_rate)
     else:
-        opt = optax.adamw(lr, weight_decay=cfg.weight_decay)
+        opt = optax.inject_hyperparams(optax.adamw)(
+            learning_rate=cfg.learning_rate, weight_decay=cfg.weight_decay
+        )
+    if cfg.get("warmup_steps", 0):
+        opt = optax.chain(
+            optax.scale_by_schedule(optax.linear_schedule(0.0, 1.0, cfg.warmup_steps)), opt
+        )
     parts = []
     if cfg.grad_clip:
         parts.append(optax.clip_by_global_norm(cfg.grad_clip))

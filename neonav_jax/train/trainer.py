@@ -15,14 +15,14 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm.auto import tqdm
 
-from neonav_jax.train import evaluation, imitation
+from neonav_jax.train import evaluation, imitation, parallel
 from neonav_jax.train.checkpoint import Checkpointer
 from neonav_jax.train.config import ConfigError, to_json
 from neonav_jax.train.state import TrainState, make_optimizer
 from neonav_jax.train.writer import (
     MetricWriter,
     NonFiniteError,
-    check_finite,
+    first_non_finite,
     plot_curves,
     read_jsonl,
 )
@@ -70,9 +70,9 @@ def build_world(config):
 
 # ----------------------------------------------------------------------------- learner
 def build_learner(config):
-    """Model plus pure `loss_fn` and `act_fn` closures bound to the config.
+    """Model, pure `loss_fn` and `act_fn` closures, and the config's loss weights.
 
-    `loss_fn(params, batch_stats, batch, key) -> (J, (metrics, new_batch_stats))`;
+    `loss_fn(params, batch_stats, batch, key, weights) -> (J, (metrics, new_batch_stats))`;
     `act_fn(params, batch_stats, obs, prev_action) -> logits [B, 7]` (greedy inference path).
     """
     from neonav_jax import losses
@@ -90,7 +90,7 @@ def build_learner(config):
     objective = losses.make_loss_fn(model, **loss_kwargs, **config.loss.kwargs.to_dict())
     weights = losses.LossWeights.create(**config.loss.weights.to_dict())
 
-    def loss_fn(params, batch_stats, batch, key):
+    def loss_fn(params, batch_stats, batch, key, weights):
         total, aux = objective(params, batch, key, weights, batch_stats)
         return total, (aux.metrics, aux.batch_stats)
 
@@ -100,7 +100,7 @@ def build_learner(config):
             variables["batch_stats"] = batch_stats
         return model.apply(variables, obs["rgb"], obs["goal_rgb"], prev_action, method="act")
 
-    return model, loss_fn, act_fn
+    return model, loss_fn, act_fn, weights
 
 
 def create_train_state(model, config, key) -> TrainState:
@@ -167,10 +167,12 @@ def train_and_evaluate(config, workdir: str | Path, force: bool = False) -> dict
     resume = prepare_workdir(config, workdir, force)
 
     train_env, test_env, env_params = build_world(config)
-    model, loss_fn, act_fn = build_learner(config)
+    model, loss_fn, act_fn, weights = build_learner(config)
     root = jax.random.PRNGKey(config.seed)
     k_init, k_env, k_train = jax.random.split(root, 3)
     state = create_train_state(model, config, k_init)
+    mesh = parallel.data_mesh()
+    parallel.check_divisible(config.num_envs, mesh)
     carry = imitation.init_carry(train_env, env_params, state, k_env, config.num_envs)
 
     ckpt = Checkpointer(workdir / "checkpoints", keep=config.keep_checkpoints)
@@ -185,6 +187,14 @@ def train_and_evaluate(config, workdir: str | Path, force: bool = False) -> dict
 
             shutil.rmtree(ckpt.directory / str(s), ignore_errors=True)
         ckpt = Checkpointer(workdir / "checkpoints", keep=config.keep_checkpoints)
+    # Data parallel: envs split over the devices, the learner replicated (identity on 1 device).
+    carry = carry.replace(
+        train_state=parallel.replicate(carry.train_state, mesh),
+        env_state=parallel.shard_batch_axis(carry.env_state, mesh),
+        obs=parallel.shard_batch_axis(carry.obs, mesh),
+        labels=parallel.shard_batch_axis(carry.labels, mesh),
+        prev_action=parallel.shard_batch_axis(carry.prev_action, mesh),
+    )
     writer = MetricWriter(workdir, tensorboard=config.tensorboard)
     writer.truncate_after(start)
     writer.truncate_after(start, "timing.jsonl")
@@ -207,23 +217,18 @@ def train_and_evaluate(config, workdir: str | Path, force: bool = False) -> dict
     with _Interrupt() as interrupt:
         while step < config.total_steps:
             t0 = time.perf_counter()
-            new_carry, metrics = chunk(carry, k_train, jnp.asarray(step, jnp.int32))
+            new_carry, metrics = chunk(carry, k_train, jnp.asarray(step, jnp.int32), weights)
             metrics = jax.device_get(metrics)
             dt = time.perf_counter() - t0
-            try:
-                check_finite(step, {k: v for k, v in metrics.items() if k.startswith("loss")})
-            except NonFiniteError:
-                bad = {
-                    k: int(np.argmax(~np.isfinite(v)))
-                    for k, v in metrics.items()
-                    if k.startswith("loss") and not np.all(np.isfinite(v))
-                }
-                name, offset = next(iter(bad.items()))
+            bad = first_non_finite(metrics)
+            if bad is not None:
+                offset, name = bad
                 writer.close()
                 raise NonFiniteError(
-                    f"step {step + offset}: loss term {name!r} is not finite; stopped, the last "
-                    f"good checkpoint ({ckpt.latest_step()}) is kept. Lower the learning rate."
-                ) from None
+                    f"step {step + offset + 1}: loss term {name!r} is not finite; stopped, the "
+                    f"last good checkpoint ({ckpt.latest_step()}) is kept. Lower the learning "
+                    "rate or check the data."
+                )
             carry = new_carry
             step += config.steps_per_chunk
             summary = _summarise(metrics)
@@ -245,11 +250,12 @@ def train_and_evaluate(config, workdir: str | Path, force: bool = False) -> dict
                     act_fn,
                     config.eval.episodes_during_training,
                 )
-                writer.write(step, {f"eval/{k}": v for k, v in ev["overall"].items()})
+                _write_eval(writer, step, ev["overall"])
             if step % config.checkpoint_every == 0 or step == config.total_steps:
                 ckpt.save(step, _items(carry))
             if interrupt.hit:
-                ckpt.save(step, _items(carry))
+                if ckpt.latest_step() != step:
+                    ckpt.save(step, _items(carry))
                 bar.close()
                 print(
                     f"interrupted at step {step}: saved {workdir / 'checkpoints' / str(step)}; "
@@ -272,9 +278,17 @@ def train_and_evaluate(config, workdir: str | Path, force: bool = False) -> dict
     result = evaluation.final_evaluation(
         config, test_env, env_params, carry.train_state, act_fn, workdir / "eval"
     )
-    writer.write(step, {f"eval/{k}": v for k, v in result["learner"]["overall"].items()})
+    _write_eval(writer, step, result["learner"]["overall"])
     writer.close()
     return result
+
+
+def _write_eval(writer, step: int, overall: dict) -> None:
+    """Evaluation metrics to metrics.jsonl; wall-clock ones to timing.jsonl (so that runs of
+    one config and seed write identical metrics files)."""
+    timing = {k: v for k, v in overall.items() if "wall_time" in k}
+    writer.write(step, {f"eval/{k}": v for k, v in overall.items() if k not in timing})
+    writer.write(step, {f"eval/{k}": v for k, v in timing.items()}, name="timing.jsonl")
 
 
 def _items(carry: imitation.Carry) -> dict:

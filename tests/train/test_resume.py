@@ -1,0 +1,168 @@
+"""The main job end to end with real subprocesses: kill -9, Ctrl-C and resume, refusals.
+
+One uninterrupted run is the reference; an interrupted-and-resumed run of the same config must
+end with the same parameters and the same metrics.jsonl (which also shows that two runs of one
+config and seed are identical).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+TINY = ROOT / "experiments" / "configs" / "tiny.py"
+ARGS = [
+    "--config.total_steps=20",
+    "--config.steps_per_chunk=5",
+    "--config.checkpoint_every=5",
+    "--config.eval.at_end=False",
+]
+
+
+@pytest.fixture(scope="module")
+def env_vars(tmp_path_factory):
+    env = dict(os.environ)
+    env["JAX_PLATFORMS"] = "cpu"
+    env["NEONAV_JAX_CACHE"] = str(tmp_path_factory.mktemp("xla-cache"))
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def _cmd(workdir: Path, *extra: str) -> list[str]:
+    return [
+        sys.executable,
+        "-m",
+        "experiments.train",
+        "--config",
+        str(TINY),
+        "--workdir",
+        str(workdir),
+        *ARGS,
+        *extra,
+    ]
+
+
+def _run(workdir: Path, env, *extra: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        _cmd(workdir, *extra), cwd=ROOT, env=env, capture_output=True, text=True, timeout=900
+    )
+
+
+def _wait_for_checkpoint(proc: subprocess.Popen, workdir: Path, step: int, timeout=600):
+    done = workdir / "checkpoints" / str(step)
+    t0 = time.time()
+    while not done.is_dir() or not any(done.iterdir()):
+        if proc.poll() is not None:
+            raise AssertionError(f"run ended before checkpoint {step}: {proc.stderr.read()}")
+        if time.time() - t0 > timeout:
+            proc.kill()
+            raise AssertionError(f"no checkpoint {step} after {timeout} s")
+        time.sleep(0.05)
+
+
+def _final_params(workdir: Path):
+    from neonav_jax.train.checkpoint import Checkpointer
+
+    ckpt = Checkpointer(workdir / "checkpoints")
+    step = ckpt.latest_step()
+    # Restore without a template: the raw saved arrays are what we compare.
+    import orbax.checkpoint as ocp
+
+    tree = ocp.StandardCheckpointer().restore(ckpt.directory / str(step) / "train_state")
+    return step, jax.tree_util.tree_leaves(tree["params"])
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory, env_vars):
+    workdir = tmp_path_factory.mktemp("reference")
+    proc = _run(workdir, env_vars)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return workdir
+
+
+def test_kill_and_interrupt_then_resume_matches_uninterrupted(reference, tmp_path, env_vars):
+    workdir = tmp_path / "run"
+    # 1) SIGKILL once checkpoint 10 is on disk.
+    proc = subprocess.Popen(
+        _cmd(workdir),
+        cwd=ROOT,
+        env=env_vars,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    _wait_for_checkpoint(proc, workdir, 10)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=60)
+    # A checkpoint write cut short leaves orbax's temporary folder behind: it must be ignored.
+    junk = workdir / "checkpoints" / "15.orbax-checkpoint-tmp-1"
+    junk.mkdir(exist_ok=True)
+    (junk / "garbage").write_bytes(b"\x00" * 64)
+    # 2) Resume, then Ctrl-C: saves and exits cleanly.
+    proc = subprocess.Popen(
+        _cmd(workdir),
+        cwd=ROOT,
+        env=env_vars,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    _wait_for_checkpoint(proc, workdir, 15)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=300)
+    assert proc.returncode == 0, err[-3000:]
+    assert "resumed from" in out
+    # 3) Resume to the end.
+    proc = _run(workdir, env_vars)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    step_a, params_a = _final_params(reference)
+    step_b, params_b = _final_params(workdir)
+    assert step_a == step_b == 20
+    assert len(params_a) == len(params_b) > 0
+    for a, b in zip(params_a, params_b, strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert (workdir / "metrics.jsonl").read_text() == (reference / "metrics.jsonl").read_text()
+    assert (workdir / "learning_curves.png").stat().st_size > 0
+
+
+def test_other_config_is_refused_unless_forced(reference, env_vars):
+    proc = _run(reference, env_vars, "--config.seed=1")
+    assert proc.returncode == 2
+    assert "another config" in proc.stderr and "--force" in proc.stderr
+
+
+def test_corrupt_checkpoint_names_the_folder(reference, tmp_path, env_vars):
+    import shutil
+
+    workdir = tmp_path / "copy"
+    shutil.copytree(reference, workdir)
+    latest = workdir / "checkpoints" / "20" / "train_state"
+    for f in latest.rglob("*"):
+        if f.is_file() and f.stat().st_size > 0:
+            f.write_bytes(b"corrupt")
+    proc = _run(workdir, env_vars)
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    assert "checkpoints/20" in proc.stderr and "unreadable" in proc.stderr
+
+
+def test_non_finite_loss_stops_with_step_and_term(tmp_path, env_vars):
+    workdir = tmp_path / "nan"
+    proc = _run(
+        workdir,
+        env_vars,
+        "--config.optimizer.learning_rate=1e30",
+        "--config.optimizer.grad_clip=0.0",
+        "--config.optimizer.name=sgd",
+        "--config.optimizer.momentum=0.0",
+    )
+    assert proc.returncode == 3, proc.stderr[-2000:]
+    assert "not finite" in proc.stderr and "step" in proc.stderr and "loss" in proc.stderr
