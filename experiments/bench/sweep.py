@@ -1,0 +1,129 @@
+"""N runs vmapped in one program against the same N runs one after another.
+
+    python -m experiments.benchmark sweep [--runs 4 --chunks 3 --models tiny,full]
+    python -m experiments.benchmark sweep --quick      # CPU: the tiny model, 2 runs, 2 chunks
+
+For each model size the N runs (seeds 0..N-1, the sweep's own initialisation,
+`neonav_jax.train.sweep.init_group`) train `--chunks` chunks of `steps_per_chunk` steps:
+once as one vmapped program (`sweep.make_group_chunk`), once as N single-run programs called one
+after another (the program `trainer.train_and_evaluate` runs). Reported per size: compile
+seconds of each, wall seconds of the timed chunks (compilation excluded) and
+``sequential_s / vmapped_s``, the speed-up of vmapping (> 1: the sweep is faster). "tiny" is
+`experiments/configs/tiny.py`; "full" is `experiments/configs/neonav.py` (full ResNet-50,
+64x64, 400-D latent) with `--full-envs` envs per run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import ml_collections
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def add_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--runs", type=int, default=4, help="N runs")
+    parser.add_argument("--chunks", type=int, default=3, help="timed chunks per run")
+    parser.add_argument("--steps-per-chunk", type=int, default=10)
+    parser.add_argument("--models", default="tiny,full", help="comma-separated: tiny, full")
+    parser.add_argument("--full-envs", type=int, default=64, help="envs per run, full model")
+
+
+def _config(model: str, args):
+    from neonav_jax.train.config import load_config
+
+    cfg = load_config(
+        ROOT / "experiments" / "configs" / ("tiny.py" if model == "tiny" else "neonav.py")
+    )
+    cfg.steps_per_chunk = args.steps_per_chunk
+    if model == "full":
+        cfg.num_envs = args.full_envs
+    return cfg
+
+
+def _block(tree):
+    return jax.block_until_ready(tree)
+
+
+def measure(model: str, args) -> dict[str, Any]:
+    from neonav_jax.train import sweep, trainer
+
+    cfg = _config(model, args)
+    n = args.runs
+    sweep_cfg = ml_collections.ConfigDict(
+        dict(base=cfg, axes=dict(seed=list(range(n))), combine="product", groups=dict(main=()))
+    )
+    runs = sweep.expand_runs(sweep_cfg, "main")
+    train_env, _, env_params = trainer.build_world(cfg)
+    model_, loss_fn, act_fn, _ = trainer.build_learner(cfg)
+    carry, keys, weights = sweep.init_group(runs, train_env, env_params, model_)
+    singles = [sweep.unstack(carry, i) for i in range(n)]
+    single_w = [sweep.unstack(weights, i) for i in range(n)]
+    step0 = jnp.asarray(0, jnp.int32)
+
+    vm = sweep.make_group_chunk(train_env, env_params, loss_fn, act_fn, cfg, vmapped=True)
+    t0 = time.perf_counter()
+    vm_c = vm.lower(carry, keys, step0, weights).compile()
+    vm_compile = time.perf_counter() - t0
+    one = sweep.make_group_chunk(train_env, env_params, loss_fn, act_fn, cfg, vmapped=False)
+    t0 = time.perf_counter()
+    one_c = one.lower(singles[0], keys[0], step0, single_w[0]).compile()
+    one_compile = time.perf_counter() - t0
+
+    # Warm-up call each (first-call allocations), then the timed chunks.
+    carry, _ = _block(vm_c(carry, keys, step0, weights))
+    singles = [_block(one_c(c, keys[i], step0, single_w[i]))[0] for i, c in enumerate(singles)]
+    t0 = time.perf_counter()
+    for k in range(args.chunks):
+        s = jnp.asarray((k + 1) * cfg.steps_per_chunk, jnp.int32)
+        carry, _ = _block(vm_c(carry, keys, s, weights))
+    vm_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    for i in range(n):
+        c = singles[i]
+        for k in range(args.chunks):
+            s = jnp.asarray((k + 1) * cfg.steps_per_chunk, jnp.int32)
+            c, _ = _block(one_c(c, keys[i], s, single_w[i]))
+    seq_s = time.perf_counter() - t0
+    frames = n * args.chunks * cfg.steps_per_chunk * cfg.num_envs
+    return {
+        "model": model,
+        "variant": cfg.model.variant,
+        "runs": n,
+        "num_envs": cfg.num_envs,
+        "image_size": cfg.env.image_size,
+        "chunks": args.chunks,
+        "steps_per_chunk": cfg.steps_per_chunk,
+        "compile_vmapped_s": vm_compile,
+        "compile_single_s": one_compile,
+        "vmapped_s": vm_s,
+        "sequential_s": seq_s,
+        "speedup_sequential_over_vmapped": seq_s / vm_s,
+        "frames_per_s_vmapped": frames / vm_s,
+        "frames_per_s_sequential": frames / seq_s,
+    }
+
+
+def run(args) -> dict[str, Any]:
+    if args.quick:
+        args.runs, args.chunks, args.steps_per_chunk, args.models = 2, 2, 5, "tiny"
+    out = {}
+    for m in [s.strip() for s in args.models.split(",") if s.strip()]:
+        if m not in ("tiny", "full"):
+            raise SystemExit(f"--models: unknown model {m!r} (tiny, full)")
+        r = measure(m, args)
+        print(
+            f"[sweep {m}] {r['runs']} runs x {r['num_envs']} envs: vmapped {r['vmapped_s']:.2f} s,"
+            f" one after another {r['sequential_s']:.2f} s, ratio "
+            f"{r['speedup_sequential_over_vmapped']:.2f} (compile {r['compile_vmapped_s']:.0f} s"
+            f" / {r['compile_single_s']:.0f} s)",
+            flush=True,
+        )
+        out[m] = r
+    return out

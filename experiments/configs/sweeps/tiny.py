@@ -1,0 +1,24 @@
+"""Tests and notebooks: two runs of the tiny config (seeds 0 and 1, two alphas, zipped) trained
+together in one vmapped program; 10 steps, 8 evaluation episodes of at most 10 steps."""
+
+import ml_collections
+
+from experiments.configs import tiny
+
+
+def get_config() -> ml_collections.ConfigDict:
+    c = ml_collections.ConfigDict()
+    c.base = tiny.get_config()  # the run config every run starts from
+    c.base.total_steps = 10
+    c.base.steps_per_chunk = 5
+    c.base.checkpoint_every = 5
+    c.base.eval.episodes = 8
+    c.base.eval.max_steps = 10
+    # Vmapped axes (neonav_jax.train.sweep.NUMERIC_AXES): seed, alpha, beta, gamma, epsilon,
+    # learning_rate. "product": every combination; "zip": the i-th values together.
+    c.axes = ml_collections.ConfigDict(dict(seed=[0, 1], alpha=[0.01, 0.1]))
+    c.combine = "zip"
+    # Structural variants, one compiled program each: name -> run-config overrides.
+    c.groups = ml_collections.ConfigDict(dict(neonav=()))
+    c.extra_eval_max_steps = ()  # more step budgets for the final evaluation (Table 4: 1000)
+    return c

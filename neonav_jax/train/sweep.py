@@ -1,0 +1,620 @@
+"""Sweeps: many imitation runs trained together inside one compiled program (PureJaxRL style).
+
+A sweep config (``experiments/configs/sweeps/<name>.py``) holds a run config (`base`), the
+numeric `axes` that are vmapped (seeds, loss weights, learning rate) and the structural `groups`
+(model variant, backbone, generator mode: anything that changes shapes or code), each a tuple of
+``key=value`` overrides. Every group is one compiled program: ``jax.vmap`` of
+`imitation.make_train_chunk` over the stacked carries, keys and `losses.LossWeights` of its R
+runs (the learning rate rides in each run's optimizer state, `optax.inject_hyperparams`).
+Each run starts exactly as `trainer.train_and_evaluate` starts the same single config, so the
+vmapped runs equal the runs made one by one, to float tolerance (tested).
+
+Workdir layout::
+
+    W/config.json                    the sweep config (a rerun resumes; another config refuses)
+    W/summary.{md,json,csv}          one row per setting: mean and spread over seeds
+    W/<group>/checkpoints/<step>/    the group's R runs, stacked (resumed exactly)
+    W/<group>/runs.json, timing.jsonl
+    W/<group>/<run>/                 a single-run workdir: config.json, metrics.jsonl,
+                                     learning_curves.png, checkpoints/ (final), eval/tables.json,
+                                     eval/test-step<N>-max<M>/ for each extra step budget
+
+so `experiments.evaluate --workdir W/<group>/<run>` and `experiments.reproduce` read a run of a
+sweep as they read a single run.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import itertools
+import json
+import math
+import shutil
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import ml_collections
+import numpy as np
+
+from neonav_jax.train import imitation, trainer
+from neonav_jax.train.checkpoint import Checkpointer
+from neonav_jax.train.config import ConfigError, apply_overrides, to_json, validate
+from neonav_jax.train.writer import MetricWriter, first_non_finite, plot_curves, read_jsonl
+
+__all__ = [
+    "NUMERIC_AXES",
+    "SUMMARY_METRICS",
+    "Run",
+    "expand_runs",
+    "group_names",
+    "init_group",
+    "stack",
+    "unstack",
+    "set_learning_rate",
+    "make_group_chunk",
+    "make_group_eval",
+    "evaluate_group",
+    "run_sweep",
+    "summarise_sweep",
+]
+
+#: The axes a sweep may vmap, and the run-config key each one sets.
+NUMERIC_AXES: dict[str, str] = {
+    "seed": "seed",
+    "alpha": "loss.weights.alpha",
+    "beta": "loss.weights.beta",
+    "gamma": "loss.weights.gamma",
+    "epsilon": "loss.weights.epsilon",
+    "learning_rate": "optimizer.learning_rate",
+}
+
+#: Columns of the summary table: (source, key). "eval" = final evaluation, overall;
+#: "train" = the last logged chunk of training.
+SUMMARY_METRICS: tuple[tuple[str, str], ...] = (
+    ("eval", "sr"),
+    ("eval", "spl"),
+    ("eval", "action_accuracy"),
+    ("eval", "auc"),
+    ("eval", "collision_rate"),
+    ("eval", "path_length"),
+    ("train", "loss"),
+    ("train", "accuracy"),
+)
+
+
+@dataclass(frozen=True)
+class Run:
+    """One run of a group: its name, its axis values and its resolved single-run config."""
+
+    name: str
+    values: dict[str, Any]
+    config: ml_collections.ConfigDict
+
+
+# ----------------------------------------------------------------------------- configs
+def _check_sweep(sweep) -> None:
+    for key in ("base", "axes", "groups", "combine"):
+        if key not in sweep:
+            raise ConfigError(f"sweep config: missing key {key!r} (see experiments/configs/sweeps)")
+    if sweep.combine not in ("product", "zip"):
+        raise ConfigError(f"config.combine={sweep.combine!r}: must be 'product' or 'zip'")
+    for axis, values in sweep.axes.items():
+        if axis not in NUMERIC_AXES:
+            raise ConfigError(
+                f"config.axes.{axis}: not a vmappable axis; allowed: {', '.join(NUMERIC_AXES)} "
+                "(structural options go in config.groups)"
+            )
+        if not isinstance(values, list | tuple) or not values:
+            raise ConfigError(f"config.axes.{axis}: must be a non-empty list of values")
+    if not sweep.groups:
+        raise ConfigError("config.groups: needs at least one group (e.g. {'neonav': ()})")
+    for name, overrides in sweep.groups.items():
+        if "/" in name or name.startswith("."):
+            raise ConfigError(f"config.groups.{name}: a group name must be a plain folder name")
+        for o in overrides:
+            key = o.split("=", 1)[0]
+            if key in NUMERIC_AXES.values() and any(
+                NUMERIC_AXES[a] == key for a in sweep.axes.keys()
+            ):
+                raise ConfigError(f"config.groups.{name}: {key} is a vmapped axis of this sweep")
+
+
+def group_names(sweep) -> list[str]:
+    _check_sweep(sweep)
+    return list(sweep.groups.keys())
+
+
+def _fmt_value(v) -> str:
+    return f"{v:g}" if isinstance(v, float) else str(v)
+
+
+def expand_runs(sweep, group: str) -> list[Run]:
+    """The runs of `group`: the base config with the group's overrides and each combination of
+    the axes' values (their product, or zipped), validated."""
+    _check_sweep(sweep)
+    base = apply_overrides(sweep.base, list(sweep.groups[group]))
+    axes = {a: list(v) for a, v in sweep.axes.items()}
+    names = list(axes)
+    if sweep.combine == "product":
+        combos = list(itertools.product(*(axes[a] for a in names)))
+    else:
+        lengths = {len(v) for v in axes.values()}
+        if len(lengths) > 1:
+            raise ConfigError(f"config.combine='zip': axes differ in length {sorted(lengths)}")
+        combos = list(zip(*(axes[a] for a in names), strict=True))
+    runs = []
+    for combo in combos:
+        values = dict(zip(names, combo, strict=True))
+        cfg = apply_overrides(base, [f"{NUMERIC_AXES[a]}={v!r}" for a, v in values.items()])
+        validate(cfg)
+        name = "-".join(f"{a}{_fmt_value(v)}" for a, v in values.items()) or "run"
+        runs.append(Run(name=name, values=values, config=cfg))
+    if len({r.name for r in runs}) != len(runs):
+        raise ConfigError("config.axes: two runs have the same values (duplicate axis entries)")
+    return runs
+
+
+# ----------------------------------------------------------------------------- state
+def stack(trees: Sequence[Any]) -> Any:
+    """R pytrees of one structure -> one pytree with a leading ``[R]`` axis."""
+    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *trees)
+
+
+def unstack(tree: Any, i: int) -> Any:
+    return jax.tree_util.tree_map(lambda x: x[i], tree)
+
+
+def set_learning_rate(opt_state: Any, lr: float) -> Any:
+    """`opt_state` with every `inject_hyperparams` learning rate set to `lr` (same dtype)."""
+
+    def walk(node):
+        if hasattr(node, "hyperparams") and "learning_rate" in node.hyperparams:
+            old = node.hyperparams["learning_rate"]
+            hp = {**node.hyperparams, "learning_rate": jnp.asarray(lr, jnp.asarray(old).dtype)}
+            return node._replace(hyperparams=hp)
+        if isinstance(node, tuple) and not hasattr(node, "_fields"):
+            return tuple(walk(n) for n in node)
+        if isinstance(node, tuple):  # another NamedTuple state: walk its fields
+            return node._replace(**{f: walk(getattr(node, f)) for f in node._fields})
+        return node
+
+    return walk(opt_state)
+
+
+def init_group(runs: Sequence[Run], train_env, env_params, model):
+    """Stacked carry, train keys and loss weights of `runs`, each run started exactly as
+    `trainer.train_and_evaluate` starts its config (same key splits, same init)."""
+    from neonav_jax import losses
+
+    carries, keys, weights, tx = [], [], [], None
+    for run in runs:
+        cfg = run.config
+        k_init, k_env, k_train = jax.random.split(jax.random.PRNGKey(cfg.seed), 3)
+        state = trainer.create_train_state(model, cfg, k_init)
+        # One optimizer object for the group (its static part); each run's learning rate is in
+        # its own optimizer state, where inject_hyperparams reads it.
+        tx = tx or state.tx
+        state = state.replace(tx=tx)
+        state = state.replace(
+            opt_state=set_learning_rate(state.opt_state, cfg.optimizer.learning_rate)
+        )
+        carries.append(imitation.init_carry(train_env, env_params, state, k_env, cfg.num_envs))
+        keys.append(k_train)
+        weights.append(losses.LossWeights.create(**cfg.loss.weights.to_dict()))
+    return stack(carries), jnp.stack(keys), stack(weights)
+
+
+def make_group_chunk(train_env, env_params, loss_fn, act_fn, config, vmapped: bool = True):
+    """`imitation.make_train_chunk`, vmapped over runs (``in_axes=(0, 0, None, 0)``) and jitted
+    with the carry donated; ``vmapped=False`` gives the single-run program (benchmarks)."""
+    chunk = imitation.make_train_chunk(
+        train_env, env_params, loss_fn, act_fn, config.steps_per_chunk, config.dagger_prob
+    )
+    if vmapped:
+        chunk = jax.vmap(chunk, in_axes=(0, 0, None, 0))
+    return jax.jit(chunk, donate_argnums=(0,))
+
+
+# ----------------------------------------------------------------------------- evaluation
+def make_group_eval(env, act_fn, episodes: int, max_steps: int):
+    """Evaluation of R learners on the same episodes in one program.
+
+    Returns `fn(params, key, train_states) -> records` with ``[R, E]`` arrays: the jitted
+    episode scan of `evaluate.run_episodes`, vmapped over the stacked train states, which ride
+    in the policy state (the greedy policy of `evaluation.make_policy`).
+    """
+    from neonav_jax import evaluate
+    from neonav_jax.train import evaluation
+
+    def policy(train_state, obs, prev_action, key):
+        act, _ = evaluation.make_policy(act_fn, train_state)(None, obs, prev_action, key)
+        return act, train_state
+
+    run = evaluate._episodes_fn(env, policy, int(episodes), int(max_steps))
+    return jax.jit(jax.vmap(run, in_axes=(None, None, 0)))
+
+
+def evaluate_group(env, params, act_fn, train_states, key, episodes: int, max_steps: int):
+    """Per-run records (numpy dicts, as `evaluate.run_episodes` returns) for R stacked learners.
+    ``wall_time_s`` is each run's share of the vmapped program's time (compilation excluded)."""
+    fn = make_group_eval(env, act_fn, episodes, max_steps)
+    compiled = fn.lower(params, key, train_states).compile()
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(compiled(params, key, train_states))
+    wall = time.perf_counter() - t0
+    n = int(jax.tree_util.tree_leaves(out)[0].shape[0])
+    records = []
+    for i in range(n):
+        r = {k: np.asarray(v[i]) for k, v in out.items()}
+        r["max_steps"] = int(max_steps)
+        r["wall_time_s"] = wall / n
+        records.append(r)
+    return records
+
+
+def _write_eval(out: Path, name: str, learner: dict, rw: dict, bank, meta: dict) -> dict:
+    """The files `evaluation.final_evaluation` writes, for one run of a sweep."""
+    from neonav_jax import evaluate
+
+    tables = {
+        "learner": evaluate.summary_tables(learner, bank),
+        "random_walk": evaluate.summary_tables(rw, bank),
+        "meta": {**meta, "variant": name, "scenes": list(bank.scene_names)},
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "episodes.json").write_text(json.dumps(evaluate.records_to_json(learner, bank)))
+    (out / "episodes_random_walk.json").write_text(json.dumps(evaluate.records_to_json(rw, bank)))
+    (out / "tables.json").write_text(json.dumps(tables, indent=2, default=float))
+    md = evaluate.comparison_markdown(
+        {name: tables["learner"], "random walk": tables["random_walk"]}
+    )
+    detail = tables["learner"]["markdown"]
+    (out / "tables.md").write_text(f"{md}\n\n## {name}: per room type and per target\n\n{detail}\n")
+    return tables
+
+
+# ----------------------------------------------------------------------------- main loop
+def _group_dir(workdir: Path, group: str) -> Path:
+    return workdir / group
+
+
+def run_group(
+    sweep, group: str, workdir: Path, resume: bool, *, verbose: bool = True
+) -> list[dict]:
+    """Train (or resume) and evaluate one group's runs together; returns one record per run."""
+    from neonav_jax import evaluate
+    from neonav_jax.train import evaluation
+
+    runs = expand_runs(sweep, group)
+    cfg0 = runs[0].config
+    gdir = _group_dir(workdir, group)
+    gdir.mkdir(parents=True, exist_ok=True)
+    if cfg0.total_steps % cfg0.steps_per_chunk or cfg0.checkpoint_every % cfg0.steps_per_chunk:
+        raise ConfigError(
+            "config.base: total_steps and checkpoint_every must be multiples of steps_per_chunk"
+        )
+    train_env, test_env, env_params = trainer.build_world(cfg0)
+    model, loss_fn, act_fn, _ = trainer.build_learner(cfg0)
+    carry, train_keys, weights = init_group(runs, train_env, env_params, model)
+
+    ckpt = Checkpointer(gdir / "checkpoints", keep=cfg0.keep_checkpoints)
+    start = 0
+    if resume and ckpt.latest_step() is not None:
+        start, items = ckpt.restore(trainer._items(carry))
+        carry = trainer._from_items(items)
+        if verbose:
+            print(f"[sweep {group}] resumed from {gdir / 'checkpoints' / str(start)}")
+    elif ckpt.all_steps():
+        for s in ckpt.all_steps():
+            shutil.rmtree(ckpt.directory / str(s), ignore_errors=True)
+        ckpt = Checkpointer(gdir / "checkpoints", keep=cfg0.keep_checkpoints)
+
+    status_path = gdir / "runs.json"
+    status = {}
+    if start and status_path.exists():
+        status = {r["name"]: r for r in json.loads(status_path.read_text())["runs"]}
+    writers = []
+    for run in runs:
+        rdir = gdir / run.name
+        rdir.mkdir(parents=True, exist_ok=True)
+        (rdir / "config.json").write_text(to_json(run.config))
+        w = MetricWriter(rdir, tensorboard=run.config.tensorboard)
+        w.truncate_after(start)
+        writers.append(w)
+        st = status.get(run.name, {})
+        if st.get("diverged_at") is not None and st["diverged_at"] > start:
+            st = {}
+        status[run.name] = {"name": run.name, "values": run.values, **st}
+    timing = MetricWriter(gdir, tensorboard=False)
+    timing.truncate_after(start, "timing.jsonl")
+
+    def save_status():
+        status_path.write_text(
+            json.dumps({"group": group, "runs": [status[r.name] for r in runs]}, indent=2)
+        )
+
+    save_status()
+    chunk = make_group_chunk(train_env, env_params, loss_fn, act_fn, cfg0)
+    during = None
+    n_runs = len(runs)
+    step = start
+    with trainer._Interrupt() as interrupt:
+        while step < cfg0.total_steps:
+            t0 = time.perf_counter()
+            carry, metrics = chunk(carry, train_keys, jnp.asarray(step, jnp.int32), weights)
+            metrics = jax.device_get(metrics)
+            dt = time.perf_counter() - t0
+            for i, (run, w) in enumerate(zip(runs, writers, strict=True)):
+                m = {k: np.asarray(v)[i] for k, v in metrics.items()}
+                bad = first_non_finite(m)
+                if bad is not None and status[run.name].get("diverged_at") is None:
+                    status[run.name]["diverged_at"] = step + bad[0] + 1
+                    status[run.name]["diverged_term"] = bad[1]
+                    save_status()
+                    print(
+                        f"[sweep {group}] run {run.name}: {bad[1]!r} not finite at step "
+                        f"{step + bad[0] + 1}; the other runs go on"
+                    )
+                summary = trainer._summarise(m)
+                w.write(step + cfg0.steps_per_chunk, {f"train/{k}": v for k, v in summary.items()})
+            step += cfg0.steps_per_chunk
+            fps = n_runs * cfg0.num_envs * cfg0.steps_per_chunk / dt
+            timing.write(
+                step, {"frames_per_s": fps, "chunk_s": dt, "runs": n_runs}, name="timing.jsonl"
+            )
+            if verbose:
+                loss = np.asarray(metrics["loss"]).mean(-1)
+                print(
+                    f"[sweep {group}] step {step}/{cfg0.total_steps} loss "
+                    + " ".join(f"{v:.3f}" for v in loss)
+                    + f" ({fps:,.0f} frames/s, {n_runs} runs)",
+                    flush=True,
+                )
+            if cfg0.eval_every and step % cfg0.eval_every == 0 and step < cfg0.total_steps:
+                params = evaluation.eval_params(cfg0, env_params)
+                if during is None:
+                    during = make_group_eval(
+                        test_env, act_fn, cfg0.eval.episodes_during_training, params.max_steps
+                    )
+                out = jax.device_get(
+                    during(params, jax.random.PRNGKey(cfg0.eval.seed), carry.train_state)
+                )
+                for i, w in enumerate(writers):
+                    rec = {k: np.asarray(v[i]) for k, v in out.items()}
+                    rec["max_steps"] = int(params.max_steps)
+                    ev = evaluate.summary_tables(rec, test_env.bank)
+                    w.write(step, {f"eval/{k}": v for k, v in ev["overall"].items()})
+            if step % cfg0.checkpoint_every == 0 or step == cfg0.total_steps:
+                ckpt.save(step, trainer._items(carry))
+            if interrupt.hit:
+                if ckpt.latest_step() != step:
+                    ckpt.save(step, trainer._items(carry))
+                print(
+                    f"[sweep {group}] interrupted at step {step}: saved "
+                    f"{gdir / 'checkpoints' / str(step)}; rerun the same command to resume"
+                )
+                for w in writers:
+                    w.close()
+                ckpt.close()
+                return [{"interrupted_at": step}]
+    ckpt.close()
+
+    # Each run's final learner and world as a single-run checkpoint (experiments.evaluate).
+    results = []
+    for i, run in enumerate(runs):
+        rdir = gdir / run.name
+        records = read_jsonl(rdir / "metrics.jsonl")
+        plot_curves(
+            records,
+            rdir / "learning_curves.png",
+            keys=[k for k in records[-1] if k.startswith("train/")] if records else None,
+        )
+        rc = Checkpointer(rdir / "checkpoints", keep=1)
+        rc.save(step, trainer._items(unstack(carry, i)))
+        rc.close()
+        results.append({"run": run, "train": records[-1] if records else {}})
+    if not cfg0.eval.at_end:
+        for w in writers:
+            w.close()
+        return [_run_record(group, r, status) for r in results]
+
+    budgets = [int(cfg0.eval.max_steps), *[int(m) for m in sweep.get("extra_eval_max_steps", ())]]
+    key = jax.random.PRNGKey(cfg0.eval.seed)
+    for budget in dict.fromkeys(budgets):
+        params = evaluation.eval_params(cfg0, env_params, budget)
+        per_run = evaluate_group(
+            test_env, params, act_fn, carry.train_state, key, cfg0.eval.episodes, budget
+        )
+        rw = evaluate.run_episodes(
+            test_env, params, evaluate.random_policy, key, cfg0.eval.episodes, budget
+        )
+        meta = {
+            "episodes": int(cfg0.eval.episodes),
+            "max_steps": budget,
+            "device": jax.devices()[0].device_kind,
+            "sweep_group": group,
+        }
+        for i, (res, rec) in enumerate(zip(results, per_run, strict=True)):
+            run = res["run"]
+            rdir = gdir / run.name
+            out = (
+                rdir / "eval"
+                if budget == budgets[0]
+                else rdir / "eval" / f"test-step{step}-max{budget}"
+            )
+            tables = _write_eval(out, run.config.model.variant, rec, rw, test_env.bank, meta)
+            if budget == budgets[0]:
+                writers[i].write(
+                    step, {f"eval/{k}": v for k, v in tables["learner"]["overall"].items()}
+                )
+                res["eval"] = tables["learner"]["overall"]
+            else:
+                res.setdefault("eval_budgets", {})[budget] = tables["learner"]["overall"]
+    for w in writers:
+        w.close()
+    return [_run_record(group, r, status) for r in results]
+
+
+def _run_record(group: str, res: dict, status: dict) -> dict:
+    run = res["run"]
+    train = {k[len("train/") :]: v for k, v in res["train"].items() if k.startswith("train/")}
+    st = status.get(run.name, {})
+    return {
+        "group": group,
+        "run": run.name,
+        "variant": run.config.model.variant,
+        "values": run.values,
+        "diverged_at": st.get("diverged_at"),
+        "diverged_term": st.get("diverged_term"),
+        "train": train,
+        "eval": res.get("eval", {}),
+        "eval_budgets": {str(k): v for k, v in res.get("eval_budgets", {}).items()},
+    }
+
+
+def run_sweep(sweep, workdir: str | Path, force: bool = False, *, verbose: bool = True) -> dict:
+    """Every group of the sweep, one after another (each one compiled program), then the
+    summary table; a rerun of the same sweep resumes each group from its checkpoints."""
+    workdir = Path(workdir)
+    names = group_names(sweep)
+    for g in names:  # expand (and validate) everything before any work
+        expand_runs(sweep, g)
+    resume = trainer.prepare_workdir(sweep, workdir, force)
+    records = []
+    t0 = time.perf_counter()
+    for g in names:
+        out = run_group(sweep, g, workdir, resume, verbose=verbose)
+        if out and "interrupted_at" in out[0]:
+            return {"interrupted_at": out[0]["interrupted_at"], "group": g}
+        records.extend(out)
+    (workdir / "runs.json").write_text(json.dumps(records, indent=2, default=float))
+    table = summarise_sweep(records, seed_axis="seed")
+    write_summary(table, workdir)
+    if verbose:
+        print(
+            f"\nSweep: {len(records)} runs in {len(names)} groups, "
+            f"{time.perf_counter() - t0:.0f} s ({jax.devices()[0].device_kind}):\n"
+        )
+        print(table["markdown"])
+    return {"runs": records, "summary": table}
+
+
+# ----------------------------------------------------------------------------- summary
+def summarise_sweep(records: list[dict], seed_axis: str = "seed") -> dict:
+    """One row per setting (group and every axis value but the seed): for each metric of
+    `SUMMARY_METRICS` the mean, the standard deviation (ddof 1; 0 with one seed) and min/max
+    over the seeds. Diverged runs are left out of the statistics and counted in `diverged`."""
+    rows: dict[tuple, dict] = {}
+    for r in records:
+        setting = {k: v for k, v in r["values"].items() if k != seed_axis}
+        key = (r["group"], tuple(sorted(setting.items())))
+        row = rows.setdefault(
+            key,
+            {
+                "group": r["group"],
+                "variant": r["variant"],
+                "setting": setting,
+                "seeds": [],
+                "diverged": 0,
+                "_vals": {},
+            },
+        )
+        if r.get("diverged_at") is not None:
+            row["diverged"] += 1
+            continue
+        row["seeds"].append(r["values"].get(seed_axis))
+        for src, m in SUMMARY_METRICS:
+            v = r.get(src, {}).get(m)
+            if v is not None and math.isfinite(float(v)):
+                row["_vals"].setdefault(f"{src}/{m}", []).append(float(v))
+    out_rows = []
+    for row in rows.values():
+        stats = {}
+        for name, vals in row.pop("_vals").items():
+            a = np.asarray(vals, np.float64)
+            stats[name] = {
+                "mean": float(a.mean()),
+                "std": float(a.std(ddof=1)) if len(a) > 1 else 0.0,
+                "min": float(a.min()),
+                "max": float(a.max()),
+                "n": len(a),
+            }
+        out_rows.append({**row, "metrics": stats})
+    return {"rows": out_rows, "markdown": _summary_markdown(out_rows)}
+
+
+def _cell(stats: dict | None, pct: bool) -> str:
+    if not stats:
+        return "-"
+    s = 100.0 if pct else 1.0
+    return f"{s * stats['mean']:.{1 if pct else 3}f} ± {s * stats['std']:.{1 if pct else 3}f}"
+
+
+def _setting_str(setting: dict) -> str:
+    return ", ".join(f"{k}={_fmt_value(v)}" for k, v in setting.items()) or "-"
+
+
+def _summary_markdown(rows: list[dict]) -> str:
+    cols = [f"{s}/{m}" for s, m in SUMMARY_METRICS]
+    pct = {c: c.startswith("eval/") and not c.endswith("path_length") for c in cols}
+    pct["train/accuracy"] = True
+    head = "| group | variant | setting | seeds | " + " | ".join(
+        f"{c}{' %' if pct[c] else ''}" for c in cols
+    )
+    lines = [head + " |", "|---|---|---|---:|" + "---:|" * len(cols)]
+    for r in rows:
+        n = f"{len(r['seeds'])}" + (f" (+{r['diverged']} diverged)" if r["diverged"] else "")
+        cells = [_cell(r["metrics"].get(c), pct[c]) for c in cols]
+        lines.append(
+            f"| {r['group']} | {r['variant']} | {_setting_str(r['setting'])} | {n} | "
+            + " | ".join(cells)
+            + " |"
+        )
+    return "\n".join(lines) + "\n\nCells: mean ± standard deviation over seeds (ddof 1)."
+
+
+def write_summary(table: dict, workdir: Path) -> None:
+    """`summary.md`, `summary.json` and `summary.csv` (one line per setting and metric)."""
+    (workdir / "summary.md").write_text(table["markdown"] + "\n")
+    (workdir / "summary.json").write_text(json.dumps(table["rows"], indent=2, default=float))
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(
+        [
+            "group",
+            "variant",
+            "setting",
+            "seeds",
+            "diverged",
+            "metric",
+            "mean",
+            "std",
+            "min",
+            "max",
+            "n",
+        ]
+    )
+    for r in table["rows"]:
+        for name, s in r["metrics"].items():
+            w.writerow(
+                [
+                    r["group"],
+                    r["variant"],
+                    _setting_str(r["setting"]),
+                    len(r["seeds"]),
+                    r["diverged"],
+                    name,
+                    s["mean"],
+                    s["std"],
+                    s["min"],
+                    s["max"],
+                    s["n"],
+                ]
+            )
+    (workdir / "summary.csv").write_text(buf.getvalue())
