@@ -1,5 +1,5 @@
-"""Tests and notebooks: two runs of the tiny config (seeds 0 and 1, two alphas, zipped) trained
-together in one vmapped program; 10 steps, 8 evaluation episodes of at most 10 steps."""
+"""Tests: two runs of the tiny config (seeds 0 and 1, two alphas, two learning rates, zipped)
+trained together in one vmapped program; 10 steps, 8 evaluation episodes of at most 10 steps."""
 
 import ml_collections
 
@@ -16,7 +16,9 @@ def get_config() -> ml_collections.ConfigDict:
     c.base.eval.max_steps = 10
     # Vmapped axes (neonav_jax.train.sweep.NUMERIC_AXES): seed, alpha, beta, gamma, epsilon,
     # learning_rate. "product": every combination; "zip": the i-th values together.
-    c.axes = ml_collections.ConfigDict(dict(seed=[0, 1], alpha=[0.01, 0.1]))
+    c.axes = ml_collections.ConfigDict(
+        dict(seed=[0, 1], alpha=[0.01, 0.1], learning_rate=[3e-4, 1e-3])
+    )
     c.combine = "zip"
     # Structural variants, one compiled program each: name -> run-config overrides.
     c.groups = ml_collections.ConfigDict(dict(neonav=()))

@@ -1,0 +1,168 @@
+"""experiments.reproduce on synthetic results folders: the tables carry our means and spreads
+beside the paper's numbers, the claims follow from our numbers, missing inputs say "not
+measured"."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from experiments import paper_numbers, reproduce
+
+ROOMS = ("kitchen", "living_room", "bedroom", "bathroom")
+
+
+def _m(v: float, **over) -> dict:
+    base = dict(
+        episodes=10,
+        sr=v,
+        spl=v / 2,
+        action_accuracy=v,
+        auc=v / 3,
+        collision_rate=0.5 - v / 4,
+        path_length=20 - 10 * v,
+        wall_time_per_episode=0.01 * (2 - v),
+    )
+    base.update(over)
+    return base
+
+
+def _tables(v: float, room_over=None) -> dict:
+    by_room = {rt: _m(v, **(room_over or {}).get(rt, {})) for rt in ROOMS}
+    keys = by_room[ROOMS[0]]
+    by_room["average"] = {k: float(np.mean([by_room[r][k] for r in ROOMS])) for k in keys}
+    return {
+        "overall": _m(v),
+        "by_room_type": by_room,
+        "by_target": {t: _m(v) for t in ("Fridge", "Sofa", "Table", "Toaster")},
+        "markdown": "",
+    }
+
+
+def _workdir(
+    root: Path,
+    name: str,
+    variant: str,
+    v: float,
+    *,
+    room_over=None,
+    budgets=(),
+    curve=(),
+    episodes=(),
+):
+    wd = root / name
+    (wd / "eval").mkdir(parents=True)
+    cfg = {
+        "model": {"variant": variant},
+        "num_envs": 4,
+        "eval": {"max_steps": 100},
+        "env_params": {"reward_step": -0.01, "reward_collision": -0.1, "reward_success": 10.0},
+    }
+    (wd / "config.json").write_text(json.dumps(cfg))
+    t = {"learner": _tables(v, room_over), "random_walk": _tables(0.0), "meta": {"max_steps": 100}}
+    (wd / "eval" / "tables.json").write_text(json.dumps(t))
+    for b in budgets:
+        d = wd / "eval" / f"test-step10-max{b}"
+        d.mkdir()
+        d.joinpath("tables.json").write_text(
+            json.dumps({"learner": _tables(v + 0.01), "meta": {"max_steps": b}})
+        )
+    lines = [{"step": 10 * (i + 1), "train/loss": 2.0 - v - 0.1 * i} for i in range(3)]
+    lines += [{"step": s, "eval/path_length": p} for s, p in curve]
+    (wd / "metrics.jsonl").write_text("".join(json.dumps(x) + "\n" for x in lines))
+    (wd / "eval" / "episodes.json").write_text(json.dumps(list(episodes)))
+    return wd
+
+
+def _claim(rows, start):
+    [row] = [r for r in rows if r["claim"].startswith(start)]
+    return row
+
+
+@pytest.fixture
+def results(tmp_path):
+    root = tmp_path / "results"
+    _workdir(root, "sweep/neonav/seed0", "neonav", 0.2, curve=[(5, 15.0), (10, 12.0)])
+    _workdir(root, "sweep/neonav/seed1", "neonav", 0.4, curve=[(5, 14.0), (10, 11.0)])
+    # The improved model: better everywhere but its bedroom SPL.
+    low = {"bedroom": {"spl": 0.01}}
+    _workdir(root, "sweep/improved/seed0", "improved", 0.5, room_over=low, budgets=(1000,))
+    _workdir(root, "sweep/improved/seed1", "improved", 0.7, room_over=low, budgets=(1000,))
+    return root
+
+
+def test_tables_hold_our_mean_and_spread_beside_the_paper(results):
+    runs = reproduce.load_results(results)
+    assert sorted(r.method for r in runs) == ["Improved", "Improved", "NeoNav", "NeoNav"]
+    tables = reproduce.build_tables(runs)
+    t1 = tables["table1"]["data"]
+    acc = t1["Improved"]["ours"]["kitchen"]
+    assert acc["mean"] == pytest.approx(60.0) and acc["n"] == 2
+    assert acc["std"] == pytest.approx(np.std([50.0, 70.0], ddof=1))
+    assert t1["Improved"]["paper"]["average"] == paper_numbers.TABLE1_ACCURACY["Improved"][4]
+    assert t1["RW"]["ours"]["kitchen"] is None
+    md = tables["table1"]["markdown"]
+    assert "60.0 ± 14.1 (n=2) \\| 92.9" in md and "not measured \\| 76.1" in md
+    # Per target: Refrigerator -> Fridge; Exit has no counterpart; 1000 steps only for improved.
+    t3 = tables["table3"]["data"]
+    assert t3["NeoNav"]["ours"]["Refrigerator"]["sr"]["mean"] == pytest.approx(30.0)
+    assert t3["NeoNav"]["ours"]["Exit"]["sr"] is None
+    t4 = tables["table4"]["data"]
+    assert t4["Improved"]["ours"]["Couch"]["sr"]["mean"] == pytest.approx(61.0)
+    assert t4["NeoNav"]["ours"]["Couch"]["sr"] is None
+    # Figure 10 curves in frames (step * num_envs); ablation D falls back to the improved runs.
+    assert tables["fig10"]["data"]["NeoNav"]["curves"][0] == [(20, 15.0), (40, 12.0)]
+    assert tables["fig8"]["data"]["ablations"]["D"]["ours"]["mean"] == pytest.approx(20.0)
+    assert tables["fig8"]["data"]["ablations"]["A"]["ours"] is None
+
+
+def test_claims_follow_our_numbers(results):
+    rows = reproduce.claims(reproduce.build_tables(reproduce.load_results(results)))
+    assert _claim(rows, "Table 2: the improved model's average SR")["verdict"] == "held"
+    assert _claim(rows, "Table 2: the improved model's SPL")["verdict"] == "did not hold"
+    assert _claim(rows, "Table 1: the improved model has the highest")["verdict"] == "not measured"
+    assert _claim(rows, "Table 4: the improved model's average SR")["verdict"] == "not measured"
+    assert _claim(rows, "Figure 10")["verdict"] == "held"
+    assert _claim(rows, "Figure 9")["verdict"] == "held"
+    assert _claim(rows, "Figure 8(b)")["verdict"] == "not measured"  # no ablation A
+    assert {r["verdict"] for r in rows} <= {"held", "did not hold", "not measured"}
+
+
+def test_a_worse_improved_model_does_not_hold(tmp_path):
+    root = tmp_path / "r"
+    _workdir(root, "n", "neonav", 0.6)
+    _workdir(root, "i", "improved", 0.3)
+    rows = reproduce.claims(reproduce.build_tables(reproduce.load_results(root)))
+    assert _claim(rows, "Table 2: the improved model's average SR")["verdict"] == "did not hold"
+    assert _claim(rows, "Figure 10")["verdict"] == "did not hold"
+
+
+def test_empty_results_are_not_measured_and_files_are_written(tmp_path):
+    (tmp_path / "empty").mkdir()
+    res = reproduce.reproduce(tmp_path / "empty", tmp_path / "out")
+    assert {r["verdict"] for r in res["claims"]} == {"not measured"}
+    md = (tmp_path / "out" / "reproduction.md").read_text()
+    assert "(n=" not in md  # no number of ours anywhere
+    assert "92.3" in md  # the paper's, in its column
+    for f in ("claims.md", "results.json", "fig8.png", "fig12.png"):
+        assert (tmp_path / "out" / f).stat().st_size > 0
+
+
+def test_reward_is_rebuilt_from_the_episodes(tmp_path):
+    eps = [
+        {"room_type": "kitchen", "steps": 10, "collisions": 2, "success": True},
+        {"room_type": "kitchen", "steps": 20, "collisions": 0, "success": False},
+    ]
+    wd = _workdir(tmp_path, "w", "neonav", 0.3, episodes=eps)
+    [run] = reproduce.load_results(wd.parent)
+    got = reproduce._returns_by_room(run)
+    want = np.mean([10 * -0.01 + 2 * -0.1 + 10.0, 20 * -0.01])
+    assert got["kitchen"] == pytest.approx(want)
+
+
+def test_cli_refuses_a_missing_folder(tmp_path, capsys):
+    assert reproduce.main(["--results", str(tmp_path / "nope")]) == 2
+    assert "not a folder" in capsys.readouterr().err
