@@ -1,0 +1,192 @@
+"""Sweeps: vmapped runs equal the same runs made one by one (trainer.train_and_evaluate), a
+sweep resumes exactly from a checkpoint, and the summary table's statistics."""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+from pathlib import Path
+
+import jax
+import numpy as np
+import orbax.checkpoint as ocp
+import pytest
+
+from neonav_jax.train import sweep, trainer
+from neonav_jax.train.config import ConfigError, apply_overrides, load_config
+
+ROOT = Path(__file__).resolve().parents[2]
+TINY_SWEEP = ROOT / "experiments" / "configs" / "sweeps" / "tiny.py"
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    from neonav_jax.train.cache import enable_compilation_cache
+
+    return enable_compilation_cache(tmp_path_factory.mktemp("xla-cache"))
+
+
+@pytest.fixture(scope="module")
+def sweep_cfg():
+    return load_config(TINY_SWEEP)
+
+
+@pytest.fixture(scope="module")
+def swept(tmp_path_factory, sweep_cfg, cache):
+    workdir = tmp_path_factory.mktemp("sweep")
+    result = sweep.run_sweep(sweep_cfg, workdir, verbose=False)
+    return workdir, result
+
+
+def _params(ckpt_dir: Path):
+    steps = sorted(int(p.name) for p in ckpt_dir.iterdir() if p.name.isdigit())
+    tree = ocp.StandardCheckpointer().restore(ckpt_dir / str(steps[-1]) / "train_state")
+    return steps[-1], tree
+
+
+def _losses(workdir: Path) -> list[float]:
+    lines = (workdir / "metrics.jsonl").read_text().splitlines()
+    return [json.loads(x)["train/loss"] for x in lines if "train/loss" in x]
+
+
+def test_runs_differ_in_seed_weights_and_learning_rate(sweep_cfg):
+    runs = sweep.expand_runs(sweep_cfg, "neonav")
+    assert [r.config.seed for r in runs] == [0, 1]
+    assert [r.config.loss.weights.alpha for r in runs] == [0.01, 0.1]
+    assert [r.config.optimizer.learning_rate for r in runs] == [3e-4, 1e-3]
+
+
+@pytest.mark.slow
+def test_vmapped_runs_equal_runs_one_by_one(swept, sweep_cfg, tmp_path):
+    workdir, result = swept
+    runs = sweep.expand_runs(sweep_cfg, "neonav")
+    for i, run in enumerate(runs):
+        single = tmp_path / run.name
+        # The last run also evaluates, to compare the vmapped evaluation with the trainer's.
+        cfg = apply_overrides(run.config, [] if i == len(runs) - 1 else ["eval.at_end=False"])
+        trainer.train_and_evaluate(cfg, single)
+        swept_dir = workdir / "neonav" / run.name
+        step_a, a = _params(swept_dir / "checkpoints")
+        step_b, b = _params(single / "checkpoints")
+        assert step_a == step_b == sweep_cfg.base.total_steps
+        leaves_a, leaves_b = jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)
+        assert len(leaves_a) == len(leaves_b) > 0
+        for x, y in zip(leaves_a, leaves_b, strict=True):
+            # Adam moves each weight by about lr per step (3e-4 .. 1e-3 here, 10 steps): float
+            # noise of vmapped vs single convolutions stays far below that; a wrong seed,
+            # weight or learning rate does not.
+            np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-3, atol=1e-5)
+        np.testing.assert_allclose(_losses(swept_dir), _losses(single), rtol=1e-4)
+        # The learning rate really differs between runs (else the two runs could not match).
+        lr = ocp.StandardCheckpointer().restore(
+            swept_dir / "checkpoints" / str(step_a) / "train_state"
+        )["opt_state"]
+        flat = jax.tree_util.tree_leaves_with_path(lr)
+        lrs = [float(v) for p, v in flat if "learning_rate" in jax.tree_util.keystr(p)]
+        assert lrs and all(np.isclose(v, run.config.optimizer.learning_rate) for v in lrs)
+    # Evaluation of the last run: same episodes, same numbers as the trainer's own evaluation.
+    ours = json.loads((workdir / "neonav" / runs[-1].name / "eval" / "tables.json").read_text())
+    theirs = json.loads((tmp_path / runs[-1].name / "eval" / "tables.json").read_text())
+    for k in ("sr", "spl", "action_accuracy", "path_length", "collision_rate", "episodes"):
+        assert ours["learner"]["overall"][k] == pytest.approx(theirs["learner"]["overall"][k])
+    for k in ("sr", "spl", "path_length"):
+        assert ours["random_walk"]["overall"][k] == theirs["random_walk"]["overall"][k]
+
+
+@pytest.mark.slow
+def test_resume_from_a_checkpoint_repeats_the_sweep(swept, sweep_cfg, tmp_path, capsys):
+    workdir, _ = swept
+    copy = tmp_path / "resumed"
+    shutil.copytree(workdir, copy)
+    # As if killed after the step-5 checkpoint: later checkpoints and all outputs gone.
+    group = copy / "neonav"
+    shutil.rmtree(group / "checkpoints" / "10")
+    for run in sweep.expand_runs(sweep_cfg, "neonav"):
+        shutil.rmtree(group / run.name / "eval")
+        shutil.rmtree(group / run.name / "checkpoints")
+    for name in ("summary.md", "summary.json", "summary.csv"):
+        (copy / name).unlink()
+    sweep.run_sweep(sweep_cfg, copy, verbose=True)
+    assert "resumed from" in capsys.readouterr().out
+    for run in sweep.expand_runs(sweep_cfg, "neonav"):
+        a = (workdir / "neonav" / run.name / "metrics.jsonl").read_text()
+        b = (group / run.name / "metrics.jsonl").read_text()
+        assert a == b
+        _, pa = _params(workdir / "neonav" / run.name / "checkpoints")
+        _, pb = _params(group / run.name / "checkpoints")
+        for x, y in zip(jax.tree_util.tree_leaves(pa), jax.tree_util.tree_leaves(pb), strict=True):
+            np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    assert (copy / "summary.json").read_text() == (workdir / "summary.json").read_text()
+
+
+@pytest.mark.slow
+def test_summary_files_match_the_runs(swept):
+    workdir, result = swept
+    rows = json.loads((workdir / "summary.json").read_text())
+    assert len(rows) == 2  # two settings (alpha, lr), one seed each
+    for row in rows:
+        [rec] = [
+            r
+            for r in result["runs"]
+            if {k: v for k, v in r["values"].items() if k != "seed"} == row["setting"]
+        ]
+        tables = json.loads((workdir / "neonav" / rec["run"] / "eval" / "tables.json").read_text())
+        assert row["metrics"]["eval/sr"]["mean"] == tables["learner"]["overall"]["sr"]
+        assert row["metrics"]["eval/sr"]["std"] == 0.0
+    md = (workdir / "summary.md").read_text()
+    assert "alpha=0.1" in md and "mean ± standard deviation" in md
+    lines = list(csv.DictReader((workdir / "summary.csv").open()))
+    assert {ln["metric"] for ln in lines} >= {"eval/sr", "train/loss"}
+
+
+def _record(group, seed, alpha, sr, diverged=None):
+    return {
+        "group": group,
+        "run": f"s{seed}a{alpha}",
+        "variant": "neonav",
+        "values": {"seed": seed, "alpha": alpha},
+        "diverged_at": diverged,
+        "train": {"loss": 1.0 + seed},
+        "eval": {"sr": sr},
+    }
+
+
+def test_summary_statistics_over_seeds(tmp_path):
+    recs = [
+        _record("g", 0, 0.1, 0.2),
+        _record("g", 1, 0.1, 0.4),
+        _record("g", 2, 0.1, 0.9),
+        _record("g", 0, 0.5, 0.5),
+        _record("g", 1, 0.5, float("nan"), diverged=3),
+    ]
+    table = sweep.summarise_sweep(recs)
+    by = {r["setting"]["alpha"]: r for r in table["rows"]}
+    sr = by[0.1]["metrics"]["eval/sr"]
+    assert sr["mean"] == pytest.approx(0.5)
+    assert sr["std"] == pytest.approx(np.std([0.2, 0.4, 0.9], ddof=1))
+    assert (sr["min"], sr["max"], sr["n"]) == (0.2, 0.9, 3)
+    assert by[0.5]["diverged"] == 1 and by[0.5]["metrics"]["eval/sr"]["n"] == 1
+    assert "50.0 ± 36.1" in table["markdown"] and "(+1 diverged)" in table["markdown"]
+    sweep.write_summary(table, tmp_path)
+    rows = list(csv.DictReader((tmp_path / "summary.csv").open()))
+    assert any(r["metric"] == "eval/sr" and float(r["mean"]) == pytest.approx(0.5) for r in rows)
+
+
+def test_non_numeric_axis_is_refused(sweep_cfg):
+    bad = apply_overrides(sweep_cfg, [])
+    bad.axes.num_envs = [8, 16]
+    with pytest.raises(ConfigError, match="num_envs"):
+        sweep.expand_runs(bad, "neonav")
+
+
+def test_set_learning_rate_reaches_the_injected_state(sweep_cfg):
+    from neonav_jax.train.state import make_optimizer
+
+    cfg = apply_overrides(sweep_cfg.base, ["optimizer.warmup_steps=3"])
+    tx = make_optimizer(cfg.optimizer)
+    state = tx.init({"w": np.zeros(2, np.float32)})
+    new = sweep.set_learning_rate(state, 0.5)
+    flat = jax.tree_util.tree_leaves_with_path(new)
+    lrs = [float(v) for p, v in flat if "learning_rate" in jax.tree_util.keystr(p)]
+    assert lrs == [0.5]
