@@ -326,6 +326,7 @@ def run_group(
         (rdir / "config.json").write_text(to_json(run.config))
         w = MetricWriter(rdir, tensorboard=run.config.tensorboard)
         w.truncate_after(start)
+        w.truncate_after(start, "timing.jsonl")
         writers.append(w)
         st = status.get(run.name, {})
         if st.get("diverged_at") is not None and st["diverged_at"] > start:
@@ -389,7 +390,7 @@ def run_group(
                     rec = {k: np.asarray(v[i]) for k, v in out.items()}
                     rec["max_steps"] = int(params.max_steps)
                     ev = evaluate.summary_tables(rec, test_env.bank)
-                    w.write(step, {f"eval/{k}": v for k, v in ev["overall"].items()})
+                    _write_eval_metrics(w, step, ev["overall"])
             if step % cfg0.checkpoint_every == 0 or step == cfg0.total_steps:
                 ckpt.save(step, trainer._items(carry))
             if interrupt.hit:
@@ -450,15 +451,24 @@ def run_group(
             )
             tables = _write_eval(out, run.config.model.variant, rec, rw, test_env.bank, meta)
             if budget == budgets[0]:
-                writers[i].write(
-                    step, {f"eval/{k}": v for k, v in tables["learner"]["overall"].items()}
-                )
+                _write_eval_metrics(writers[i], step, tables["learner"]["overall"])
                 res["eval"] = tables["learner"]["overall"]
             else:
                 res.setdefault("eval_budgets", {})[budget] = tables["learner"]["overall"]
     for w in writers:
         w.close()
     return [_run_record(group, r, status) for r in results]
+
+
+def _write_eval_metrics(writer: MetricWriter, step: int, overall: dict) -> None:
+    """`eval/*` to metrics.jsonl, wall-clock ones to timing.jsonl (so that metrics.jsonl is
+    the same for the same config and seeds, resumed or not)."""
+    writer.write(step, {f"eval/{k}": v for k, v in overall.items() if "wall_time" not in k})
+    writer.write(
+        step,
+        {f"eval/{k}": v for k, v in overall.items() if "wall_time" in k},
+        name="timing.jsonl",
+    )
 
 
 def _run_record(group: str, res: dict, status: dict) -> dict:
