@@ -11,6 +11,7 @@ from __future__ import annotations
 import ast
 import importlib.util
 import json
+import sys
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
@@ -28,6 +29,13 @@ def load_config(path: str | Path) -> ml_collections.ConfigDict:
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"--config: no such file {path}")
+    # Configs import their base (`from experiments.configs import base`): make the folder that
+    # holds the `experiments` package importable, wherever the command runs from.
+    for parent in path.resolve().parents:
+        if parent.name == "experiments" and (parent / "__init__.py").exists():
+            if str(parent.parent) not in sys.path:
+                sys.path.insert(0, str(parent.parent))
+            break
     spec = importlib.util.spec_from_file_location(f"_neonav_config_{path.stem}", path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
