@@ -14,21 +14,29 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["MetricWriter", "NonFiniteError", "check_finite", "read_jsonl", "plot_curves"]
+__all__ = ["MetricWriter", "NonFiniteError", "first_non_finite", "read_jsonl", "plot_curves"]
 
 
 class NonFiniteError(FloatingPointError):
     """A loss term became NaN or inf; the message names the step and the term."""
 
 
-def check_finite(step: int, metrics: dict[str, Any]) -> None:
+def first_non_finite(metrics: dict[str, Any]) -> tuple[int, str] | None:
+    """Earliest scan index at which a metric is NaN/inf, and the term that went first.
+
+    `metrics` holds ``[T]`` arrays from one jitted chunk. Among terms that fail at the same
+    index the individual terms (recon, kl, sinkhorn, ce, ...) are named before their sum.
+    """
+    first = None
     for name, value in metrics.items():
-        v = np.asarray(value)
-        if not np.all(np.isfinite(v)):
-            raise NonFiniteError(
-                f"step {step}: {name} is not finite ({v.ravel()[:4].tolist()}); "
-                "the last good checkpoint is kept. Lower the learning rate or check the data."
-            )
+        v = np.asarray(value, dtype=np.float64).reshape(len(np.atleast_1d(value)), -1)
+        bad = ~np.isfinite(v).all(-1)
+        if bad.any():
+            idx = int(np.argmax(bad))
+            rank = (idx, name in ("loss", "grad_norm"), name)
+            if first is None or rank < first:
+                first = rank
+    return None if first is None else (first[0], first[2])
 
 
 def _py(v: Any) -> Any:
