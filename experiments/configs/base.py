@@ -32,6 +32,7 @@ def get_config() -> ml_collections.ConfigDict:
     c.data.test_split = "test"
     c.data.room_types = ()  # () = all four
     c.data.max_scenes_per_type = 0  # 0 = all scenes of the split
+    c.data.procedural_per_type = 0  # extra procedural training rooms per room type (JAX-drawn)
 
     # Model (neonav_jax.models.build_model(variant, **kwargs)).
     c.model = ml_collections.ConfigDict()

@@ -128,6 +128,8 @@ RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "optimizer.grad_clip": _nonneg,
     "optimizer.name": _one_of("sgd", "adam", "adamw"),
     "dagger_prob": _prob,
+    "data.procedural_per_type": _nonneg_int,
+    "data.max_scenes_per_type": _nonneg_int,
     "env.image_size": _positive_int,
     "env_params.max_steps": _positive_int,
     "env.renderer": _one_of("fused", "mjx"),

@@ -35,13 +35,26 @@ class WorkdirError(RuntimeError):
 
 
 # ----------------------------------------------------------------------------- world
-def build_bank(data_cfg, split: str):
-    from neonav_jax.scenes import compile_bank, load_ithor
+def build_bank(data_cfg, split: str, seed: int = 0):
+    """The iTHOR rooms of `split` (optionally the first few per room type), compiled; on the
+    training split plus `data_cfg.procedural_per_type` procedural rooms of each type."""
+    from neonav_jax.scenes import ROOM_TYPES, compile_bank, concat_banks, load_ithor
+    from neonav_jax.scenes.procedural import sample_rooms
 
-    rooms = load_ithor(split=split, room_types=tuple(data_cfg.room_types) or None)
+    types = tuple(data_cfg.room_types) or None
+    rooms = load_ithor(split=split, room_types=types)
     if data_cfg.get("max_scenes_per_type", 0):
         rooms = _per_type_prefix(rooms, data_cfg.max_scenes_per_type)
-    return compile_bank(rooms)
+    bank = compile_bank(rooms)
+    n_proc = data_cfg.get("procedural_per_type", 0)
+    if n_proc and split == data_cfg.train_split:
+        key = jax.random.PRNGKey(seed)
+        extra = [
+            sample_rooms(jax.random.fold_in(key, i), n_proc, t)
+            for i, t in enumerate(types or ROOM_TYPES)
+        ]
+        bank = concat_banks(bank, *extra)
+    return bank
 
 
 def _per_type_prefix(rooms, n):
@@ -62,7 +75,7 @@ def build_world(config):
     from neonav_jax.env import EnvConfig, EnvParams, NavEnv
 
     env_cfg = EnvConfig(**config.env.to_dict())
-    train_env = NavEnv(build_bank(config.data, config.data.train_split), env_cfg)
+    train_env = NavEnv(build_bank(config.data, config.data.train_split, config.seed), env_cfg)
     test_env = NavEnv(build_bank(config.data, config.data.test_split), env_cfg)
     params = EnvParams(**config.env_params.to_dict())
     return train_env, test_env, params

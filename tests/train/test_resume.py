@@ -7,6 +7,7 @@ config and seed are identical).
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -166,3 +167,25 @@ def test_non_finite_loss_stops_with_step_and_term(tmp_path, env_vars):
     )
     assert proc.returncode == 3, proc.stderr[-2000:]
     assert "not finite" in proc.stderr and "step" in proc.stderr and "loss" in proc.stderr
+
+
+def test_data_parallel_on_four_host_devices_matches_one_device(reference, tmp_path, env_vars):
+    """The same run with the envs split over 4 CPU devices (jax.sharding) ends where the
+    one-device run ends, up to the order of floating-point reductions."""
+    env = dict(env_vars, XLA_FLAGS="--xla_force_host_platform_device_count=4")
+    workdir = tmp_path / "dp"
+    proc = _run(workdir, env)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    _, params_1 = _final_params(reference)
+    _, params_4 = _final_params(workdir)
+    worst = max(
+        float(np.max(np.abs(np.asarray(a) - np.asarray(b))) / (np.max(np.abs(a)) + 1e-6))
+        for a, b in zip(params_1, params_4, strict=True)
+    )
+    assert worst < 1e-3, worst
+    # Same episodes and labels: the per-chunk action accuracy agrees closely too.
+    ref = [json.loads(x) for x in (reference / "metrics.jsonl").read_text().splitlines()]
+    dp = [json.loads(x) for x in (workdir / "metrics.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in ref] == [r["step"] for r in dp]
+    for a, b in zip(ref, dp, strict=True):
+        assert abs(a["train/loss"] - b["train/loss"]) < 1e-2 * max(1.0, abs(a["train/loss"]))
