@@ -23,9 +23,10 @@ from experiments.bench import common
 def _suites() -> list[str]:
     import experiments.bench as pkg
 
-    return sorted(
-        m.name for m in pkgutil.iter_modules(pkg.__path__) if m.name not in ("common", "__init__")
-    )
+    # Suites are the modules that define run(); helpers (common, torch_neonav) are skipped
+    # by name so that listing suites imports neither torch nor anything heavy.
+    helpers = ("common", "__init__", "torch_neonav")
+    return sorted(m.name for m in pkgutil.iter_modules(pkg.__path__) if m.name not in helpers)
 
 
 def main(argv: list[str] | None = None) -> int:

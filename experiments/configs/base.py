@@ -80,4 +80,7 @@ def get_config() -> ml_collections.ConfigDict:
     c.eval.max_steps = 100
     c.eval.seed = 1234
     c.eval.at_end = True  # evaluate the learner and the random walk when training ends
+    # Sample actions from the policy's softmax (False) or take the argmax (True). A greedy
+    # policy that walks into a wall sees the same view again and repeats the move forever.
+    c.eval.greedy = False
     return c

@@ -79,9 +79,8 @@ def final_evaluation(
     params = eval_params(config, env_params, max_steps)
     key = jax.random.PRNGKey(config.eval.seed)
     t0 = time.perf_counter()
-    learner = evaluate.run_episodes(
-        env, params, make_policy(act_fn, train_state), key, episodes, params.max_steps
-    )
+    policy = make_policy(act_fn, train_state, config.eval.get("greedy", True))
+    learner = evaluate.run_episodes(env, params, policy, key, episodes, params.max_steps)
     learner_s = time.perf_counter() - t0
     rw = evaluate.run_episodes(env, params, evaluate.random_policy, key, episodes, params.max_steps)
     name = name or config.model.variant
