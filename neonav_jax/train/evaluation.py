@@ -50,7 +50,7 @@ def evaluate_policy(config, env, env_params, train_state, act_fn, episodes: int)
     records = evaluate.run_episodes(
         env,
         params,
-        make_policy(act_fn, train_state),
+        make_policy(act_fn, train_state, config.eval.get("greedy", True)),
         jax.random.PRNGKey(config.eval.seed),
         episodes,
         params.max_steps,
@@ -249,7 +249,9 @@ def evaluate_workdir(
     like = trainer.create_train_state(model, config, jax.random.PRNGKey(0))
     step, items = ckpt.restore({"train_state": like}, step=checkpoint)
     train_state = items["train_state"]
-    env = NavEnv(trainer.build_bank(config.data, split), EnvConfig(**config.env.to_dict()))
+    env = NavEnv(
+        trainer.build_bank(config.data, split, config.seed), EnvConfig(**config.env.to_dict())
+    )
     env_params = EnvParams(**config.env_params.to_dict())
     max_steps = int(max_steps or config.eval.max_steps)
     out = Path(workdir) / "eval" / f"{split}-step{step}-max{max_steps}"
@@ -261,7 +263,7 @@ def evaluate_workdir(
         trace = rollout_trace(
             env,
             params,
-            make_policy(act_fn, train_state),
+            make_policy(act_fn, train_state, config.eval.get("greedy", True)),
             jax.random.PRNGKey(config.eval.seed + 1),
             strip,
             max_steps,
