@@ -222,28 +222,30 @@ def make_group_chunk(train_env, env_params, loss_fn, act_fn, config, vmapped: bo
 
 
 # ----------------------------------------------------------------------------- evaluation
-def make_group_eval(env, act_fn, episodes: int, max_steps: int):
+def make_group_eval(env, act_fn, episodes: int, max_steps: int, greedy: bool = True):
     """Evaluation of R learners on the same episodes in one program.
 
     Returns `fn(params, key, train_states) -> records` with ``[R, E]`` arrays: the jitted
     episode scan of `evaluate.run_episodes`, vmapped over the stacked train states, which ride
-    in the policy state (the greedy policy of `evaluation.make_policy`).
+    in the policy state (`evaluation.make_policy`, greedy or sampling as `config.eval.greedy`).
     """
     from neonav_jax import evaluate
     from neonav_jax.train import evaluation
 
     def policy(train_state, obs, prev_action, key):
-        act, _ = evaluation.make_policy(act_fn, train_state)(None, obs, prev_action, key)
+        act, _ = evaluation.make_policy(act_fn, train_state, greedy)(None, obs, prev_action, key)
         return act, train_state
 
     run = evaluate._episodes_fn(env, policy, int(episodes), int(max_steps))
     return jax.jit(jax.vmap(run, in_axes=(None, None, 0)))
 
 
-def evaluate_group(env, params, act_fn, train_states, key, episodes: int, max_steps: int):
+def evaluate_group(
+    env, params, act_fn, train_states, key, episodes: int, max_steps: int, greedy: bool = True
+):
     """Per-run records (numpy dicts, as `evaluate.run_episodes` returns) for R stacked learners.
     ``wall_time_s`` is each run's share of the vmapped program's time (compilation excluded)."""
-    fn = make_group_eval(env, act_fn, episodes, max_steps)
+    fn = make_group_eval(env, act_fn, episodes, max_steps, greedy)
     compiled = fn.lower(params, key, train_states).compile()
     t0 = time.perf_counter()
     out = jax.block_until_ready(compiled(params, key, train_states))
@@ -381,7 +383,11 @@ def run_group(
                 params = evaluation.eval_params(cfg0, env_params)
                 if during is None:
                     during = make_group_eval(
-                        test_env, act_fn, cfg0.eval.episodes_during_training, params.max_steps
+                        test_env,
+                        act_fn,
+                        cfg0.eval.episodes_during_training,
+                        params.max_steps,
+                        cfg0.eval.get("greedy", True),
                     )
                 out = jax.device_get(
                     during(params, jax.random.PRNGKey(cfg0.eval.seed), carry.train_state)
@@ -430,7 +436,14 @@ def run_group(
     for budget in dict.fromkeys(budgets):
         params = evaluation.eval_params(cfg0, env_params, budget)
         per_run = evaluate_group(
-            test_env, params, act_fn, carry.train_state, key, cfg0.eval.episodes, budget
+            test_env,
+            params,
+            act_fn,
+            carry.train_state,
+            key,
+            cfg0.eval.episodes,
+            budget,
+            cfg0.eval.get("greedy", True),
         )
         rw = evaluate.run_episodes(
             test_env, params, evaluate.random_policy, key, cfg0.eval.episodes, budget

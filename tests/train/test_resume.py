@@ -78,7 +78,16 @@ def _final_params(workdir: Path):
     # Restore without a template: the raw saved arrays are what we compare.
     import orbax.checkpoint as ocp
 
-    tree = ocp.StandardCheckpointer().restore(ckpt.directory / str(step) / "train_state")
+    # Restore onto this process's first device, whatever devices wrote it (the data-parallel
+    # run saves from 4 host devices).
+    path = ckpt.directory / str(step) / "train_state"
+    meta = ocp.StandardCheckpointer().metadata(path)
+    meta = getattr(meta, "item_metadata", meta)
+    device = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+    target = jax.tree_util.tree_map(
+        lambda m: jax.ShapeDtypeStruct(m.shape, m.dtype, sharding=device), meta
+    )
+    tree = ocp.StandardCheckpointer().restore(path, target)
     return step, jax.tree_util.tree_leaves(tree["params"])
 
 
@@ -178,11 +187,17 @@ def test_data_parallel_on_four_host_devices_matches_one_device(reference, tmp_pa
     assert proc.returncode == 0, proc.stderr[-3000:]
     _, params_1 = _final_params(reference)
     _, params_4 = _final_params(workdir)
+    # Adam moves a parameter by at most about lr per step, so reduction-order noise is bounded
+    # by a fraction of steps * lr, while a wrong split of the data moves whole steps.
+    from neonav_jax.train.config import apply_overrides, load_config
+
+    cfg = apply_overrides(load_config(TINY), [a[len("--config.") :] for a in ARGS])
+    budget = cfg.total_steps * cfg.optimizer.learning_rate
     worst = max(
-        float(np.max(np.abs(np.asarray(a) - np.asarray(b))) / (np.max(np.abs(a)) + 1e-6))
+        float(np.max(np.abs(np.asarray(a) - np.asarray(b))))
         for a, b in zip(params_1, params_4, strict=True)
     )
-    assert worst < 1e-3, worst
+    assert worst < 0.2 * budget, (worst, budget)
     # Same episodes and labels: the per-chunk action accuracy agrees closely too.
     ref = [json.loads(x) for x in (reference / "metrics.jsonl").read_text().splitlines()]
     dp = [json.loads(x) for x in (workdir / "metrics.jsonl").read_text().splitlines()]
