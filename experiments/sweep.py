@@ -27,12 +27,9 @@ def parse_args(argv: list[str] | None = None):
         "--force", action="store_true", help="start over in a workdir of another config"
     )
     args, rest = parser.parse_known_args(argv)
-    overrides = []
-    for item in rest:
-        if not item.startswith("--config."):
-            parser.error(f"unrecognised argument {item!r} (overrides look like --config.KEY=VALUE)")
-        overrides.append(item[len("--config.") :])
-    return args, overrides
+    from neonav_jax.train.config import split_overrides
+
+    return args, split_overrides(parser, rest)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -18,7 +18,15 @@ from typing import Any
 
 import ml_collections
 
-__all__ = ["ConfigError", "load_config", "apply_overrides", "validate", "to_json", "from_json"]
+__all__ = [
+    "ConfigError",
+    "load_config",
+    "apply_overrides",
+    "split_overrides",
+    "validate",
+    "to_json",
+    "from_json",
+]
 
 
 class ConfigError(ValueError):
@@ -73,6 +81,17 @@ def _parse_value(text: str, old: Any, key: str) -> Any:
             f"config.{key}: expected {type(old).__name__} (like {old!r}), got {text!r}"
         )
     return value
+
+
+def split_overrides(parser, rest: Iterable[str]) -> list[str]:
+    """The `KEY=VALUE` parts of `--config.KEY=VALUE` arguments; anything else is a usage error
+    of `parser` (an argparse parser, which exits with status 2)."""
+    overrides = []
+    for item in rest:
+        if not item.startswith("--config."):
+            parser.error(f"unrecognised argument {item!r} (overrides look like --config.KEY=VALUE)")
+        overrides.append(item[len("--config.") :])
+    return overrides
 
 
 def apply_overrides(config: ml_collections.ConfigDict, overrides: Iterable[str]):
