@@ -65,7 +65,9 @@ def get_config() -> ml_collections.ConfigDict:
     c.num_envs = 256  # B: envs stepped together; one env step of B envs = one minibatch
     c.total_steps = 20_000  # optimizer steps; frames = total_steps * num_envs
     c.steps_per_chunk = 100  # scan length of one jitted call
-    c.dagger_prob = 0.0  # probability an env follows the learner (labels stay the expert's)
+    # The learner drives half the envs (labels stay the expert's): on CPU (default.py) pure
+    # expert driving gave 0% greedy SR, DAgger 0.5 beat the random walk (README).
+    c.dagger_prob = 0.5
     c.precision = "float32"  # float32 | bfloat16 (compute; params stay float32)
 
     c.log_every = 100
