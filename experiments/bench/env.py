@@ -6,7 +6,9 @@ batch size, on the iTHOR bank.
 One measurement is a jitted `lax.scan` of `--steps` steps of B vmapped envs taking uniform
 random actions; the observations are reduced into the scan's carry so nothing is optimised
 away. Two modes: ``step`` (NavEnv.step: one image per env step) and ``auto_reset`` (the
-AutoReset wrapper: the goal view of a would-be new episode is rendered every step too).
+AutoReset wrapper: the goal view of a would-be new episode is rendered every step too) and
+``auto_reset_table`` (AutoReset looking goal views up in `NavEnv.goal_view_table`, rendered
+once before the timed calls: one image per step again).
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ def add_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--batch-sizes", default=None, help="comma-separated, fused renderer")
     parser.add_argument("--mjx-batch-sizes", default=None, help="comma-separated, mjx renderer")
     parser.add_argument("--renderers", default="fused,mjx")
-    parser.add_argument("--modes", default="step,auto_reset")
+    parser.add_argument("--modes", default="step,auto_reset,auto_reset_table")
     parser.add_argument("--steps", type=int, default=None, help="env steps per timed call")
     parser.add_argument("--image-size", type=int, default=64)
     parser.add_argument("--split", default="all", choices=["train", "test", "all"])
@@ -40,11 +42,18 @@ def _sizes(text: str | None, default: tuple[int, ...]) -> list[int]:
     return [int(s) for s in text.split(",")] if text else list(default)
 
 
-def _rollout_fn(env, batch: int, steps: int, auto_reset: bool):
+def _rollout_fn(env, batch: int, steps: int, mode: str):
     from neonav_jax.env import AutoReset
 
-    world = AutoReset(env) if auto_reset else env
     params = env.default_params
+    if mode == "step":
+        world = env
+    elif mode == "auto_reset":
+        world = AutoReset(env)
+    elif mode == "auto_reset_table":
+        world = AutoReset(env, goal_views=env.goal_view_table(params))
+    else:
+        raise SystemExit(f"unknown --modes entry {mode!r}: step, auto_reset, auto_reset_table")
 
     def run(key):
         k0, k1 = jax.random.split(key)
@@ -83,7 +92,7 @@ def run(args: Any) -> dict:
         env = NavEnv(bank, EnvConfig(renderer=renderer, image_size=args.image_size))
         for mode in args.modes.split(","):
             for b in sizes:
-                fn = _rollout_fn(env, b, steps, mode == "auto_reset")
+                fn = _rollout_fn(env, b, steps, mode)
                 key = jax.random.key(0)
                 t = common.time_fn(
                     lambda fn=fn, key=key: jax.block_until_ready(fn(key)),

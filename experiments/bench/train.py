@@ -72,9 +72,10 @@ QUICK_BACKBONE = {
 QUICK_MODEL = dict(
     latent_dim=16, hidden_dim=32, classifier_dims=(32, 32, 16), deconv_channels=(32, 16, 16, 8, 8)
 )
-#: Images `imitation.make_train_chunk` renders per env step: the step's observation, and the
-#: reset observation and goal view of the would-be new episode (vmapped reset, then select).
-IMAGES_PER_CHUNK_STEP = 3
+#: Images `imitation.make_train_chunk` renders per env step: the step's observation and the
+#: reset observation of the would-be new episode (vmapped reset, then select); goal views are
+#: looked up in `NavEnv.goal_view_table`, rendered once per chunk build.
+IMAGES_PER_CHUNK_STEP = 2
 #: Operations per (ray, box) pair of `neonav_jax.env.render.cast_fused`, by kind.
 SLAB_OPS = {
     "slab_mul": 6,  # t1, t2 = inv * lo, inv * hi per axis

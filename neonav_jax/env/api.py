@@ -231,6 +231,28 @@ class NavEnv:
         heading = core.convert_heading(gp[2], self.bank.n_headings, self.n_headings)
         return self.render_pose(state.scene, gp[:2], heading, params)[0]
 
+    def goal_view_table(self, params: EnvParams, batch_size: int = 256) -> jax.Array:
+        """``[N, T, G, S, S, 3] uint8`` the view from every goal slot of every scene (zeros
+        where ``bank.goal_valid`` is False), rendered once with `params`.
+
+        Goal poses are fixed per (scene, target, goal), so a loop that resets often can look
+        the goal view up (``table[state.scene, state.target, state.goal]``) instead of ray
+        casting one per env step: `AutoReset(goal_views=...)` and the imitation chunk do. The
+        table is only valid for the camera params it was rendered with."""
+        b = self.bank
+        n, t, g = b.goal_valid.shape
+        idx = jnp.stack(jnp.meshgrid(jnp.arange(n), jnp.arange(t), jnp.arange(g), indexing="ij"))
+        idx = idx.reshape(3, -1).T.astype(jnp.int32)
+
+        def one(i):
+            gp = b.goal_pose[i[0], i[1], i[2]]
+            heading = core.convert_heading(gp[2], b.n_headings, self.n_headings)
+            rgb = self.render_pose(i[0], gp[:2], heading, params)[0]
+            return jnp.where(b.goal_valid[i[0], i[1], i[2]], rgb, jnp.zeros_like(rgb))
+
+        views = jax.jit(lambda ix: jax.lax.map(one, ix, batch_size=batch_size))(idx)
+        return views.reshape(n, t, g, *views.shape[1:])
+
     def reset(self, key: jax.Array, params: EnvParams):
         """``(obs, state)`` of a new episode: scene, valid target slot, goal pose and start
         state drawn from `key` (start: reachable, not yet a success, geodesic distance within
@@ -309,11 +331,14 @@ class AutoReset:
     and ``success`` / ``collided`` to the step that was taken. With ``keep_final_obs=True``
     the observation of the pose where the episode ended is rendered too and returned as
     ``info["final_obs"]`` (for bootstrapping, or the last next-observation of an episode).
+    With ``goal_views=env.goal_view_table(params)`` the goal view is looked up instead of
+    rendered, one image per step.
     """
 
-    def __init__(self, env: NavEnv, keep_final_obs: bool = False):
+    def __init__(self, env: NavEnv, keep_final_obs: bool = False, goal_views=None):
         self.env = env
         self.keep_final_obs = keep_final_obs
+        self.goal_views = goal_views
 
     def __getattr__(self, name):
         if name == "env":
@@ -330,7 +355,11 @@ class AutoReset:
         fresh = env.reset_state(k_reset, params)
         done = terminated | truncated
         new = jax.tree_util.tree_map(lambda a, b: jnp.where(done, a, b), fresh, stepped)
-        goal = jnp.where(done, env.goal_view(new, params), stepped.goal_rgb)
+        if self.goal_views is None:
+            view = env.goal_view(new, params)
+        else:
+            view = self.goal_views[new.scene, new.target, new.goal]
+        goal = jnp.where(done, view, stepped.goal_rgb)
         new = new.replace(goal_rgb=goal)
         # The expert's view refers to the returned state (the new episode's start when done).
         info = dict(

@@ -99,6 +99,7 @@ def make_train_chunk(
     act_fn: Callable | None,
     num_steps: int,
     dagger_prob: float = 0.0,
+    goal_table: bool = True,
 ) -> Callable:
     """Builds `chunk(carry, base_key, start_step, weights) -> (carry, metrics)`: `num_steps`
     scan steps. Every argument is an array, so `jax.vmap(chunk)` trains several runs at once
@@ -112,13 +113,26 @@ def make_train_chunk(
         mixing only (may be None when `dagger_prob == 0`).
       num_steps: scan length (optimizer steps per call).
       dagger_prob: probability that an env follows the learner instead of the expert.
+      goal_table: look new episodes' goal views up in `env.goal_view_table(env_params)`
+        (rendered here, once) instead of ray casting them every step: two images per step
+        (next observation, new episode's start) instead of three.
     Returns:
       the chunk function (jit it); metrics are stacked over the scan, ``[num_steps]`` each.
     """
     train_step = make_train_step(loss_fn)
     step_env = jax.vmap(env.step, in_axes=(0, 0, 0, None))
-    reset_env = jax.vmap(env.reset, in_axes=(0, None))
     optimal = jax.vmap(env.optimal_actions)
+    if goal_table:
+        views = env.goal_view_table(env_params)
+        observe = jax.vmap(env.observe, in_axes=(0, None))
+        reset_state = jax.vmap(env.reset_state, in_axes=(0, None))
+
+        def reset_env(keys, params):
+            state = reset_state(keys, params)
+            state = state.replace(goal_rgb=views[state.scene, state.target, state.goal])
+            return observe(state, params), state
+    else:
+        reset_env = jax.vmap(env.reset, in_axes=(0, None))
 
     def one_step(carry: Carry, step: jax.Array, base_key: jax.Array, weights):
         key = jax.random.fold_in(base_key, step)

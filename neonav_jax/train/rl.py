@@ -671,7 +671,10 @@ def _setup(config, world=None):
 
     train_env, test_env, env_params = _world(config, world)
     model = build_model(config)
-    env = WithRoomType(AutoReset(train_env, keep_final_obs=config.rl.bootstrap_truncated))
+    views = train_env.goal_view_table(env_params)  # one image per step instead of two
+    env = WithRoomType(
+        AutoReset(train_env, keep_final_obs=config.rl.bootstrap_truncated, goal_views=views)
+    )
     root = jax.random.PRNGKey(config.seed)
     k_init, k_env, k_train = jax.random.split(root, 3)
     state = create_train_state(model, config.optimizer, k_init, _sample_obs(config))

@@ -115,8 +115,27 @@ def test_vmap_over_params(env, key):
     assert not np.array_equal(np.asarray(obs["depth"][0]), np.asarray(obs["depth"][1]))
 
 
-def test_auto_reset(env, key):
-    wrapped = AutoReset(env, keep_final_obs=True)
+def test_goal_view_table(env, toy_bank):
+    params = env.default_params
+    table = np.asarray(env.goal_view_table(params, batch_size=7))
+    valid = np.asarray(toy_bank.goal_valid)
+    assert table.shape == (*valid.shape, S, S, 3) and table.dtype == np.uint8
+    assert not table[~valid].any()
+    view = jax.jit(env.goal_view)
+    for s, t, g in zip(*np.nonzero(valid), strict=True):
+        st = env.reset_state(jax.random.key(0), params).replace(
+            scene=jnp.int32(s), target=jnp.int32(t), goal=jnp.int32(g)
+        )
+        np.testing.assert_array_equal(table[s, t, g], np.asarray(view(st, params)))
+    # another camera gives another table: it is rendered with the params given
+    other = np.asarray(env.goal_view_table(params.replace(camera_height=0.3)))
+    assert not np.array_equal(other[valid], table[valid])
+
+
+@pytest.mark.parametrize("table", [False, True], ids=["rendered", "table"])
+def test_auto_reset(env, key, table):
+    views = env.goal_view_table(env.default_params) if table else None
+    wrapped = AutoReset(env, keep_final_obs=True, goal_views=views)
     params = env.default_params.replace(max_steps=5)
     n = 16
     keys = jax.random.split(key, n)
@@ -137,7 +156,8 @@ def test_auto_reset(env, key):
         # the returned observation and expert labels belong to the returned state
         ref = observe(st, params)
         np.testing.assert_array_equal(np.asarray(obs["rgb"]), np.asarray(ref["rgb"]))
-        np.testing.assert_array_equal(np.asarray(obs["goal_rgb"]), np.asarray(ref["goal_rgb"]))
+        goal = jax.vmap(env.goal_view, in_axes=(0, None))(st, params)
+        np.testing.assert_array_equal(np.asarray(obs["goal_rgb"]), np.asarray(goal))
         np.testing.assert_array_equal(np.asarray(info["optimal_actions"]), np.asarray(labels(st)))
         assert info["final_obs"]["rgb"].shape == (n, S, S, 3)
     assert ends == 2 * n  # every env truncates at steps 5 and 10
