@@ -26,8 +26,8 @@ stage_smoke() {
 flax.__version__, optax.__version__, ott.__version__, mujoco.__version__)"
 }
 stage_env() {
-  timeout 150 python3 -m experiments.benchmark env --out "$OUT/bench" --modes step,auto_reset \
-    --batch-sizes 4096,16384,65536 --mjx-batch-sizes 1024,4096 --repeats 3
+  timeout 150 python3 -m experiments.benchmark env --out "$OUT/bench" \
+    --modes step,auto_reset,auto_reset_table --batch-sizes 4096,16384 --mjx-batch-sizes 1024 --repeats 3
 }
 stage_loss() { timeout 60 python3 -m experiments.benchmark loss --out "$OUT/bench"; }
 stage_train_bench() {

@@ -94,11 +94,18 @@ def run(args: Any) -> dict:
             for b in sizes:
                 fn = _rollout_fn(env, b, steps, mode)
                 key = jax.random.key(0)
-                t = common.time_fn(
-                    lambda fn=fn, key=key: jax.block_until_ready(fn(key)),
-                    warmup=1,
-                    repeats=args.repeats,
-                )
+                try:
+                    t = common.time_fn(
+                        lambda fn=fn, key=key: jax.block_until_ready(fn(key)),
+                        warmup=1,
+                        repeats=args.repeats,
+                    )
+                except Exception as e:  # noqa: BLE001 (an OOM at one size keeps the others)
+                    if "RESOURCE_EXHAUSTED" not in str(e) and "out of memory" not in str(e):
+                        raise
+                    results.append({"renderer": renderer, "mode": mode, "batch": b, "oom": True})
+                    print(f"[env] {renderer:5s} {mode:10s} batch {b:6d}: out of memory")
+                    continue
                 row = {
                     "renderer": renderer,
                     "mode": mode,
@@ -117,6 +124,8 @@ def run(args: Any) -> dict:
                 )
     best = {}
     for r in results:
+        if r.get("oom"):
+            continue
         k = f"{r['renderer']}/{r['mode']}"
         best[k] = max(best.get(k, 0.0), r["env_steps_per_s"])
     return {

@@ -675,6 +675,17 @@ def e2e_one(name: str, num_envs: int, args, world_cache: dict) -> dict[str, Any]
         t, c_s, _ = _time_chunk(chunk, carry, weights, steps, repeats, k_run)
         row["env_only"] = {**t, "compile_s": c_s}
         del carry, chunk
+        # The same, rendering each new episode's goal view (goal_table=False: 3 images per
+        # step), the peer of the goal-view lookup (docs/performance.md, optimisation 1).
+        carry = init_carry(null_state, k_env)
+        chunk = jit(
+            imitation.make_train_chunk(env, env_params, null_loss, None, steps, goal_table=False),
+            donate_argnums=(0,),
+        )
+        t, c_s, _ = _time_chunk(chunk, carry, weights, steps, repeats, k_run)
+        row["env_only_rendered_goal_views"] = {**t, "compile_s": c_s}
+        row["goal_table_speedup_env_only"] = t["median_s"] / row["env_only"]["median_s"]
+        del carry, chunk
         # The model alone: the config's train step on a fixed batch, `steps` times per call.
         state = _init_state(learner, args)  # the chunk consumed the first one
         compiled, c_s, cached = _compile_step(learner, state, first_batch, args, k_run)
@@ -719,7 +730,8 @@ def e2e_part(args, budget: Budget) -> dict[str, Any]:
                 f"[train] e2e {name:9s} envs {n:6d}: {row['frames_per_s']:,.0f} frames/s; "
                 f"env alone {row['env_only_frames_per_s']:,.0f}/s, model alone "
                 f"{row['model_only_samples_per_s']:,.0f}/s, env {row['env_fraction']:.0%} of "
-                f"the sum  ({budget.elapsed():.0f} s)",
+                f"the sum; goal-view lookup {row['goal_table_speedup_env_only']:.2f}x the "
+                f"rendered goal views (env alone)  ({budget.elapsed():.0f} s)",
                 flush=True,
             )
     return {"rows": rows}

@@ -83,15 +83,38 @@ def final_evaluation(
     learner = evaluate.run_episodes(env, params, policy, key, episodes, params.max_steps)
     learner_s = time.perf_counter() - t0
     rw = evaluate.run_episodes(env, params, evaluate.random_policy, key, episodes, params.max_steps)
-    name = name or config.model.variant
+    return write_tables(
+        out, name or config.model.variant, learner, rw, env, params, learner_s, verbose=verbose
+    )
+
+
+def write_tables(
+    out: Path,
+    name: str,
+    learner: dict,
+    rw: dict | None,
+    env,
+    params,
+    learner_s: float,
+    *,
+    where: str = "held-out",
+    verbose: bool = True,
+) -> dict:
+    """Tables of a policy's episode records beside the random walk's (`rw`; None when the
+    policy is the random walk), printed and written to ``out/{tables.md, tables.json,
+    episodes.json, episodes_random_walk.json}``. Shared by the main job and the baselines."""
+    from neonav_jax import evaluate
+
+    episodes = int(np.asarray(learner["success"]).shape[0])
+    device = jax.devices()[0].device_kind
     tables = {
         "learner": evaluate.summary_tables(learner, env.bank),
-        "random_walk": evaluate.summary_tables(rw, env.bank),
+        "random_walk": evaluate.summary_tables(learner if rw is None else rw, env.bank),
         "meta": {
             "variant": name,
             "episodes": episodes,
             "max_steps": int(params.max_steps),
-            "device": jax.devices()[0].device_kind,
+            "device": device,
             "scenes": list(env.bank.scene_names),
         },
     }
@@ -99,19 +122,20 @@ def final_evaluation(
     out.mkdir(parents=True, exist_ok=True)
     (out / "episodes.json").write_text(json.dumps(evaluate.records_to_json(learner, env.bank)))
     (out / "episodes_random_walk.json").write_text(
-        json.dumps(evaluate.records_to_json(rw, env.bank))
+        json.dumps(evaluate.records_to_json(learner if rw is None else rw, env.bank))
     )
     (out / "tables.json").write_text(json.dumps(tables, indent=2, default=float))
-    md = evaluate.comparison_markdown(
-        {name: tables["learner"], "random walk": tables["random_walk"]}
-    )
+    rows = {name: tables["learner"]}
+    if rw is not None:
+        rows["random walk"] = tables["random_walk"]
+    md = evaluate.comparison_markdown(rows)
     detail = tables["learner"]["markdown"]
     (out / "tables.md").write_text(f"{md}\n\n## {name}: per room type and per target\n\n{detail}\n")
     if verbose:
         print(
-            f"\nEvaluation on {len(env.bank.scene_names)} held-out scenes: {episodes} episodes, "
-            f"max {params.max_steps} steps, {jax.devices()[0].device_kind} "
-            f"({learner_s:.1f} s for the learner's episodes, compilation included):\n"
+            f"\nEvaluation on {len(env.bank.scene_names)} {where} scenes: {episodes} episodes, "
+            f"max {params.max_steps} steps, {device} ({learner_s:.1f} s for {name}'s "
+            f"episodes, compilation included):\n"
         )
         print(md)
         print(f"\n(per room type and per target: {out / 'tables.md'})")

@@ -19,7 +19,6 @@ resumed run draws exactly what an uninterrupted one would.
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -605,7 +604,7 @@ def final_evaluation(
     `evaluation.eval_params`, as the main job's `evaluation.final_evaluation`); tables printed
     and written to ``out/{tables.md, tables.json, episodes.json, episodes_random_walk.json}``."""
     from neonav_jax import evaluate
-    from neonav_jax.train.evaluation import eval_params
+    from neonav_jax.train.evaluation import eval_params, write_tables
 
     episodes = int(episodes or config.eval.episodes)
     params = eval_params(config, env_params, max_steps)
@@ -615,41 +614,11 @@ def final_evaluation(
     learner = run_policy(env, params, policy, key, episodes, params.max_steps)
     learner_s = time.perf_counter() - t0
     rw = (
-        learner
+        None
         if policy is evaluate.random_policy
         else run_policy(env, params, evaluate.random_policy, key, episodes, params.max_steps)
     )
-    tables = {
-        "learner": evaluate.summary_tables(learner, env.bank),
-        "random_walk": evaluate.summary_tables(rw, env.bank),
-        "meta": {
-            "variant": name,
-            "episodes": episodes,
-            "max_steps": int(params.max_steps),
-            "device": jax.devices()[0].device_kind,
-            "scenes": list(env.bank.scene_names),
-        },
-    }
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "episodes.json").write_text(json.dumps(evaluate.records_to_json(learner, env.bank)))
-    (out / "episodes_random_walk.json").write_text(
-        json.dumps(evaluate.records_to_json(rw, env.bank))
-    )
-    (out / "tables.json").write_text(json.dumps(tables, indent=2, default=float))
-    rows = {name: tables["learner"]}
-    if policy is not evaluate.random_policy:
-        rows["random walk"] = tables["random_walk"]
-    md = evaluate.comparison_markdown(rows)
-    detail = tables["learner"]["markdown"]
-    (out / "tables.md").write_text(f"{md}\n\n## {name}: per room type and per target\n\n{detail}\n")
-    print(
-        f"\nEvaluation on {len(env.bank.scene_names)} {where} scenes: {episodes} episodes, max "
-        f"{params.max_steps} steps, {jax.devices()[0].device_kind} ({learner_s:.1f} s for "
-        f"{name}'s episodes, compilation included):\n"
-    )
-    print(md)
-    return tables
+    return write_tables(out, name, learner, rw, env, params, learner_s, where=where)
 
 
 def _world(config, world):
