@@ -36,6 +36,7 @@ __all__ = [
     "make_random_policy",
     "random_policy",
     "run_episodes",
+    "episodes_fn",
     "summary_tables",
     "comparison_markdown",
     "records_to_json",
@@ -60,7 +61,7 @@ def make_random_policy(include_stop: bool = True) -> PolicyFn:
 random_policy = make_random_policy(include_stop=True)
 
 
-def _episodes_fn(env, policy_fn: PolicyFn, num_episodes: int, max_steps: int):
+def episodes_fn(env, policy_fn: PolicyFn, num_episodes: int, max_steps: int):
     optimal_fn = getattr(env, "optimal_actions", None)
     stop_counts = not getattr(getattr(env, "config", None), "success_on_arrival", False)
 
@@ -161,7 +162,7 @@ def run_episodes(
     max_steps = int(params.max_steps if max_steps is None else max_steps)
     if max_steps <= 0:
         raise ValueError(f"max_steps must be positive; got {max_steps}")
-    fn = _episodes_fn(env, policy_fn, int(num_episodes), max_steps)
+    fn = episodes_fn(env, policy_fn, int(num_episodes), max_steps)
     compiled = fn.lower(params, key, policy_state).compile()
     t0 = time.perf_counter()
     out = jax.block_until_ready(compiled(params, key, policy_state))

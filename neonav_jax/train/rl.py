@@ -651,7 +651,7 @@ def _setup(config, world=None):
     return model, env, env_params, train_env, test_env, carry, k_train
 
 
-def _items(carry: RLCarry) -> dict:
+def checkpoint_items(carry: RLCarry) -> dict:
     """The learner and the world as separate checkpoint items (evaluation reads the first),
     the layout of the main job's checkpoints."""
     world = dict(
@@ -664,7 +664,7 @@ def _items(carry: RLCarry) -> dict:
     return {"train_state": carry.train_state, "world": world}
 
 
-def _from_items(items: dict) -> RLCarry:
+def carry_from_items(items: dict) -> RLCarry:
     return RLCarry(train_state=items["train_state"], **items["world"])
 
 
@@ -758,8 +758,8 @@ def train_and_evaluate_rl(config, workdir: str | Path, force: bool = False, *, w
     ckpt = Checkpointer(workdir / "checkpoints", keep=config.keep_checkpoints)
     start = 0
     if resume and ckpt.latest_step() is not None:
-        start, items = ckpt.restore(_items(carry))
-        carry = _from_items(items)
+        start, items = ckpt.restore(checkpoint_items(carry))
+        carry = carry_from_items(items)
         print(f"resumed from {workdir / 'checkpoints' / str(start)}")
     elif not resume:
         import shutil
@@ -786,7 +786,7 @@ def train_and_evaluate_rl(config, workdir: str | Path, force: bool = False, *, w
         desc=f"train {label}",
     )
     step, summary = start, {}
-    with trainer._Interrupt() as interrupt:
+    with trainer.Interrupt() as interrupt:
         while step < config.total_steps:
             t0 = time.perf_counter()
             new_carry, metrics = chunk(carry, k_train, jnp.asarray(step, jnp.int32))
@@ -831,9 +831,9 @@ def train_and_evaluate_rl(config, workdir: str | Path, force: bool = False, *, w
                 ev = evaluate.summary_tables(records, test_env.bank)
                 _write_eval(writer, step, "eval", ev)
             if step % config.checkpoint_every == 0 or step == config.total_steps:
-                ckpt.save(step, _items(carry))
+                ckpt.save(step, checkpoint_items(carry))
             if interrupt.hit:
-                ckpt.save(step, _items(carry))
+                ckpt.save(step, checkpoint_items(carry))
                 bar.close()
                 print(
                     f"interrupted at step {step}: saved {workdir / 'checkpoints' / str(step)};"

@@ -236,7 +236,7 @@ def make_group_eval(env, act_fn, episodes: int, max_steps: int, greedy: bool = T
         act, _ = evaluation.make_policy(act_fn, train_state, greedy)(None, obs, prev_action, key)
         return act, train_state
 
-    run = evaluate._episodes_fn(env, policy, int(episodes), int(max_steps))
+    run = evaluate.episodes_fn(env, policy, int(episodes), int(max_steps))
     return jax.jit(jax.vmap(run, in_axes=(None, None, 0)))
 
 
@@ -308,8 +308,8 @@ def run_group(
     ckpt = Checkpointer(gdir / "checkpoints", keep=cfg0.keep_checkpoints)
     start = 0
     if resume and ckpt.latest_step() is not None:
-        start, items = ckpt.restore(trainer._items(carry))
-        carry = trainer._from_items(items)
+        start, items = ckpt.restore(trainer.checkpoint_items(carry))
+        carry = trainer.carry_from_items(items)
         if verbose:
             print(f"[sweep {group}] resumed from {gdir / 'checkpoints' / str(start)}")
     elif ckpt.all_steps():
@@ -347,7 +347,7 @@ def run_group(
     during = None
     n_runs = len(runs)
     step = start
-    with trainer._Interrupt() as interrupt:
+    with trainer.Interrupt() as interrupt:
         while step < cfg0.total_steps:
             t0 = time.perf_counter()
             carry, metrics = chunk(carry, train_keys, jnp.asarray(step, jnp.int32), weights)
@@ -364,7 +364,7 @@ def run_group(
                         f"[sweep {group}] run {run.name}: {bad[1]!r} not finite at step "
                         f"{step + bad[0] + 1}; the other runs go on"
                     )
-                summary = trainer._summarise(m)
+                summary = trainer.summarise(m)
                 w.write(step + cfg0.steps_per_chunk, {f"train/{k}": v for k, v in summary.items()})
             step += cfg0.steps_per_chunk
             fps = n_runs * cfg0.num_envs * cfg0.steps_per_chunk / dt
@@ -398,10 +398,10 @@ def run_group(
                     ev = evaluate.summary_tables(rec, test_env.bank)
                     _write_eval_metrics(w, step, ev["overall"])
             if step % cfg0.checkpoint_every == 0 or step == cfg0.total_steps:
-                ckpt.save(step, trainer._items(carry))
+                ckpt.save(step, trainer.checkpoint_items(carry))
             if interrupt.hit:
                 if ckpt.latest_step() != step:
-                    ckpt.save(step, trainer._items(carry))
+                    ckpt.save(step, trainer.checkpoint_items(carry))
                 print(
                     f"[sweep {group}] interrupted at step {step}: saved "
                     f"{gdir / 'checkpoints' / str(step)}; rerun the same command to resume"
@@ -423,7 +423,7 @@ def run_group(
             keys=[k for k in records[-1] if k.startswith("train/")] if records else None,
         )
         rc = Checkpointer(rdir / "checkpoints", keep=1)
-        rc.save(step, trainer._items(unstack(carry, i)))
+        rc.save(step, trainer.checkpoint_items(unstack(carry, i)))
         rc.close()
         results.append({"run": run, "train": records[-1] if records else {}})
     if not cfg0.eval.at_end:

@@ -27,7 +27,17 @@ from neonav_jax.train.writer import (
     read_jsonl,
 )
 
-__all__ = ["train_and_evaluate", "WorkdirError", "NonFiniteError", "build_world", "build_learner"]
+__all__ = [
+    "train_and_evaluate",
+    "WorkdirError",
+    "NonFiniteError",
+    "build_world",
+    "build_learner",
+    "checkpoint_items",
+    "carry_from_items",
+    "Interrupt",
+    "summarise",
+]
 
 
 class WorkdirError(RuntimeError):
@@ -148,7 +158,7 @@ def prepare_workdir(config, workdir: Path, force: bool) -> bool:
     return True
 
 
-class _Interrupt:
+class Interrupt:
     """SIGINT sets a flag; the loop saves at the next chunk boundary and exits cleanly."""
 
     def __init__(self):
@@ -191,8 +201,8 @@ def train_and_evaluate(config, workdir: str | Path, force: bool = False) -> dict
     ckpt = Checkpointer(workdir / "checkpoints", keep=config.keep_checkpoints)
     start = 0
     if resume and ckpt.latest_step() is not None:
-        start, items = ckpt.restore(_items(carry))
-        carry = _from_items(items)
+        start, items = ckpt.restore(checkpoint_items(carry))
+        carry = carry_from_items(items)
         print(f"resumed from {workdir / 'checkpoints' / str(start)}")
     elif not resume:
         for s in ckpt.all_steps():
@@ -227,7 +237,7 @@ def train_and_evaluate(config, workdir: str | Path, force: bool = False) -> dict
         desc=f"train {config.model.variant}",
     )
     step = start
-    with _Interrupt() as interrupt:
+    with Interrupt() as interrupt:
         while step < config.total_steps:
             t0 = time.perf_counter()
             new_carry, metrics = chunk(carry, k_train, jnp.asarray(step, jnp.int32), weights)
@@ -244,7 +254,7 @@ def train_and_evaluate(config, workdir: str | Path, force: bool = False) -> dict
                 )
             carry = new_carry
             step += config.steps_per_chunk
-            summary = _summarise(metrics)
+            summary = summarise(metrics)
             writer.write(step, {f"train/{k}": v for k, v in summary.items()})
             fps = frames_per_step * config.steps_per_chunk / dt
             writer.write(step, {"frames_per_s": fps, "chunk_s": dt}, name="timing.jsonl")
@@ -265,10 +275,10 @@ def train_and_evaluate(config, workdir: str | Path, force: bool = False) -> dict
                 )
                 _write_eval(writer, step, ev["overall"])
             if step % config.checkpoint_every == 0 or step == config.total_steps:
-                ckpt.save(step, _items(carry))
+                ckpt.save(step, checkpoint_items(carry))
             if interrupt.hit:
                 if ckpt.latest_step() != step:
-                    ckpt.save(step, _items(carry))
+                    ckpt.save(step, checkpoint_items(carry))
                 bar.close()
                 print(
                     f"interrupted at step {step}: saved {workdir / 'checkpoints' / str(step)}; "
@@ -304,7 +314,7 @@ def _write_eval(writer, step: int, overall: dict) -> None:
     writer.write(step, {f"eval/{k}": v for k, v in timing.items()}, name="timing.jsonl")
 
 
-def _items(carry: imitation.Carry) -> dict:
+def checkpoint_items(carry: imitation.Carry) -> dict:
     """The learner and the world as separate checkpoint items (evaluation reads only the first)."""
     world = dict(
         env_state=carry.env_state, obs=carry.obs, labels=carry.labels, prev_action=carry.prev_action
@@ -312,11 +322,11 @@ def _items(carry: imitation.Carry) -> dict:
     return {"train_state": carry.train_state, "world": world}
 
 
-def _from_items(items: dict) -> imitation.Carry:
+def carry_from_items(items: dict) -> imitation.Carry:
     return imitation.Carry(train_state=items["train_state"], **items["world"])
 
 
-def _summarise(metrics: dict) -> dict:
+def summarise(metrics: dict) -> dict:
     out = {}
     for k, v in metrics.items():
         v = np.asarray(v)

@@ -447,11 +447,11 @@ def test_chunks_resume_exactly_through_a_checkpoint(key, tmp_path):
         straight, _ = chunk(straight, base, jnp.int32(start))
     c, _ = chunk(carry, base, jnp.int32(0))
     ckpt = Checkpointer(tmp_path / "ckpt")
-    ckpt.save(2, rl._items(c))
+    ckpt.save(2, rl.checkpoint_items(c))
     ckpt.close()
     template = setup(model, jax.random.PRNGKey(99), max_steps=4, num_envs=4)[2]
-    step, items = Checkpointer(tmp_path / "ckpt").restore(rl._items(template))
-    resumed = rl._from_items(items)
+    step, items = Checkpointer(tmp_path / "ckpt").restore(rl.checkpoint_items(template))
+    resumed = rl.carry_from_items(items)
     assert step == 2
     for start in (2, 4):
         resumed, _ = chunk(resumed, base, jnp.int32(start))
