@@ -274,7 +274,9 @@ class HAUSR(_ActorCritic):
     """Universal successor features with an LSTM (Siriwardhana et al. 2018).
 
     ``V(s, g) = psi(s, g) . w(g)``: the value head is the dot product of the successor features
-    and the target's reward vector, so the value gradient trains both.
+    and the target's reward vector, so the value gradient trains both; with the config's
+    ``rl.sf_coef`` / ``rl.reward_coef``, psi also learns by TD on the state features phi(s)
+    (``extras["phi"]``) and w by regressing the reward on ``phi . w``.
 
     Attributes:
       backbone: a module with the backbone contract.
@@ -309,6 +311,9 @@ class HAUSR(_ActorCritic):
         psi = nn.relu(self._dense(self.hidden_dim, "psi_0")(sg))
         psi = self._dense(self.sf_dim, "psi")(psi).astype(jnp.float32)
         w = self._dense(self.sf_dim, "w")(g).astype(jnp.float32) / jnp.sqrt(self.sf_dim)
+        # phi(s): the state features whose discounted sum psi estimates (its TD target) and
+        # whose product with w(g) predicts the reward (`rl.make_update`'s SF losses).
+        phi = self._dense(self.sf_dim, "phi")(s).astype(jnp.float32)
         value = jnp.sum(psi * w, axis=-1)
         logits = nn.Dense(
             self.num_actions,
@@ -316,7 +321,7 @@ class HAUSR(_ActorCritic):
             kernel_init=nn.initializers.orthogonal(0.01),
             name="policy",
         )(sg).astype(jnp.float32)
-        return carry, ACOutput(logits, value, {"psi": psi, "w": w})
+        return carry, ACOutput(logits, value, {"psi": psi, "w": w, "phi": phi})
 
 
 BASELINES = {"td_a3c": TDA3C, "gla3c": GLA3C, "lstm_nav": LSTMNav, "hausr": HAUSR}

@@ -77,6 +77,8 @@ RL_RULES = {
     "rl.num_epochs": _pos_int,
     "rl.num_minibatches": _pos_int,
     "rl.bootstrap_truncated": (lambda v: isinstance(v, bool), "true or false"),
+    "rl.sf_coef": _nonneg,
+    "rl.reward_coef": _nonneg,
     "eval.train_episodes": _pos_int,
     "model.variant": (
         lambda v: v in ("td_a3c", "gla3c", "lstm_nav", "hausr", "random_walk"),
@@ -101,6 +103,12 @@ def _check(config) -> None:
         )
     if config.trainer == "none":
         return
+    sf = {k: config.rl.get(k, 0.0) for k in ("sf_coef", "reward_coef")}
+    if config.model.variant != "hausr" and any(v > 0 for v in sf.values()):
+        raise ConfigError(
+            f"config.rl.sf_coef / reward_coef = {sf}: the successor-feature losses need "
+            "successor features, which only model.variant='hausr' has; set them to 0"
+        )
     if config.total_steps % config.steps_per_chunk:
         raise ConfigError(
             f"config.total_steps={config.total_steps} must be a multiple of "
@@ -139,6 +147,9 @@ class Transition(NamedTuple):
     success: jax.Array  # [B] bool, the episode ended here with success
     episode_return: jax.Array  # [B] float32, running return (final where done)
     episode_length: jax.Array  # [B] int32
+    # HAUSR's successor-feature losses only (else {}): phi(s_t), psi(s_t) [B, d] and psi of
+    # the pose where a truncated episode was cut (else 0).
+    sf: dict
 
 
 @struct.dataclass
@@ -244,6 +255,43 @@ def compute_gae(
 
     _, adv = jax.lax.scan(back, jnp.zeros_like(last_value), (delta, keep), reverse=True)
     return adv, adv + value
+
+
+def successor_targets(
+    phi: jax.Array,
+    psi: jax.Array,
+    last_psi: jax.Array,
+    terminated: jax.Array,
+    truncated: jax.Array,
+    bootstrap: jax.Array,
+    gamma: float,
+) -> jax.Array:
+    """n-step TD targets of successor features: `compute_gae` with lambda 1 per feature.
+
+    Args:
+      phi, psi: ``[T, B, d] float32`` state features phi(s_t) and successor features
+        psi(s_t); last_psi ``[B, d]`` psi after the last step; bootstrap ``[T, B, d]`` psi of
+        the pose where a truncated episode was cut.
+      terminated, truncated: ``[T, B] bool``.
+
+    Returns:
+      ``[T, B, d]``: target_t = phi_t + gamma * target_{t+1} inside an episode, ending in
+      0 at a termination, `bootstrap` at a truncation and `last_psi` after the rollout.
+    """
+    per_feature = jax.vmap(compute_gae, in_axes=(2, 2, 1, None, None, 2, None, None), out_axes=2)
+    _, target = per_feature(phi, psi, last_psi, terminated, truncated, bootstrap, gamma, 1.0)
+    return target
+
+
+def successor_losses(extras: dict, reward: jax.Array, target: jax.Array) -> dict:
+    """HAUSR's auxiliary losses: ``loss_sf`` = 0.5 * mean squared error of psi against the
+    (constant) TD `target`, per feature; ``loss_reward`` = 0.5 * mean squared error of
+    ``phi . w`` against the reward. extras: the model's ``psi, phi, w [..., d]``."""
+    target = jax.lax.stop_gradient(target)
+    loss_sf = 0.5 * jnp.mean(jnp.square(extras["psi"] - target))
+    r_hat = jnp.sum(extras["phi"] * extras["w"], axis=-1)
+    loss_reward = 0.5 * jnp.mean(jnp.square(r_hat - reward))
+    return {"loss_sf": loss_sf, "loss_reward": loss_reward}
 
 
 def actor_critic_loss(
@@ -385,6 +433,9 @@ def make_update(rl_cfg, env, env_params, model) -> Callable:
     minibatches = rl_cfg.num_minibatches if ppo else 1
     num_heads = _num_heads(model)
     step_env = jax.vmap(env.step, in_axes=(0, 0, 0, None))
+    sf_coef = float(rl_cfg.get("sf_coef", 0.0))
+    reward_coef = float(rl_cfg.get("reward_coef", 0.0))
+    use_sf = sf_coef > 0.0 or reward_coef > 0.0
 
     def apply(state, params, rnn, inputs):
         return model.apply(_variables(state, params), rnn, inputs, train=False)
@@ -396,6 +447,7 @@ def make_update(rl_cfg, env, env_params, model) -> Callable:
         inputs = obs_to_inputs(carry.obs, carry.prev_action, carry.reset, num_heads)
         rnn, out = apply(state, state.params, carry.rnn, inputs)
         logits, value = out.logits[0], out.value[0]
+        psi_now = out.extras["psi"][0] if use_sf else None
         action = jax.random.categorical(k_act, logits).astype(jnp.int32)
         log_prob = jnp.take_along_axis(jax.nn.log_softmax(logits), action[:, None], -1)[:, 0]
         obs, env_state, reward, terminated, truncated, info = step_env(
@@ -406,14 +458,24 @@ def make_update(rl_cfg, env, env_params, model) -> Callable:
 
             def final_value(_):
                 fin = obs_to_inputs(info["final_obs"], action, jnp.zeros((b,), bool), num_heads)
-                return apply(state, state.params, rnn, fin)[1].value[0]
+                o = apply(state, state.params, rnn, fin)[1]
+                return o.value[0], (o.extras["psi"][0] if use_sf else None)
 
-            bootstrap = jax.lax.cond(
-                jnp.any(cut), final_value, lambda _: jnp.zeros((b,), jnp.float32), None
-            )
+            def no_cut(_):
+                return jnp.zeros((b,), jnp.float32), (jnp.zeros_like(psi_now) if use_sf else None)
+
+            bootstrap, psi_boot = jax.lax.cond(jnp.any(cut), final_value, no_cut, None)
             bootstrap = jnp.where(cut, bootstrap, 0.0)
         else:  # no final observation: bootstrap with V(s_t), the closest value at hand
             bootstrap = jnp.where(cut, jax.lax.stop_gradient(value), 0.0)
+            psi_boot = psi_now
+        sf = {}
+        if use_sf:
+            sf = {
+                "phi": out.extras["phi"][0],
+                "psi": psi_now,
+                "psi_boot": jnp.where(cut[:, None], psi_boot, 0.0),
+            }
         done = terminated | truncated
         tr = Transition(
             inputs=jax.tree_util.tree_map(lambda x: x[0], inputs),
@@ -427,6 +489,7 @@ def make_update(rl_cfg, env, env_params, model) -> Callable:
             success=info["success"] & done,
             episode_return=info["episode_return"],
             episode_length=info["episode_length"],
+            sf=sf,
         )
         carry = carry.replace(
             env_state=env_state,
@@ -437,9 +500,9 @@ def make_update(rl_cfg, env, env_params, model) -> Callable:
         )
         return carry, tr
 
-    def loss_fn(params, state, rnn0, traj: Transition, adv, ret):
+    def loss_fn(params, state, rnn0, traj: Transition, adv, ret, sf_target):
         _, out = apply(state, params, rnn0, traj.inputs)
-        return actor_critic_loss(
+        loss, metrics = actor_critic_loss(
             out.logits,
             out.value,
             traj.action,
@@ -452,6 +515,11 @@ def make_update(rl_cfg, env, env_params, model) -> Callable:
             vf_coef=rl_cfg.vf_coef,
             ent_coef=rl_cfg.ent_coef,
         )
+        if use_sf:
+            aux = successor_losses(out.extras, traj.reward, sf_target)
+            loss = loss + sf_coef * aux["loss_sf"] + reward_coef * aux["loss_reward"]
+            metrics = {**metrics, **aux, "loss": loss}
+        return loss, metrics
 
     grad_fn = jax.value_and_grad(loss_fn, has_aux=True)
 
@@ -461,7 +529,8 @@ def make_update(rl_cfg, env, env_params, model) -> Callable:
         carry, traj = jax.lax.scan(env_step, carry, jax.random.split(k_roll, rl_cfg.rollout_length))
         state = carry.train_state
         last = obs_to_inputs(carry.obs, carry.prev_action, carry.reset, num_heads)
-        last_value = apply(state, state.params, carry.rnn, last)[1].value[0]
+        last_out = apply(state, state.params, carry.rnn, last)[1]
+        last_value = last_out.value[0]
         adv, ret = compute_gae(
             traj.reward,
             traj.value,
@@ -472,6 +541,18 @@ def make_update(rl_cfg, env, env_params, model) -> Callable:
             rl_cfg.gamma,
             rl_cfg.gae_lambda,
         )
+        if use_sf:
+            sf_target = successor_targets(
+                traj.sf["phi"],
+                traj.sf["psi"],
+                last_out.extras["psi"][0],
+                traj.terminated,
+                traj.truncated,
+                traj.sf["psi_boot"],
+                rl_cfg.gamma,
+            )
+        else:
+            sf_target = jnp.zeros(adv.shape + (0,), jnp.float32)
         if ppo:  # per-update advantage normalisation, as PureJaxRL's PPO
             adv_used = (adv - adv.mean()) / (adv.std() + 1e-8)
         else:
@@ -485,15 +566,15 @@ def make_update(rl_cfg, env, env_params, model) -> Callable:
             )
             mb_traj = jax.tree_util.tree_map(lambda x: split(x, 1), traj)
             mb_rnn = jax.tree_util.tree_map(lambda x: split(x, 0), rnn0)
-            mb_adv, mb_ret = split(adv_used, 1), split(ret, 1)
+            mb_adv, mb_ret, mb_sf = split(adv_used, 1), split(ret, 1), split(sf_target, 1)
 
             def minibatch(state, xs):
-                t, r, a, rt = xs
-                (_, m), grads = grad_fn(state.params, state, r, t, a, rt)
+                t, r, a, rt, sft = xs
+                (_, m), grads = grad_fn(state.params, state, r, t, a, rt, sft)
                 m = dict(m, grad_norm=_global_norm(grads))
                 return state.apply_gradients(grads=grads), m
 
-            return jax.lax.scan(minibatch, state, (mb_traj, mb_rnn, mb_adv, mb_ret))
+            return jax.lax.scan(minibatch, state, (mb_traj, mb_rnn, mb_adv, mb_ret, mb_sf))
 
         state, m = jax.lax.scan(epoch, state, jax.random.split(k_perm, epochs))
         m = jax.tree_util.tree_map(jnp.mean, m)

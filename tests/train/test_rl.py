@@ -284,6 +284,37 @@ def test_gae_truncation_bootstraps_but_termination_does_not():
     np.testing.assert_allclose(adv[:, 0], [1.0, 1.0 + 0.5 * 5.0])
 
 
+def test_successor_targets_follow_the_td_recursion_per_feature(rng):
+    """target_t = phi_t + gamma * next_t, next = 0 at a termination, the bootstrap psi at a
+    truncation, psi after the rollout's end: a plain loop over t, per env and feature."""
+    t_len, b, d, gamma = 6, 3, 4, 0.8
+    phi = rng.normal(size=(t_len, b, d)).astype(np.float32)
+    psi = rng.normal(size=(t_len, b, d)).astype(np.float32)
+    last = rng.normal(size=(b, d)).astype(np.float32)
+    term = rng.random((t_len, b)) < 0.25
+    trunc = ~term & (rng.random((t_len, b)) < 0.25)
+    boot = np.where(trunc[..., None], rng.normal(size=(t_len, b, d)), 0).astype(np.float32)
+    got = rl.successor_targets(*map(jnp.asarray, (phi, psi, last, term, trunc, boot)), gamma)
+    want = np.zeros_like(phi)
+    nxt = last
+    for t in reversed(range(t_len)):
+        nxt = np.where(term[t][:, None], 0.0, np.where(trunc[t][:, None], boot[t], nxt))
+        want[t] = phi[t] + gamma * nxt
+        nxt = want[t]
+    np.testing.assert_allclose(np.asarray(got), want, rtol=1e-5, atol=1e-5)
+
+
+def test_successor_losses_by_hand():
+    extras = {
+        "psi": jnp.array([[1.0, 2.0]]),
+        "phi": jnp.array([[0.5, -1.0]]),
+        "w": jnp.array([[2.0, 1.0]]),
+    }
+    out = rl.successor_losses(extras, jnp.array([1.0]), jnp.array([[0.0, 4.0]]))
+    np.testing.assert_allclose(float(out["loss_sf"]), 0.5 * (1.0 + 4.0) / 2)  # mean over d
+    np.testing.assert_allclose(float(out["loss_reward"]), 0.5 * (0.0 - 1.0) ** 2)
+
+
 # ----------------------------------------------------------------------------- loss
 def test_a2c_policy_gradient_is_the_score_function_times_advantage():
     logits = jnp.array([[0.3, -0.2, 0.0, 0.1, 0.5, -1.0, 0.2]])
@@ -421,13 +452,22 @@ def test_one_jitted_update_per_baseline(key, variant):
     kw = dict(hidden_dim=16) | ({} if variant == "td_a3c" else {"lstm_dim": 8})
     model = build_baseline(variant, backbone=TinyConv(), **kw)
     env, params, carry = setup(model, key, max_steps=3, num_envs=4)
-    cfg = rl_config(algorithm="ppo", rollout_length=4)
+    sf = {"sf_coef": 1.0, "reward_coef": 1.0} if variant == "hausr" else {}
+    cfg = rl_config(algorithm="ppo", rollout_length=4, **sf)
     update = jax.jit(rl.make_update(cfg, env, params, model))
     before = carry.train_state.params
     new, metrics = update(carry, key)
     assert int(new.train_state.step) == cfg.num_epochs * cfg.num_minibatches
-    for k in ("loss", "loss_policy", "loss_value", "entropy"):
+    names = ("loss", "loss_policy", "loss_value", "entropy") + tuple(
+        f"loss_{k}" for k in ("sf", "reward") if sf
+    )
+    for k in names:
         assert np.isfinite(float(metrics[k])), k
+    if sf:  # the reward regression trains phi, which nothing else reaches
+        phi_before = before["params"]["phi"] if "params" in before else before["phi"]
+        phi_after = new.train_state.params
+        phi_after = phi_after["params"]["phi"] if "params" in phi_after else phi_after["phi"]
+        assert not np.allclose(phi_before["kernel"], phi_after["kernel"])
     changed = jax.tree_util.tree_map(
         lambda a, b: bool(jnp.any(a != b)), before, new.train_state.params
     )
@@ -486,6 +526,10 @@ def test_configs_load_validate_and_shrink(name):
     else:
         with pytest.raises(ConfigError, match="rl.algorithm"):
             rl._check(apply_overrides(c, ["rl.algorithm=a3c"]))
+        assert (c.rl.sf_coef > 0) == (name == "hausr")  # successor features: HAUSR only
+        if name != "hausr":
+            with pytest.raises(ConfigError, match="hausr"):
+                rl._check(apply_overrides(c, ["rl.sf_coef=1.0"]))
 
 
 def _tiny(name, *extra):

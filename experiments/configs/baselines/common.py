@@ -100,6 +100,10 @@ def get_config(variant: str, rollout_length: int = 20, **model_kwargs):
     c.rl.num_epochs = 4  # PPO only
     c.rl.num_minibatches = 4  # PPO only (splits the env axis)
     c.rl.bootstrap_truncated = True  # episode-limit cuts bootstrap from V(final obs)
+    # HAUSR only (0 elsewhere): successor-feature TD loss on psi and reward regression
+    # r = phi . w, beside the value loss on V = psi . w.
+    c.rl.sf_coef = 0.0
+    c.rl.reward_coef = 0.0
 
     c.num_envs = 256
     c.total_steps = BUDGET_FRAMES // (c.num_envs * rollout_length)  # updates
