@@ -26,10 +26,10 @@ def get_config():
     # so it sees, and gets expert labels for, the states its own mistakes lead to.
     c.dagger_prob = 0.5
     c.num_envs = 16
-    c.total_steps = 1000
+    c.total_steps = 3000  # about 9 min on 2 idle cores (1000 beat the random walk less clearly)
     c.steps_per_chunk = 50
     c.checkpoint_every = 250
     c.eval_every = 0
-    c.eval.episodes = 200
+    c.eval.episodes = 400
     c.eval.max_steps = 100
     return c

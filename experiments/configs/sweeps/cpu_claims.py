@@ -1,0 +1,34 @@
+"""The paper's central claims at CPU size: the plain network (ablation A), NeoNav (ResNet + KL,
+= ablation B) and the improved model (CSP-ResNeSt + Sinkhorn, = ablation D), each from
+`default.py` (what `make train` runs: scaled-down backbones and heads, 32x32 views, 16 envs,
+DAgger 0.5) at 1,000 steps, two seeds vmapped in one program per model, evaluated on the same
+400 test-room episodes.
+
+    python -m experiments.sweep --config experiments/configs/sweeps/cpu_claims.py \
+        --workdir runs/cpu_claims/sweep
+    python -m experiments.reproduce --results runs/cpu_claims --out experiments/results/cpu_claims
+
+About 30 minutes on a 2-core CPU. A small-scale test of the direction of the claims, not of
+the paper's full-size numbers (sweeps/reproduce.py is the GPU version).
+"""
+
+import ml_collections
+
+from experiments.configs import default
+
+
+def get_config() -> ml_collections.ConfigDict:
+    c = ml_collections.ConfigDict()
+    c.base = default.get_config()
+    c.base.total_steps = 1000  # a third of make train's, so three models x two seeds fit
+    c.axes = ml_collections.ConfigDict(dict(seed=[0, 1]))
+    c.combine = "product"
+    c.groups = ml_collections.ConfigDict(
+        dict(
+            ablation_a=("model.variant=ablation_a",),
+            neonav=("model.variant=neonav",),
+            improved=("model.variant=improved",),
+        )
+    )
+    c.extra_eval_max_steps = ()
+    return c
