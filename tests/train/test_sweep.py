@@ -74,9 +74,10 @@ def test_vmapped_runs_equal_runs_one_by_one(swept, sweep_cfg, tmp_path):
         assert len(leaves_a) == len(leaves_b) > 0
         for x, y in zip(leaves_a, leaves_b, strict=True):
             # Adam moves each weight by about lr per step (3e-4 .. 1e-3 here, 10 steps): float
-            # noise of vmapped vs single convolutions stays far below that; a wrong seed,
-            # weight or learning rate does not.
-            np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-3, atol=1e-5)
+            # noise of vmapped vs single convolutions stays below a tenth of one step (seen:
+            # 1.6e-5, where Adam divides a near-zero gradient by its own noise); a wrong seed,
+            # weight or learning rate moves weights by several steps (>= 1e-3).
+            np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-3, atol=1e-4)
         np.testing.assert_allclose(_losses(swept_dir), _losses(single), rtol=1e-4)
         # The learning rate really differs between runs (else the two runs could not match).
         lr = ocp.StandardCheckpointer().restore(
