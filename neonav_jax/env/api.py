@@ -338,6 +338,13 @@ class AutoReset:
     def __init__(self, env: NavEnv, keep_final_obs: bool = False, goal_views=None):
         self.env = env
         self.keep_final_obs = keep_final_obs
+        if goal_views is not None:
+            want = (*env.bank.goal_valid.shape, env.image_size, env.image_size, 3)
+            if tuple(goal_views.shape) != want or goal_views.dtype != jnp.uint8:
+                raise ValueError(
+                    f"AutoReset(goal_views=...) must be env.goal_view_table(params): uint8 of "
+                    f"shape {want}, got {goal_views.dtype} {tuple(goal_views.shape)}"
+                )
         self.goal_views = goal_views
 
     def __getattr__(self, name):

@@ -127,6 +127,8 @@ def test_goal_view_table(env, toy_bank):
             scene=jnp.int32(s), target=jnp.int32(t), goal=jnp.int32(g)
         )
         np.testing.assert_array_equal(table[s, t, g], np.asarray(view(st, params)))
+    with pytest.raises(ValueError, match="goal_view_table"):  # a table of another env
+        AutoReset(env, goal_views=jnp.asarray(table[:, :, :1]))
     # another camera gives another table: it is rendered with the params given
     other = np.asarray(env.goal_view_table(params.replace(camera_height=0.3)))
     assert not np.array_equal(other[valid], table[valid])
