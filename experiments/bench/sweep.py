@@ -8,7 +8,9 @@ For each model size the N runs (seeds 0..N-1, the sweep's own initialisation,
 once as one vmapped program (`sweep.make_group_chunk`), once as N single-run programs called one
 after another (the program `trainer.train_and_evaluate` runs). Reported per size: compile
 seconds of each, wall seconds of the timed chunks (compilation excluded) and
-``sequential_s / vmapped_s``, the speed-up of vmapping (> 1: the sweep is faster). "tiny" is
+``sequential_s / vmapped_s``, the speed-up of vmapping (> 1: the sweep is faster). With several
+local devices also ``sharded_s``, the vmapped program with its runs split over them, and
+``vmapped_s / sharded_s`` (issue 11's sweep scaling; --runs a multiple of the devices). "tiny" is
 `experiments/configs/tiny.py`; "full" is `experiments/configs/neonav.py` (full ResNet-50,
 64x64, 400-D latent) with `--full-envs` envs per run.
 """
@@ -92,6 +94,10 @@ def measure(model: str, args) -> dict[str, Any]:
             c, _ = _block(one_c(c, keys[i], s, single_w[i]))
     seq_s = time.perf_counter() - t0
     frames = n * args.chunks * cfg.steps_per_chunk * cfg.num_envs
+    sharded = _time_sharded(runs, cfg, train_env, env_params, model_, loss_fn, act_fn, args)
+    if sharded:
+        sharded["speedup_sharded_over_one_device"] = vm_s / sharded["sharded_s"]
+        sharded["frames_per_s_sharded"] = frames / sharded["sharded_s"]
     return {
         "model": model,
         "variant": cfg.model.variant,
@@ -107,6 +113,34 @@ def measure(model: str, args) -> dict[str, Any]:
         "speedup_sequential_over_vmapped": seq_s / vm_s,
         "frames_per_s_vmapped": frames / vm_s,
         "frames_per_s_sequential": frames / seq_s,
+        **sharded,
+    }
+
+
+def _time_sharded(runs, cfg, train_env, env_params, model, loss_fn, act_fn, args) -> dict:
+    """The vmapped program again with its runs split over the local devices (the sweep's
+    `parallel.runs_mesh` and `over_runs`); {} on one device."""
+    from neonav_jax.train import parallel, sweep
+
+    mesh = parallel.runs_mesh(len(runs))
+    if mesh.devices.size == 1:
+        return {}
+    carry, keys, weights = sweep.init_group(runs, train_env, env_params, model)
+    carry, keys, weights = parallel.shard_batch_axis((carry, keys, weights), mesh)
+    step0 = jnp.asarray(0, jnp.int32)
+    fn = sweep.make_group_chunk(train_env, env_params, loss_fn, act_fn, cfg, mesh=mesh)
+    t0 = time.perf_counter()
+    compiled = fn.lower(carry, keys, step0, weights).compile()
+    compile_s = time.perf_counter() - t0
+    carry, _ = _block(compiled(carry, keys, step0, weights))
+    t0 = time.perf_counter()
+    for k in range(args.chunks):
+        s = jnp.asarray((k + 1) * cfg.steps_per_chunk, jnp.int32)
+        carry, _ = _block(compiled(carry, keys, s, weights))
+    return {
+        "devices": int(mesh.devices.size),
+        "compile_sharded_s": compile_s,
+        "sharded_s": time.perf_counter() - t0,
     }
 
 
@@ -122,7 +156,13 @@ def run(args) -> dict[str, Any]:
             f"[sweep {m}] {r['runs']} runs x {r['num_envs']} envs: vmapped {r['vmapped_s']:.2f} s,"
             f" one after another {r['sequential_s']:.2f} s, ratio "
             f"{r['speedup_sequential_over_vmapped']:.2f} (compile {r['compile_vmapped_s']:.0f} s"
-            f" / {r['compile_single_s']:.0f} s)",
+            f" / {r['compile_single_s']:.0f} s)"
+            + (
+                f"; over {r['devices']} devices {r['sharded_s']:.2f} s, ratio "
+                f"{r['speedup_sharded_over_one_device']:.2f}"
+                if "sharded_s" in r
+                else ""
+            ),
             flush=True,
         )
         out[m] = r

@@ -42,7 +42,7 @@ import jax.numpy as jnp
 import ml_collections
 import numpy as np
 
-from neonav_jax.train import imitation, trainer
+from neonav_jax.train import imitation, parallel, trainer
 from neonav_jax.train.checkpoint import Checkpointer
 from neonav_jax.train.config import ConfigError, apply_overrides, to_json, validate
 from neonav_jax.train.writer import MetricWriter, first_non_finite, plot_curves, read_jsonl
@@ -210,19 +210,22 @@ def init_group(runs: Sequence[Run], train_env, env_params, model):
     return stack(carries), jnp.stack(keys), stack(weights)
 
 
-def make_group_chunk(train_env, env_params, loss_fn, act_fn, config, vmapped: bool = True):
-    """`imitation.make_train_chunk`, vmapped over runs (``in_axes=(0, 0, None, 0)``) and jitted
-    with the carry donated; ``vmapped=False`` gives the single-run program (benchmarks)."""
+def make_group_chunk(
+    train_env, env_params, loss_fn, act_fn, config, vmapped: bool = True, mesh=None
+):
+    """`imitation.make_train_chunk`, vmapped over runs (``in_axes=(0, 0, None, 0)``), the runs
+    split over `mesh` (`parallel.over_runs`), jitted with the carry donated; ``vmapped=False``
+    gives the single-run program (benchmarks)."""
     chunk = imitation.make_train_chunk(
         train_env, env_params, loss_fn, act_fn, config.steps_per_chunk, config.dagger_prob
     )
     if vmapped:
-        chunk = jax.vmap(chunk, in_axes=(0, 0, None, 0))
+        chunk = parallel.over_runs(chunk, (0, 0, None, 0), mesh)
     return jax.jit(chunk, donate_argnums=(0,))
 
 
 # ----------------------------------------------------------------------------- evaluation
-def make_group_eval(env, act_fn, episodes: int, max_steps: int, greedy: bool = True):
+def make_group_eval(env, act_fn, episodes: int, max_steps: int, greedy: bool = True, mesh=None):
     """Evaluation of R learners on the same episodes in one program.
 
     Returns `fn(params, key, train_states) -> records` with ``[R, E]`` arrays: the jitted
@@ -237,15 +240,23 @@ def make_group_eval(env, act_fn, episodes: int, max_steps: int, greedy: bool = T
         return act, train_state
 
     run = evaluate.episodes_fn(env, policy, int(episodes), int(max_steps))
-    return jax.jit(jax.vmap(run, in_axes=(None, None, 0)))
+    return jax.jit(parallel.over_runs(run, (None, None, 0), mesh))
 
 
 def evaluate_group(
-    env, params, act_fn, train_states, key, episodes: int, max_steps: int, greedy: bool = True
+    env,
+    params,
+    act_fn,
+    train_states,
+    key,
+    episodes: int,
+    max_steps: int,
+    greedy: bool = True,
+    mesh=None,
 ):
     """Per-run records (numpy dicts, as `evaluate.run_episodes` returns) for R stacked learners.
     ``wall_time_s`` is each run's share of the vmapped program's time (compilation excluded)."""
-    fn = make_group_eval(env, act_fn, episodes, max_steps, greedy)
+    fn = make_group_eval(env, act_fn, episodes, max_steps, greedy, mesh)
     compiled = fn.lower(params, key, train_states).compile()
     t0 = time.perf_counter()
     out = jax.block_until_ready(compiled(params, key, train_states))
@@ -304,6 +315,11 @@ def run_group(
     train_env, test_env, env_params = trainer.build_world(cfg0)
     model, loss_fn, act_fn, _ = trainer.build_learner(cfg0)
     carry, train_keys, weights = init_group(runs, train_env, env_params, model)
+    # The run axis split over the local devices: each device trains whole runs (identity on one).
+    mesh = parallel.runs_mesh(len(runs))
+    carry, train_keys, weights = parallel.shard_batch_axis((carry, train_keys, weights), mesh)
+    if verbose and mesh.devices.size > 1:
+        print(f"[sweep {group}] {len(runs)} runs over {mesh.devices.size} devices")
 
     ckpt = Checkpointer(gdir / "checkpoints", keep=cfg0.keep_checkpoints)
     start = 0
@@ -343,7 +359,7 @@ def run_group(
         )
 
     save_status()
-    chunk = make_group_chunk(train_env, env_params, loss_fn, act_fn, cfg0)
+    chunk = make_group_chunk(train_env, env_params, loss_fn, act_fn, cfg0, mesh=mesh)
     during = None
     n_runs = len(runs)
     step = start
@@ -388,6 +404,7 @@ def run_group(
                         cfg0.eval.episodes_during_training,
                         params.max_steps,
                         cfg0.eval.get("greedy", True),
+                        mesh,
                     )
                 out = jax.device_get(
                     during(params, jax.random.PRNGKey(cfg0.eval.seed), carry.train_state)
@@ -444,6 +461,7 @@ def run_group(
             cfg0.eval.episodes,
             budget,
             cfg0.eval.get("greedy", True),
+            mesh,
         )
         rw = evaluate.run_episodes(
             test_env, params, evaluate.random_policy, key, cfg0.eval.episodes, budget

@@ -41,8 +41,16 @@ def swept(tmp_path_factory, sweep_cfg, cache):
 
 def _params(ckpt_dir: Path):
     steps = sorted(int(p.name) for p in ckpt_dir.iterdir() if p.name.isdigit())
-    tree = ocp.StandardCheckpointer().restore(ckpt_dir / str(steps[-1]) / "train_state")
-    return steps[-1], tree
+    path = ckpt_dir / str(steps[-1]) / "train_state"
+    # Onto this process's first device, whatever devices wrote it (the sharded sweep saves
+    # from 2 host devices).
+    meta = ocp.StandardCheckpointer().metadata(path)
+    meta = getattr(meta, "item_metadata", meta)
+    device = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+    target = jax.tree_util.tree_map(
+        lambda m: jax.ShapeDtypeStruct(m.shape, m.dtype, sharding=device), meta
+    )
+    return steps[-1], ocp.StandardCheckpointer().restore(path, target)
 
 
 def _losses(workdir: Path) -> list[float]:
@@ -191,3 +199,40 @@ def test_set_learning_rate_reaches_the_injected_state(sweep_cfg):
     flat = jax.tree_util.tree_leaves_with_path(new)
     lrs = [float(v) for p, v in flat if "learning_rate" in jax.tree_util.keystr(p)]
     assert lrs == [0.5]
+
+
+@pytest.mark.slow
+def test_run_axis_sharded_over_two_host_devices_matches_one_device(swept, sweep_cfg, tmp_path):
+    """The same sweep with its runs split over 2 CPU devices ends where the one-device sweep
+    ends, up to the order of floating-point reductions: each device trains whole runs."""
+    import os
+    import subprocess
+    import sys
+
+    workdir, _ = swept
+    env = dict(
+        os.environ,
+        JAX_PLATFORMS="cpu",
+        XLA_FLAGS="--xla_force_host_platform_device_count=2",
+        NEONAV_JAX_CACHE=str(tmp_path / "xla-cache"),
+    )
+    out = tmp_path / "sharded"
+    cmd = [sys.executable, "-m", "experiments.sweep", "--config", str(TINY_SWEEP)]
+    cmd += ["--workdir", str(out), "--config.base.eval.at_end=False"]
+    proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "2 runs over 2 devices" in proc.stdout
+    for run in sweep.expand_runs(sweep_cfg, "neonav"):
+        _, a = _params(workdir / "neonav" / run.name / "checkpoints")
+        _, b = _params(out / "neonav" / run.name / "checkpoints")
+        # As in the data-parallel test: reduction-order noise stays a fraction of steps * lr; a
+        # run trained on another run's seed, weights or learning rate moves whole steps.
+        budget = sweep_cfg.base.total_steps * run.config.optimizer.learning_rate
+        worst = max(
+            float(np.max(np.abs(np.asarray(x) - np.asarray(y))))
+            for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b), strict=True)
+        )
+        assert worst < 0.2 * budget, (run.name, worst, budget)
+        np.testing.assert_allclose(
+            _losses(out / "neonav" / run.name), _losses(workdir / "neonav" / run.name), rtol=1e-3
+        )
