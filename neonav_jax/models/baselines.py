@@ -9,8 +9,9 @@ rollout step (T = 1) and a whole trajectory in the update (the PureJaxRL recurre
   (-1 = none, at an episode's start), ``reset [T, B] bool`` (this step is an episode's first:
   the recurrent state is zeroed before it is used), ``head [T, B] int32`` (which scene-specific
   head; only TD-A3C uses it; `head_index` makes it from a scene's room type).
-- ``carry``: the recurrent state, ``model.initialize_carry(B)`` (a pytree of ``[B, H]``);
-  TD-A3C is feedforward and carries a dummy ``[B, 1]`` zero so that all four look alike.
+- ``carry``: the recurrent state, ``model.initialize_carry(B)`` (a pytree of ``[B, ...]``):
+  the LSTM state, or TD-A3C's frame history ``[B, history - 1, D]`` (the backbone features of
+  the previous views).
 - ``out``: `ACOutput` of ``logits [T, B, 7] float32`` and ``value [T, B] float32`` (plus
   HAUSR's ``psi [T, B, d]`` and ``w [T, B, d]`` in ``extras``).
 
@@ -21,7 +22,9 @@ Observation and target views go through the backbone as ONE call over the concat
   (2048 -> 512), fusion (1024 -> 512), then scene-specific layers (512 -> 512) with policy and
   value heads. The scene-specific layers are ``num_heads`` stacked heads selected per sample by
   ``inputs.head`` (room type by default, so that test rooms, never seen in training, still have
-  a head). Zhu et al. stack 4 frames; we feed one (the recurrent baselines see the history).
+  a head). As Zhu et al., the observation is the last ``history`` (4) frames, stacked (the
+  backbone features of each, 4 x 2048 = 8192 at full size; an episode's first frame repeated
+  at its start), and the target is its one view stacked as many times.
 - `GLA3C` (the gated-LSTM A3C of House3D, Wu et al. 2018): the target's embedding gates the
   observation's features (sigmoid, element-wise) before an LSTM and gates the LSTM output again
   before the policy and value heads.
@@ -153,25 +156,32 @@ class TDA3C(_ActorCritic):
       backbone: a module with the backbone contract of docs/interfaces.md.
       hidden_dim: width of the siamese, fusion and scene layers (512).
       num_heads: number of scene-specific heads; ``inputs.head`` picks one per sample.
+      history: frames stacked into the observation (4, Zhu et al.); the backbone must have
+        ``num_features`` (the carry's width).
       dtype: compute dtype of the dense layers (outputs are float32).
     """
 
     backbone: nn.Module
     hidden_dim: int = 512
     num_heads: int = 4
+    history: int = 4
     num_actions: int = NUM_ACTIONS
     pixel_mean: Sequence[float] = IMAGENET_MEAN
     pixel_std: Sequence[float] = IMAGENET_STD
     dtype: Any = jnp.float32
 
     def initialize_carry(self, batch_size: int):
-        return jnp.zeros((batch_size, 1), jnp.float32)
+        # Never read as is: every episode starts with reset=True, which fills it.
+        shape = (batch_size, self.history - 1, self.backbone.num_features)
+        return jnp.zeros(shape, jnp.float32)
 
     @nn.compact
     def __call__(self, carry, inputs: ACInputs, *, train: bool = False):
         fx, fg = self._features(inputs, train)
+        carry, stacked = _stack_frames(carry, fx, inputs.reset)  # [T, B, history * D]
         siamese = self._dense(self.hidden_dim, "siamese")
-        h = jnp.concatenate([nn.relu(siamese(fx)), nn.relu(siamese(fg))], axis=-1)
+        goal = jnp.tile(fg, (1, 1, self.history))
+        h = jnp.concatenate([nn.relu(siamese(stacked)), nn.relu(siamese(goal))], axis=-1)
         h = nn.relu(self._dense(self.hidden_dim, "fusion")(h))
         # Scene-specific layers: all heads computed, the sample's one selected (cheap for few
         # heads, and no per-sample gather of weight matrices).
@@ -202,6 +212,20 @@ class TDA3C(_ActorCritic):
         logits = jnp.einsum("tbko,tbk->tbo", logits_all, sel).astype(jnp.float32)
         value = jnp.sum(value_all * sel, axis=-1).astype(jnp.float32)
         return carry, ACOutput(logits, value, {})
+
+
+def _stack_frames(history: jax.Array, feats: jax.Array, reset: jax.Array):
+    """Slide a window of frames along time: ``history [B, H-1, D]`` (the frames before the
+    first step), ``feats [T, B, D]``, ``reset [T, B]`` (at an episode's first step the window
+    is that frame repeated). Returns ``(history after the last step, [T, B, H * D])``."""
+
+    def step(hist, xs):
+        f, r = xs
+        hist = jnp.where(r[:, None, None], jnp.broadcast_to(f[:, None], hist.shape), hist)
+        window = jnp.concatenate([hist, f[:, None]], axis=1)  # oldest first
+        return window[:, 1:], window.reshape(window.shape[0], -1)
+
+    return jax.lax.scan(step, history.astype(feats.dtype), (feats, reset))
 
 
 class LSTMNav(_ActorCritic):

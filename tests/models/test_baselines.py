@@ -19,6 +19,10 @@ class TinyConv(nn.Module):
 
     width: int = 6
 
+    @property
+    def num_features(self) -> int:
+        return self.width
+
     @nn.compact
     def __call__(self, x, train=False):
         assert x.dtype == jnp.float32 and x.shape[1:] == (S, S, 3)
@@ -94,7 +98,7 @@ def test_recurrent_state_matters_and_resets_at_episode_start(key, variant):
     np.testing.assert_allclose(reset.value, fresh.value, rtol=1e-6, atol=1e-6)
 
 
-@pytest.mark.parametrize("variant", ["gla3c", "lstm_nav", "hausr"])
+@pytest.mark.parametrize("variant", sorted(BASELINES))
 def test_a_sequence_equals_steps_one_at_a_time(key, variant):
     model = build(variant)
     reset = jnp.array([[True, False], [False, True], [False, False]])
@@ -157,3 +161,34 @@ def test_hausr_value_is_psi_dot_w(key):
 def test_unknown_variant_is_refused():
     with pytest.raises(ValueError, match="unknown baseline 'a3c'"):
         build_baseline("a3c", backbone=TinyConv())
+
+
+def test_td_a3c_stacks_the_last_frames_and_restarts_at_an_episode_start(key):
+    from neonav_jax.models.baselines import _stack_frames
+
+    t, b, d, h = 5, 2, 3, 4
+    feats = jax.random.normal(key, (t, b, d))
+    hist0 = jax.random.normal(jax.random.fold_in(key, 1), (b, h - 1, d))
+    reset = jnp.array([[False, True], [False, False], [True, False], [False, False], [False, True]])
+    hist, stacked = _stack_frames(hist0, feats, reset)
+    # Reference: per env, a list of frames; a reset forgets everything before its frame.
+    f, r, h0 = np.asarray(feats), np.asarray(reset), np.asarray(hist0)
+    for j in range(b):
+        frames = list(h0[j])
+        for i in range(t):
+            if r[i, j]:
+                frames = [f[i, j]] * (h - 1)
+            frames = frames + [f[i, j]]
+            np.testing.assert_allclose(stacked[i, j], np.concatenate(frames[-h:]), rtol=1e-6)
+        np.testing.assert_allclose(hist[j], np.stack(frames[-(h - 1) :]), rtol=1e-6)
+    # The network: the frames before a reset do not matter, the frames within an episode do.
+    model = build("td_a3c")
+    inputs = make_inputs(key, t=1)
+    carry = model.initialize_carry(B)
+    assert carry.shape == (B, model.history - 1, TinyConv().width)
+    variables = model.init(key, carry, inputs)
+    other = jax.random.normal(key, carry.shape)
+    start = inputs._replace(reset=jnp.ones((1, B), bool))
+    a = model.apply(variables, carry, start)[1].logits
+    np.testing.assert_allclose(model.apply(variables, other, start)[1].logits, a, atol=1e-6)
+    assert not np.allclose(model.apply(variables, other, inputs)[1].logits, a)

@@ -181,6 +181,8 @@ class Tabular(nn.Module):
 class TinyConv(nn.Module):
     """A stand-in backbone with the interface's signature and a BatchNorm."""
 
+    num_features = 4
+
     @nn.compact
     def __call__(self, x, train=False):
         x = nn.Conv(4, (3, 3), (2, 2))(x)
