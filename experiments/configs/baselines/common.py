@@ -42,18 +42,49 @@ TINY = (
 )
 
 
+#: Overrides for the CPU-size comparison (experiments/results/cpu_claims): the sizes of
+#: `default.py` (32x32 views, width-16 backbone, 256-wide heads, 16 envs) and its frame budget,
+#: `CPU_FRAMES` (total_steps is set from it and the rollout length); evaluation as default.py's.
+CPU_FRAMES = 16_000
+CPU = (
+    "env.image_size=32",
+    "model.backbone_kwargs.width=16",
+    "model.backbone_kwargs.stage_sizes=(1,1,1,1)",
+    "model.backbone_kwargs.stem_width=16",
+    "model.kwargs.hidden_dim=256",
+    "model.kwargs.lstm_dim=256",
+    "model.kwargs.sf_dim=64",
+    "optimizer.learning_rate=1e-3",
+    "num_envs=16",
+    "steps_per_chunk=10",
+    "log_every=10",
+    "checkpoint_every=50",
+    "tensorboard=False",
+    "eval.episodes=400",
+    "eval.train_episodes=400",
+    "eval.max_steps=100",
+)
+
+
+def cpu(config: ml_collections.ConfigDict) -> list[str]:
+    """The `CPU` overrides whose keys `config` has, and total_steps for `CPU_FRAMES` frames."""
+    steps = CPU_FRAMES // (16 * config.rl.rollout_length)
+    steps -= steps % 10  # a multiple of steps_per_chunk
+    return [o for o in CPU if _has(config, o)] + [f"total_steps={steps}"]
+
+
+def _has(config: ml_collections.ConfigDict, override: str) -> bool:
+    node = config
+    for part in override.split("=")[0].split("."):
+        if not isinstance(node, ml_collections.ConfigDict) or part not in node:
+            return False
+        node = node[part]
+    return True
+
+
 def tiny(config: ml_collections.ConfigDict) -> list[str]:
     """The `TINY` overrides whose keys `config` has (TD-A3C has no LSTM, RW no model)."""
-
-    def has(key):
-        node = config
-        for part in key.split("=")[0].split("."):
-            if not isinstance(node, ml_collections.ConfigDict) or part not in node:
-                return False
-            node = node[part]
-        return True
-
-    return [o for o in TINY if has(o)]
+    return [o for o in TINY if _has(config, o)]
 
 
 def world_only(trainer: str) -> ml_collections.ConfigDict:
@@ -114,10 +145,12 @@ def get_config(variant: str, rollout_length: int = 20, **model_kwargs):
     return c
 
 
-if __name__ == "__main__":  # print the tiny overrides of one baseline as command-line flags
+if __name__ == "__main__":  # print one baseline's tiny (or --cpu) overrides as flags
     import importlib
     import sys
 
-    name = sys.argv[1] if len(sys.argv) > 1 else "lstm_nav"
+    args = [a for a in sys.argv[1:] if a != "--cpu"]
+    name = args[0] if args else "lstm_nav"
     cfg = importlib.import_module(f"experiments.configs.baselines.{name}").get_config()
-    print(" ".join(f"--config.{o}" for o in tiny(cfg)))
+    overrides = cpu(cfg) if "--cpu" in sys.argv else tiny(cfg)
+    print(" ".join(f"--config.{o}" for o in overrides))
