@@ -12,6 +12,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from experiments import multihost
+
 
 def parse_args(argv: list[str] | None = None):
     parser = argparse.ArgumentParser(
@@ -26,15 +28,7 @@ def parse_args(argv: list[str] | None = None):
         action="store_true",
         help="use a workdir made by another config (its checkpoints are ignored)",
     )
-    multi = parser.add_argument_group(
-        "multi-host", "one process per host, all with the same command (jax.distributed)"
-    )
-    multi.add_argument(
-        "--distributed", action="store_true", help="call jax.distributed.initialize() first"
-    )
-    multi.add_argument("--coordinator", help="host:port of process 0 (not under Slurm/MPI)")
-    multi.add_argument("--num-processes", type=int, help="number of processes (hosts)")
-    multi.add_argument("--process-id", type=int, help="this process's index, 0 .. N-1")
+    multihost.add_args(parser)
     args, rest = parser.parse_known_args(argv)
     from neonav_jax.train.config import split_overrides
 
@@ -50,15 +44,10 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    from neonav_jax.train import parallel, trainer
+    if multihost.initialize(args):
+        return 2
+    from neonav_jax.train import trainer
     from neonav_jax.train.cache import enable_compilation_cache
-
-    if args.distributed:
-        try:
-            parallel.initialize_distributed(args.coordinator, args.num_processes, args.process_id)
-        except ValueError as e:
-            print(f"error: {e}", file=sys.stderr)
-            return 2
     from neonav_jax.train.checkpoint import CheckpointError
 
     enable_compilation_cache()

@@ -9,6 +9,8 @@ import sys
 import textwrap
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[2]
 
 SCRIPT = textwrap.dedent(
@@ -49,11 +51,14 @@ def test_over_runs_on_two_host_devices_equals_each_run_alone():
     assert proc.stdout.strip().endswith("ok")
 
 
-def test_partial_multi_host_arguments_are_refused(capsys, tmp_path):
-    from experiments import train
+@pytest.mark.parametrize("command", ["train", "sweep"])
+def test_partial_multi_host_arguments_are_refused(capsys, tmp_path, command):
+    import importlib
 
-    tiny = str(ROOT / "experiments" / "configs" / "tiny.py")
-    argv = ["--config", tiny, "--workdir", str(tmp_path / "w"), "--distributed"]
-    assert train.main([*argv, "--coordinator", "localhost:1234"]) == 2
+    cli = importlib.import_module(f"experiments.{command}")
+    configs = ROOT / "experiments" / "configs"
+    cfg = str(configs / ("tiny.py" if command == "train" else "sweeps/tiny.py"))
+    argv = ["--config", cfg, "--workdir", str(tmp_path / "w"), "--distributed"]
+    assert cli.main([*argv, "--coordinator", "localhost:1234"]) == 2
     assert "--num-processes" in capsys.readouterr().err
     assert not (tmp_path / "w").exists()
