@@ -54,7 +54,12 @@ def over_runs(fn, in_axes: tuple, mesh: Mesh | None = None):
     if mesh is None or mesh.devices.size == 1:
         return fn
     specs = tuple(PartitionSpec() if a is None else PartitionSpec("data") for a in in_axes)
-    return jax.shard_map(fn, mesh=mesh, in_specs=specs, out_specs=PartitionSpec("data"))
+    # check_vma off: a scan whose initial carry comes from the shared inputs (the evaluation's
+    # episodes) and whose body mixes in per-run state is refused by the varying-axis type check,
+    # though nothing here communicates across devices.
+    return jax.shard_map(
+        fn, mesh=mesh, in_specs=specs, out_specs=PartitionSpec("data"), check_vma=False
+    )
 
 
 def check_divisible(num_envs: int, mesh: Mesh) -> None:

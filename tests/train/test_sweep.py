@@ -218,7 +218,7 @@ def test_run_axis_sharded_over_two_host_devices_matches_one_device(swept, sweep_
     )
     out = tmp_path / "sharded"
     cmd = [sys.executable, "-m", "experiments.sweep", "--config", str(TINY_SWEEP)]
-    cmd += ["--workdir", str(out), "--config.base.eval.at_end=False"]
+    cmd += ["--workdir", str(out)]
     proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "2 runs over 2 devices" in proc.stdout
@@ -236,3 +236,11 @@ def test_run_axis_sharded_over_two_host_devices_matches_one_device(swept, sweep_
         np.testing.assert_allclose(
             _losses(out / "neonav" / run.name), _losses(workdir / "neonav" / run.name), rtol=1e-3
         )
+        # The final evaluation ran sharded too: same episodes, same random walk.
+        ours, theirs = (
+            json.loads((w / "neonav" / run.name / "eval" / "tables.json").read_text())
+            for w in (out, workdir)
+        )
+        assert ours["learner"]["overall"]["episodes"] == theirs["learner"]["overall"]["episodes"]
+        for k in ("sr", "spl", "path_length", "collision_rate"):
+            assert ours["random_walk"]["overall"][k] == theirs["random_walk"]["overall"][k], k
