@@ -54,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         if config.trainer in ("rl", "none"):  # the paper's baselines (actor-critic, random walk)
-            from neonav_jax.train.rl import train_and_evaluate_rl
+            from neonav_jax.train.baselines import train_and_evaluate_rl
 
             train_and_evaluate_rl(config, args.workdir, force=args.force)
         else:

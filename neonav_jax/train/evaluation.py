@@ -1,12 +1,13 @@
-"""Closed-loop evaluation of a trained learner: tables on held-out scenes, and episode strips.
+"""A learner's closed-loop evaluation: its policy, tables on held-out scenes beside the random
+walk, probes of what it uses, and episode strips. Depends on the env and the episode runner
+(`neonav_jax.evaluate`) only; `workdir_eval` restores a run folder's learner and calls it.
 
 The learner and the random walk run on the same episodes (same key, same env params), so
-their rows compare like with like. `evaluate_workdir` is what `experiments.evaluate` calls.
+their rows compare like with like.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import time
 from pathlib import Path
@@ -15,6 +16,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from neonav_jax import evaluate
+from neonav_jax.scenes import categories
+
 __all__ = [
     "PROBES",
     "make_policy",
@@ -22,7 +26,6 @@ __all__ = [
     "eval_params",
     "evaluate_policy",
     "final_evaluation",
-    "evaluate_workdir",
     "rollout_trace",
     "draw_strip",
 ]
@@ -60,7 +63,6 @@ def eval_params(config, env_params, max_steps: int | None = None):
 
 
 def evaluate_policy(config, env, env_params, train_state, act_fn, episodes: int) -> dict:
-    from neonav_jax import evaluate
 
     params = eval_params(config, env_params)
     records = evaluate.run_episodes(
@@ -92,7 +94,6 @@ def final_evaluation(
     `out/{tables.md, tables.json, episodes.json}`. With `train_env` and
     ``config.eval.train_episodes > 0`` the learner also runs on the training rooms
     (``tables["train_rooms"]``: SR, SPL, action accuracy), printed beside."""
-    from neonav_jax import evaluate
 
     episodes = int(episodes or config.eval.episodes)
     params = eval_params(config, env_params, max_steps)
@@ -128,7 +129,6 @@ def probe_evaluation(
     action accuracy per row, written to ``out/probes.{json,md}`` and returned. A policy that
     uses its goal loses SR and accuracy when the goal is shuffled; one that lives on the
     previous action loses them when it is hidden."""
-    from neonav_jax import evaluate
 
     params = eval_params(config, env_params)
     key = jax.random.PRNGKey(config.eval.seed)
@@ -169,7 +169,6 @@ def write_tables(
     """Tables of a policy's episode records beside the random walk's (`rw`; None when the
     policy is the random walk), printed and written to ``out/{tables.md, tables.json,
     episodes.json, episodes_random_walk.json}``. Shared by the main job and the baselines."""
-    from neonav_jax import evaluate
 
     episodes = int(np.asarray(learner["success"]).shape[0])
     device = jax.devices()[0].device_kind
@@ -274,8 +273,6 @@ def draw_strip(bank, episodes: list[dict], out: Path, frames_per_episode: int = 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from neonav_jax.scenes import categories
-
     n = len(episodes)
     cols = frames_per_episode + 2
     fig, axes = plt.subplots(n, cols, figsize=(1.9 * cols, 2.0 * n), squeeze=False)
@@ -308,72 +305,4 @@ def draw_strip(bank, episodes: list[dict], out: Path, frames_per_episode: int = 
     out = Path(out)
     fig.savefig(out, dpi=100)
     plt.close(fig)
-    return out
-
-
-# ----------------------------------------------------------------------------- workdir
-def evaluate_workdir(
-    workdir: Path,
-    checkpoint: int | None = None,
-    split: str = "test",
-    episodes: int | None = None,
-    max_steps: int | None = None,
-    strip: int = 4,
-    probes: bool = False,
-) -> Path:
-    """Restore the learner of `workdir` (latest or `checkpoint`) and evaluate it on `split`."""
-    from neonav_jax.env import EnvConfig, EnvParams, NavEnv
-    from neonav_jax.train import trainer
-    from neonav_jax.train.checkpoint import Checkpointer
-    from neonav_jax.train.config import from_json
-
-    path = Path(workdir) / "config.json"
-    if not path.exists():
-        raise FileNotFoundError(f"{path} not found: is {workdir} a training workdir?")
-    config = from_json(path.read_text())
-    if config.get("trainer", "imitation") in ("rl", "none"):
-        from neonav_jax.train import rl
-
-        return rl.evaluate_workdir_rl(config, workdir, checkpoint, split, episodes, max_steps)
-    ckpt = Checkpointer(Path(workdir) / "checkpoints", keep=config.keep_checkpoints)
-    model, _, act_fn, _ = trainer.build_learner(config)
-    like = trainer.create_train_state(model, config, jax.random.PRNGKey(0))
-    step, items = ckpt.restore({"train_state": like}, step=checkpoint)
-    train_state = items["train_state"]
-    env = NavEnv(
-        trainer.build_bank(config.data, split, config.seed), EnvConfig(**config.env.to_dict())
-    )
-    env_params = EnvParams(**config.env_params.to_dict())
-    max_steps = int(max_steps or config.eval.max_steps)
-    out = Path(workdir) / "eval" / f"{split}-step{step}-max{max_steps}"
-    final_evaluation(
-        config, env, env_params, train_state, act_fn, out, episodes=episodes, max_steps=max_steps
-    )
-    if probes:
-        probe_evaluation(
-            config,
-            env,
-            env_params.replace(max_steps=max_steps),
-            train_state,
-            act_fn,
-            out,
-            int(episodes or config.eval.episodes),
-        )
-        print((out / "probes.md").read_text())
-    if strip:
-        params = eval_params(config, env_params, max_steps)
-        trace = rollout_trace(
-            env,
-            params,
-            make_policy(act_fn, train_state, config.eval.get("greedy", True)),
-            jax.random.PRNGKey(config.eval.seed + 1),
-            strip,
-            max_steps,
-        )
-        draw_strip(env.bank, trace, out / "strip.png")
-    (out / "checkpoint.json").write_text(
-        json.dumps(
-            {"step": step, **dataclasses.asdict(EnvConfig(**config.env.to_dict()))}, default=str
-        )
-    )
     return out

@@ -7,6 +7,7 @@ of those B transitions is one minibatch for one optimizer step. Keys are
 `fold_in(base_key, step)`, so no key is carried and a resumed run repeats the same draws.
 `make_train_chunk` runs the steps in one `lax.scan` (what sweeps vmap); `make_host_chunk`
 runs the same jitted step from a Python loop (what the main job uses: faster on XLA CPU).
+`algorithm(config)` is the main job as the driver (`loop.run`) takes it.
 """
 
 from __future__ import annotations
@@ -16,12 +17,19 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from neonav_jax.env.core import NUM_ACTIONS
+from neonav_jax.train import build, evaluation, loop, parallel
 from neonav_jax.train.state import TrainState
 
 __all__ = [
+    "algorithm",
+    "checkpoint_items",
+    "carry_from_items",
+    "make_chunk",
+    "summarise",
     "Carry",
     "init_carry",
     "expert_action",
@@ -254,3 +262,111 @@ def make_host_chunk(one_step: Callable, num_steps: int, stack_axis: int = 0) -> 
         return carry, stacked
 
     return chunk
+
+
+# ----------------------------------------------------------------------------- the main job
+def make_chunk(config, env, env_params, loss_fn, act_fn):
+    """The jitted training chunk the config asks for: ``config.chunk_loop == "host"`` (a
+    Python loop over one jitted step) or ``"scan"`` (one `lax.scan`); same draws, same
+    updates. ``chunk(carry, base_key, start_step, weights) -> (carry, metrics [steps])``."""
+    kwargs = step_kwargs(config)
+    if config.get("chunk_loop", "host") == "scan":
+        chunk = make_train_chunk(env, env_params, loss_fn, act_fn, config.steps_per_chunk, **kwargs)
+        return jax.jit(chunk, donate_argnums=(0,))
+    one_step = make_one_step(env, env_params, loss_fn, act_fn, **kwargs)
+    return make_host_chunk(one_step, config.steps_per_chunk)
+
+
+def step_kwargs(config) -> dict:
+    """The config's options of `make_one_step` (DAgger, dropout, curriculum)."""
+    return dict(
+        dagger_prob=config.dagger_prob,
+        prev_action_dropout=config.get("prev_action_dropout", 0.0),
+        curriculum=build.curriculum_of(config),
+    )
+
+
+def checkpoint_items(carry: Carry) -> dict:
+    """The learner and the world as separate checkpoint items (evaluation reads only the first)."""
+    world = dict(
+        env_state=carry.env_state, obs=carry.obs, labels=carry.labels, prev_action=carry.prev_action
+    )
+    return {"train_state": carry.train_state, "world": world}
+
+
+def carry_from_items(items: dict) -> Carry:
+    return Carry(train_state=items["train_state"], **items["world"])
+
+
+def summarise(metrics: dict) -> dict:
+    """A chunk's ``[steps]`` metrics -> means (episode and success counts summed)."""
+    out = {}
+    for k, v in metrics.items():
+        v = np.asarray(v)
+        out[k] = float(v.sum()) if k in ("episodes_done", "success") else float(v.mean())
+    return out
+
+
+def algorithm(config, world=None, learner=None) -> loop.Algorithm:
+    """The imitation run of `config` as a `loop.Algorithm`.
+
+    Args:
+      config: a run config (experiments/configs/*.py, ``trainer = "imitation"``).
+      world: ``(train_env, test_env, env_params)``, else `build.build_world(config)`.
+      learner: ``(model, loss_fn, act_fn, weights)``, else `build.build_learner(config)`.
+
+    Keys: ``PRNGKey(config.seed)`` splits into init, env reset and training keys; step i of
+    training draws ``fold_in(k_train, i)``. Data parallel: the envs are split over the local
+    devices and the learner replicated (the identity on one device).
+    """
+    train_env, test_env, env_params = world or build.build_world(config)
+    model, loss_fn, act_fn, weights = learner or build.build_learner(config)
+    k_init, k_env, k_train = jax.random.split(jax.random.PRNGKey(config.seed), 3)
+    state = build.create_train_state(model, config, k_init)
+    mesh = parallel.data_mesh()
+    parallel.check_divisible(config.num_envs, mesh)
+    carry = init_carry(train_env, env_params, state, k_env, config.num_envs)
+
+    def place(items: dict) -> Carry:
+        c = carry_from_items(items)
+        shard = lambda x: parallel.shard_batch_axis(x, mesh)
+        return c.replace(
+            train_state=parallel.replicate(c.train_state, mesh),
+            env_state=shard(c.env_state),
+            obs=shard(c.obs),
+            labels=shard(c.labels),
+            prev_action=shard(c.prev_action),
+        )
+
+    chunk_fn = make_chunk(config, train_env, env_params, loss_fn, act_fn)
+
+    def chunk(c: Carry, start: jax.Array):
+        return chunk_fn(c, k_train, start, weights)
+
+    def evaluate(c: Carry) -> list[dict]:
+        n = config.eval.episodes_during_training
+        ev = evaluation.evaluate_policy(config, test_env, env_params, c.train_state, act_fn, n)
+        return [ev["overall"]]
+
+    def finish(c: Carry, step: int, writers, summaries) -> dict:
+        if not config.eval.at_end:
+            return {}
+        out = writers[0].workdir / "eval"
+        result = evaluation.final_evaluation(
+            config, test_env, env_params, c.train_state, act_fn, out, train_env=train_env
+        )
+        loop.write_eval(writers[0], step, result["learner"]["overall"])
+        return result
+
+    return loop.Algorithm(
+        name=f"train {config.model.variant}",
+        carry=carry,
+        chunk=chunk,
+        to_items=checkpoint_items,
+        from_items=place,
+        summarise=summarise,
+        postfix=lambda s: dict(loss=f"{s['loss']:.3f}", acc=f"{s.get('accuracy', 0):.2f}"),
+        frames_per_step=config.num_envs,
+        evaluate=evaluate,
+        finish=finish,
+    )

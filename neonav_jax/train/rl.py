@@ -4,9 +4,9 @@ One update, jitted whole: B auto-resetting envs (vmapped) act for ``rollout_leng
 (`lax.scan`), GAE runs as a reverse scan, then ``num_epochs`` x ``num_minibatches`` gradient
 steps (minibatches split the env axis, so recurrent models see whole sequences from the
 rollout's initial carry). A2C is the special case ``num_epochs = num_minibatches = 1`` with no
-ratio clipping. ``steps_per_chunk`` updates form one jitted `lax.scan`; the outer Python loop
-only logs, evaluates and checkpoints, exactly as the main job (`trainer.train_and_evaluate`)
-does, in the same workdir layout.
+ratio clipping. ``steps_per_chunk`` updates form one jitted `lax.scan`. The maths (GAE, the
+losses, successor features) is `actor_critic`; the run (config checks, the driver's
+`Algorithm`, final tables) is `baselines`.
 
 Bootstrapping: ``terminated`` (Stop) ends the return (value 0); ``truncated`` (the episode
 limit) bootstraps with the value of the pose where the episode was cut, rendered by
@@ -19,137 +19,42 @@ resumed run draws exactly what an uninterrupted one would.
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 from flax import struct
 
-from neonav_jax.models.baselines import ACInputs, head_index
+from neonav_jax import evaluate
+from neonav_jax.models.baselines import ACInputs, build_baseline, head_index
+from neonav_jax.train.actor_critic import (
+    Transition,
+    actor_critic_loss,
+    compute_gae,
+    successor_losses,
+    successor_targets,
+)
 from neonav_jax.train.checkpoint import Checkpointer
-from neonav_jax.train.config import ConfigError, validate
 from neonav_jax.train.state import TrainState, make_optimizer
-from neonav_jax.train.writer import MetricWriter, NonFiniteError, plot_curves, read_jsonl
 
 __all__ = [
-    "RL_RULES",
     "RLCarry",
-    "Transition",
     "WithRoomType",
-    "actor_critic_loss",
+    "BaselinePolicy",
     "build_model",
-    "compute_gae",
     "create_train_state",
     "init_carry",
-    "BaselinePolicy",
-    "final_evaluation",
     "make_policy",
-    "run_policy",
     "make_train_chunk",
     "make_update",
+    "obs_to_inputs",
     "restore_policy",
-    "evaluate_workdir_rl",
-    "train_and_evaluate_rl",
+    "run_policy",
+    "sample_obs",
+    "variables_of",
 ]
-
-
-# ----------------------------------------------------------------------------- config
-_pos_int = (lambda v: isinstance(v, int) and not isinstance(v, bool) and v > 0, "an int > 0")
-_nonneg = (
-    lambda v: isinstance(v, int | float) and not isinstance(v, bool) and v >= 0,
-    "a number >= 0",
-)
-_prob = (lambda v: isinstance(v, int | float) and 0 <= v <= 1, "a number in [0, 1]")
-
-#: Rules for the `rl` group, checked with `config.validate` on top of its common rules.
-RL_RULES = {
-    "rl.algorithm": (lambda v: v in ("a2c", "ppo"), "'a2c' or 'ppo'"),
-    "rl.rollout_length": _pos_int,
-    "rl.gamma": _prob,
-    "rl.gae_lambda": _prob,
-    "rl.ent_coef": _nonneg,
-    "rl.vf_coef": _nonneg,
-    "rl.clip_eps": (lambda v: isinstance(v, int | float) and v > 0, "a number > 0"),
-    "rl.num_epochs": _pos_int,
-    "rl.num_minibatches": _pos_int,
-    "rl.bootstrap_truncated": (lambda v: isinstance(v, bool), "true or false"),
-    "rl.sf_coef": _nonneg,
-    "rl.reward_coef": _nonneg,
-    "eval.train_episodes": _pos_int,
-    "model.variant": (
-        lambda v: v in ("td_a3c", "gla3c", "lstm_nav", "hausr", "random_walk"),
-        "one of 'td_a3c', 'gla3c', 'lstm_nav', 'hausr', 'random_walk'",
-    ),
-}
-
-
-def _check(config) -> None:
-    from neonav_jax.train.config import RULES
-
-    validate(config, {**RULES, **RL_RULES})
-    if config.trainer not in ("rl", "none"):
-        raise ConfigError(
-            f"config.trainer={config.trainer!r}: train_and_evaluate_rl runs 'rl' "
-            "or 'none' (random walk)"
-        )
-    if (config.trainer == "none") != (config.model.variant == "random_walk"):
-        raise ConfigError(
-            f"config.trainer={config.trainer!r} with config.model.variant="
-            f"{config.model.variant!r}: 'none' goes with 'random_walk' only"
-        )
-    if config.trainer == "none":
-        return
-    sf = {k: config.rl.get(k, 0.0) for k in ("sf_coef", "reward_coef")}
-    if config.model.variant != "hausr" and any(v > 0 for v in sf.values()):
-        raise ConfigError(
-            f"config.rl.sf_coef / reward_coef = {sf}: the successor-feature losses need "
-            "successor features, which only model.variant='hausr' has; set them to 0"
-        )
-    if config.total_steps % config.steps_per_chunk:
-        raise ConfigError(
-            f"config.total_steps={config.total_steps} must be a multiple of "
-            f"config.steps_per_chunk={config.steps_per_chunk}"
-        )
-    if config.checkpoint_every % config.steps_per_chunk:
-        raise ConfigError(
-            f"config.checkpoint_every={config.checkpoint_every} must be a multiple"
-            f" of config.steps_per_chunk={config.steps_per_chunk}"
-        )
-    if config.eval_every % config.steps_per_chunk:
-        raise ConfigError(
-            f"config.eval_every={config.eval_every} must be a multiple of "
-            f"config.steps_per_chunk={config.steps_per_chunk}"
-        )
-    mb = config.rl.num_minibatches if config.rl.algorithm == "ppo" else 1
-    if config.num_envs % mb:
-        raise ConfigError(
-            f"config.num_envs={config.num_envs} must be a multiple of "
-            f"config.rl.num_minibatches={mb}"
-        )
-
-
-# ----------------------------------------------------------------------------- data
-class Transition(NamedTuple):
-    """One rollout step of B envs (a leading ``[T]`` axis once stacked by the scan)."""
-
-    inputs: ACInputs  # each field [B, ...] (the model sees [1, B, ...])
-    action: jax.Array  # [B] int32
-    log_prob: jax.Array  # [B] float32, under the acting policy
-    value: jax.Array  # [B] float32, V(obs)
-    reward: jax.Array  # [B] float32
-    terminated: jax.Array  # [B] bool
-    truncated: jax.Array  # [B] bool
-    bootstrap: jax.Array  # [B] float32, V(final obs) where truncated (else 0)
-    success: jax.Array  # [B] bool, the episode ended here with success
-    episode_return: jax.Array  # [B] float32, running return (final where done)
-    episode_length: jax.Array  # [B] int32
-    # HAUSR's successor-feature losses only (else {}): phi(s_t), psi(s_t) [B, d] and psi of
-    # the pose where a truncated episode was cut (else 0).
-    sf: dict
 
 
 @struct.dataclass
@@ -216,148 +121,11 @@ def obs_to_inputs(obs: dict, prev_action: jax.Array, reset: jax.Array, num_heads
     )
 
 
-# ----------------------------------------------------------------------------- math
-def compute_gae(
-    reward: jax.Array,
-    value: jax.Array,
-    last_value: jax.Array,
-    terminated: jax.Array,
-    truncated: jax.Array,
-    bootstrap: jax.Array,
-    gamma: float,
-    lam: float,
-) -> tuple[jax.Array, jax.Array]:
-    """Generalised advantage estimation with terminations and truncations kept apart.
-
-    Args:
-      reward, value: ``[T, B] float32``; value[t] = V(s_t).
-      last_value: ``[B]`` V of the state after the last step (the next rollout's first).
-      terminated, truncated: ``[T, B] bool`` the episode ended at step t (after its action).
-      bootstrap: ``[T, B]`` V(s_{t+1}) of the pose where a truncated episode was cut (the
-        next observation in the rollout is already the new episode's start).
-      gamma, lam: discount and GAE lambda.
-
-    Returns:
-      ``(advantages, returns)``, ``[T, B] float32``; returns = advantages + value.
-      delta_t = r_t + gamma * v'_t - V(s_t) with v'_t = 0 if terminated, bootstrap_t if
-      truncated, else V(s_{t+1}); A_t = delta_t + gamma * lam * (1 - done_t) * A_{t+1}.
-    """
-    next_value = jnp.concatenate([value[1:], last_value[None]], axis=0)
-    done = terminated | truncated
-    next_value = jnp.where(terminated, 0.0, jnp.where(truncated, bootstrap, next_value))
-    delta = reward + gamma * next_value - value
-    keep = gamma * lam * (1.0 - done.astype(jnp.float32))
-
-    def back(adv, xs):
-        d, k = xs
-        adv = d + k * adv
-        return adv, adv
-
-    _, adv = jax.lax.scan(back, jnp.zeros_like(last_value), (delta, keep), reverse=True)
-    return adv, adv + value
-
-
-def successor_targets(
-    phi: jax.Array,
-    psi: jax.Array,
-    last_psi: jax.Array,
-    terminated: jax.Array,
-    truncated: jax.Array,
-    bootstrap: jax.Array,
-    gamma: float,
-) -> jax.Array:
-    """n-step TD targets of successor features: `compute_gae` with lambda 1 per feature.
-
-    Args:
-      phi, psi: ``[T, B, d] float32`` state features phi(s_t) and successor features
-        psi(s_t); last_psi ``[B, d]`` psi after the last step; bootstrap ``[T, B, d]`` psi of
-        the pose where a truncated episode was cut.
-      terminated, truncated: ``[T, B] bool``.
-
-    Returns:
-      ``[T, B, d]``: target_t = phi_t + gamma * target_{t+1} inside an episode, ending in
-      0 at a termination, `bootstrap` at a truncation and `last_psi` after the rollout.
-    """
-    per_feature = jax.vmap(compute_gae, in_axes=(2, 2, 1, None, None, 2, None, None), out_axes=2)
-    _, target = per_feature(phi, psi, last_psi, terminated, truncated, bootstrap, gamma, 1.0)
-    return target
-
-
-def successor_losses(extras: dict, reward: jax.Array, target: jax.Array) -> dict:
-    """HAUSR's auxiliary losses: ``loss_sf`` = 0.5 * mean squared error of psi against the
-    (constant) TD `target`, per feature; ``loss_reward`` = 0.5 * mean squared error of
-    ``phi . w`` against the reward. extras: the model's ``psi, phi, w [..., d]``."""
-    target = jax.lax.stop_gradient(target)
-    loss_sf = 0.5 * jnp.mean(jnp.square(extras["psi"] - target))
-    r_hat = jnp.sum(extras["phi"] * extras["w"], axis=-1)
-    loss_reward = 0.5 * jnp.mean(jnp.square(r_hat - reward))
-    return {"loss_sf": loss_sf, "loss_reward": loss_reward}
-
-
-def actor_critic_loss(
-    logits: jax.Array,
-    value: jax.Array,
-    action: jax.Array,
-    old_log_prob: jax.Array,
-    old_value: jax.Array,
-    advantages: jax.Array,
-    returns: jax.Array,
-    *,
-    ppo: bool,
-    clip_eps: float,
-    vf_coef: float,
-    ent_coef: float,
-) -> tuple[jax.Array, dict]:
-    """The A2C or PPO objective over N samples (any leading shape, flattened).
-
-    Args:
-      logits: ``[..., A] float32`` of the policy being trained; value ``[...]`` its V(s).
-      action: ``[...] int32``; old_log_prob, old_value: the acting policy's (PPO only).
-      advantages, returns: from `compute_gae` (treated as constants).
-      ppo: clipped-ratio surrogate and clipped value loss if True; else A2C's
-        ``-log pi(a|s) A`` and ``0.5 (R - V)^2``.
-
-    Returns:
-      ``(loss, metrics)``: loss = policy + vf_coef * value - ent_coef * entropy (means).
-    """
-    advantages = jax.lax.stop_gradient(advantages)
-    returns = jax.lax.stop_gradient(returns)
-    logp_all = jax.nn.log_softmax(logits, axis=-1)
-    logp = jnp.take_along_axis(logp_all, action[..., None].astype(jnp.int32), -1)[..., 0]
-    entropy = -jnp.sum(jnp.exp(logp_all) * logp_all, axis=-1).mean()
-    if ppo:
-        ratio = jnp.exp(logp - old_log_prob)
-        surr = jnp.minimum(
-            ratio * advantages, jnp.clip(ratio, 1.0 - clip_eps, 1.0 + clip_eps) * advantages
-        )
-        policy_loss = -surr.mean()
-        v_clipped = old_value + jnp.clip(value - old_value, -clip_eps, clip_eps)
-        value_loss = (
-            0.5 * jnp.maximum(jnp.square(returns - value), jnp.square(returns - v_clipped)).mean()
-        )
-        clip_frac = jnp.mean(jnp.abs(ratio - 1.0) > clip_eps)
-    else:
-        policy_loss = -(logp * advantages).mean()
-        value_loss = 0.5 * jnp.square(returns - value).mean()
-        clip_frac = jnp.float32(0.0)
-    loss = policy_loss + vf_coef * value_loss - ent_coef * entropy
-    metrics = {
-        "loss": loss,
-        "loss_policy": policy_loss,
-        "loss_value": value_loss,
-        "entropy": entropy,
-        "clip_frac": clip_frac,
-    }
-    return loss, metrics
-
-
 # ----------------------------------------------------------------------------- model/state
 def build_model(config):
     """The baseline network of ``config.model``: ``variant`` over ``backbone`` (a name for
     `get_backbone`, with ``backbone_kwargs``), the network's own ``kwargs``; ``precision``
     bfloat16 sets the compute dtype of both (params stay float32)."""
-    from neonav_jax.models.baselines import build_baseline
-
     kwargs = config.model.kwargs.to_dict()
     backbone_kwargs = config.model.backbone_kwargs.to_dict()
     if config.precision == "bfloat16":
@@ -390,7 +158,7 @@ def create_train_state(model, optimizer_cfg, key: jax.Array, sample_obs: dict) -
     )
 
 
-def _variables(state: TrainState, params=None) -> dict:
+def variables_of(state: TrainState, params=None) -> dict:
     v = {"params": state.params if params is None else params}
     if state.batch_stats:
         v["batch_stats"] = state.batch_stats
@@ -438,7 +206,7 @@ def make_update(rl_cfg, env, env_params, model) -> Callable:
     use_sf = sf_coef > 0.0 or reward_coef > 0.0
 
     def apply(state, params, rnn, inputs):
-        return model.apply(_variables(state, params), rnn, inputs, train=False)
+        return model.apply(variables_of(state, params), rnn, inputs, train=False)
 
     def env_step(carry: RLCarry, key: jax.Array):
         k_act, k_env = jax.random.split(key)
@@ -662,91 +430,16 @@ def make_policy(model, variables: dict, greedy: bool = False) -> BaselinePolicy:
 
 def run_policy(env, params, policy, key, episodes: int, max_steps: int):
     """`evaluate.run_episodes` with the policy's initial state (None for a stateless one)."""
-    from neonav_jax import evaluate
-
     init = getattr(policy, "initial_state", None)
     state = None if init is None else init(episodes)
     return evaluate.run_episodes(env, params, policy, key, episodes, max_steps, state)
 
 
-def final_evaluation(
-    config,
-    env,
-    env_params,
-    policy,
-    out: Path,
-    *,
-    episodes: int | None = None,
-    max_steps: int | None = None,
-    name: str | None = None,
-    where: str = "held-out",
-) -> dict:
-    """The baseline and the random walk on the same episodes (key ``config.eval.seed``, params
-    `evaluation.eval_params`, as the main job's `evaluation.final_evaluation`); tables printed
-    and written to ``out/{tables.md, tables.json, episodes.json, episodes_random_walk.json}``."""
-    from neonav_jax import evaluate
-    from neonav_jax.train.evaluation import eval_params, write_tables
-
-    episodes = int(episodes or config.eval.episodes)
-    params = eval_params(config, env_params, max_steps)
-    key = jax.random.PRNGKey(config.eval.seed)
-    name = name or config.model.variant
-    t0 = time.perf_counter()
-    learner = run_policy(env, params, policy, key, episodes, params.max_steps)
-    learner_s = time.perf_counter() - t0
-    rw = (
-        None
-        if policy is evaluate.random_policy
-        else run_policy(env, params, evaluate.random_policy, key, episodes, params.max_steps)
-    )
-    return write_tables(out, name, learner, rw, env, params, learner_s, where=where)
-
-
-def _world(config, world):
-    from neonav_jax.train import trainer
-
-    return trainer.build_world(config) if world is None else world
-
-
-def _sample_obs(config, n: int = 2) -> dict:
+def sample_obs(config, n: int = 2) -> dict:
+    """Zero observations of the config's image size (what `create_train_state` inits from)."""
     s = config.env.image_size
     img = jnp.zeros((n, s, s, 3), jnp.uint8)
     return {"rgb": img, "goal_rgb": img, "room_type": jnp.zeros((n,), jnp.int32)}
-
-
-def _setup(config, world=None):
-    """Model, the wrapped train env, env params, the raw train and test envs, a fresh carry
-    (also the template a checkpoint restores into) and the training key."""
-    from neonav_jax.env import AutoReset
-
-    train_env, test_env, env_params = _world(config, world)
-    model = build_model(config)
-    views = train_env.goal_view_table(env_params)  # one image per step instead of two
-    env = WithRoomType(
-        AutoReset(train_env, keep_final_obs=config.rl.bootstrap_truncated, goal_views=views)
-    )
-    root = jax.random.PRNGKey(config.seed)
-    k_init, k_env, k_train = jax.random.split(root, 3)
-    state = create_train_state(model, config.optimizer, k_init, _sample_obs(config))
-    carry = init_carry(env, env_params, model, state, k_env, config.num_envs)
-    return model, env, env_params, train_env, test_env, carry, k_train
-
-
-def checkpoint_items(carry: RLCarry) -> dict:
-    """The learner and the world as separate checkpoint items (evaluation reads the first),
-    the layout of the main job's checkpoints."""
-    world = dict(
-        env_state=carry.env_state,
-        obs=carry.obs,
-        prev_action=carry.prev_action,
-        reset=carry.reset,
-        rnn=carry.rnn,
-    )
-    return {"train_state": carry.train_state, "world": world}
-
-
-def carry_from_items(items: dict) -> RLCarry:
-    return RLCarry(train_state=items["train_state"], **items["world"])
 
 
 def restore_policy(config, workdir: str | Path, step: int | None = None, greedy: bool = False):
@@ -754,226 +447,12 @@ def restore_policy(config, workdir: str | Path, step: int | None = None, greedy:
     run it with `run_policy` on ``WithRoomType(env)``. A random-walk config gives
     ``(evaluate.random_policy, 0)``."""
     if config.model.variant == "random_walk":
-        from neonav_jax import evaluate
-
         return evaluate.random_policy, 0
     model = build_model(config)
-    like = create_train_state(model, config.optimizer, jax.random.PRNGKey(0), _sample_obs(config))
+    like = create_train_state(model, config.optimizer, jax.random.PRNGKey(0), sample_obs(config))
     ckpt = Checkpointer(Path(workdir) / "checkpoints", keep=config.keep_checkpoints)
     try:
         step, items = ckpt.restore({"train_state": like}, step=step)
     finally:
         ckpt.close()
-    return make_policy(model, _variables(items["train_state"]), greedy), step
-
-
-def evaluate_workdir_rl(
-    config,
-    workdir: Path,
-    checkpoint: int | None = None,
-    split: str = "test",
-    episodes: int | None = None,
-    max_steps: int | None = None,
-) -> Path:
-    """`evaluation.evaluate_workdir` for a baseline workdir (``config.trainer`` "rl" or
-    "none"): the same episodes and the same files, under
-    ``eval/<split>-step<N>-max<M>/``."""
-    from neonav_jax.env import EnvConfig, EnvParams, NavEnv
-    from neonav_jax.train import trainer
-
-    policy, step = restore_policy(config, workdir, checkpoint)
-    env = WithRoomType(
-        NavEnv(trainer.build_bank(config.data, split), EnvConfig(**config.env.to_dict()))
-    )
-    env_params = EnvParams(**config.env_params.to_dict())
-    max_steps = int(max_steps or config.eval.max_steps)
-    out = Path(workdir) / "eval" / f"{split}-step{step}-max{max_steps}"
-    final_evaluation(
-        config, env, env_params, policy, out, episodes=episodes, max_steps=max_steps, where=split
-    )
-    return out
-
-
-# ----------------------------------------------------------------------------- main loop
-def train_and_evaluate_rl(config, workdir: str | Path, force: bool = False, *, world=None) -> dict:
-    """Train a baseline (``config.trainer == "rl"``) or evaluate the random walk ("none").
-
-    The workdir layout, resume, SIGINT and non-finite handling are the main job's
-    (`trainer.train_and_evaluate`): ``config.json``, ``checkpoints/`` (items ``train_state``
-    and ``world``), ``metrics.jsonl``, ``timing.jsonl``, ``tensorboard/``,
-    ``learning_curves.png``, ``eval/``. At the end the policy and the random walk run on the
-    same episodes of the train rooms (``eval/train/``, ``config.eval.train_episodes``) and of
-    the test rooms (``eval/``, ``config.eval.episodes``); both tables are printed.
-
-    Args:
-      config: a baselines config (experiments/configs/baselines/*.py).
-      workdir: the run folder; an existing one of the same config is resumed.
-      force: start over in a workdir made by another config.
-      world: ``(train_env, test_env, env_params)`` instead of `trainer.build_world(config)`.
-    Returns:
-      ``{"learner": ..., "random_walk": ..., "meta": ...}`` test tables plus ``train`` (the
-      same on the train rooms) and ``frames``; or ``{"interrupted_at": step}``.
-    """
-    from neonav_jax import evaluate
-    from neonav_jax.train import trainer
-
-    _check(config)
-    workdir = Path(workdir)
-    resume = trainer.prepare_workdir(config, workdir, force)
-    label = config.model.variant
-    if config.trainer == "none":
-        train_env, test_env, params = _world(config, world)
-        train = final_evaluation(
-            config,
-            train_env,
-            params,
-            evaluate.random_policy,
-            workdir / "eval" / "train",
-            episodes=config.eval.train_episodes,
-            where="train",
-        )
-        test = final_evaluation(config, test_env, params, evaluate.random_policy, workdir / "eval")
-        return {**test, "train": train, "frames": 0}
-
-    model, env, env_params, train_env, test_env, carry, k_train = _setup(config, world)
-    ckpt = Checkpointer(workdir / "checkpoints", keep=config.keep_checkpoints)
-    start = 0
-    if resume and ckpt.latest_step() is not None:
-        start, items = ckpt.restore(checkpoint_items(carry))
-        carry = carry_from_items(items)
-        print(f"resumed from {workdir / 'checkpoints' / str(start)}")
-    elif not resume:
-        import shutil
-
-        for s in ckpt.all_steps():
-            shutil.rmtree(ckpt.directory / str(s), ignore_errors=True)
-        ckpt = Checkpointer(workdir / "checkpoints", keep=config.keep_checkpoints)
-    writer = MetricWriter(workdir, tensorboard=config.tensorboard)
-    writer.truncate_after(start)
-    writer.truncate_after(start, "timing.jsonl")
-
-    chunk = jax.jit(
-        make_train_chunk(config.rl, env, env_params, model, config.steps_per_chunk),
-        donate_argnums=(0,),
-    )
-    frames_per_update = config.num_envs * config.rl.rollout_length
-    from tqdm.auto import tqdm
-
-    bar = tqdm(
-        total=config.total_steps,
-        initial=start,
-        unit="update",
-        dynamic_ncols=True,
-        desc=f"train {label}",
-    )
-    step, summary = start, {}
-    with trainer.Interrupt() as interrupt:
-        while step < config.total_steps:
-            t0 = time.perf_counter()
-            new_carry, metrics = chunk(carry, k_train, jnp.asarray(step, jnp.int32))
-            metrics = jax.device_get(metrics)
-            dt = time.perf_counter() - t0
-            bad = {
-                k: int(np.argmax(~np.isfinite(v)))
-                for k, v in metrics.items()
-                if k.startswith("loss") and not np.all(np.isfinite(v))
-            }
-            if bad:
-                name, offset = next(iter(bad.items()))
-                writer.close()
-                bar.close()
-                raise NonFiniteError(
-                    f"step {step + offset}: loss term {name!r} is not finite; stopped, the last "
-                    f"good checkpoint ({ckpt.latest_step()}) is kept. Lower the learning rate."
-                )
-            carry = new_carry
-            step += config.steps_per_chunk
-            summary = _summarise(metrics)
-            writer.write(step, {f"train/{k}": v for k, v in summary.items()})
-            fps = frames_per_update * config.steps_per_chunk / dt
-            writer.write(step, {"frames_per_s": fps, "chunk_s": dt}, name="timing.jsonl")
-            bar.update(config.steps_per_chunk)
-            bar.set_postfix(
-                loss=f"{summary['loss']:.3f}", sr=f"{summary['sr']:.2f}", fps=f"{fps:,.0f}"
-            )
-            if config.eval_every and step % config.eval_every == 0 and step < config.total_steps:
-                from neonav_jax.train.evaluation import eval_params
-
-                params = eval_params(config, env_params)
-                policy = make_policy(model, _variables(carry.train_state))
-                records = run_policy(
-                    WithRoomType(test_env),
-                    params,
-                    policy,
-                    jax.random.PRNGKey(config.eval.seed),
-                    config.eval.episodes_during_training,
-                    params.max_steps,
-                )
-                ev = evaluate.summary_tables(records, test_env.bank)
-                _write_eval(writer, step, "eval", ev)
-            if step % config.checkpoint_every == 0 or step == config.total_steps:
-                ckpt.save(step, checkpoint_items(carry))
-            if interrupt.hit:
-                ckpt.save(step, checkpoint_items(carry))
-                bar.close()
-                print(
-                    f"interrupted at step {step}: saved {workdir / 'checkpoints' / str(step)};"
-                    " rerun the same command to resume"
-                )
-                writer.close()
-                ckpt.close()
-                return {"interrupted_at": step}
-    bar.close()
-    ckpt.close()
-    frames = step * frames_per_update
-    if summary:
-        print(
-            f"{label}: {step} updates, {frames:,} frames; SR of the training episodes that "
-            f"ended in the last chunk ({summary['episodes_done']:.0f}): {summary['sr']:.3f}"
-        )
-    records = read_jsonl(workdir / "metrics.jsonl")
-    plot_curves(
-        records,
-        workdir / "learning_curves.png",
-        keys=[k for k in records[-1] if k.startswith("train/")] if records else None,
-    )
-    policy = make_policy(model, _variables(carry.train_state))
-    train = final_evaluation(
-        config,
-        WithRoomType(train_env),
-        env_params,
-        policy,
-        workdir / "eval" / "train",
-        episodes=config.eval.train_episodes,
-        where="train",
-    )
-    result = final_evaluation(config, WithRoomType(test_env), env_params, policy, workdir / "eval")
-    _write_eval(writer, step, "eval", result["learner"])
-    _write_eval(writer, step, "eval_train", train["learner"])
-    writer.close()
-    return {**result, "train": train, "frames": frames}
-
-
-def _write_eval(writer: MetricWriter, step: int, prefix: str, tables: dict) -> None:
-    """Overall evaluation metrics to metrics.jsonl, wall-clock ones to timing.jsonl (so that
-    metrics.jsonl is the same for the same config and seed)."""
-    overall = tables["overall"]
-    writer.write(step, {f"{prefix}/{k}": v for k, v in overall.items() if "wall_time" not in k})
-    writer.write(
-        step,
-        {f"{prefix}/{k}": v for k, v in overall.items() if "wall_time" in k},
-        name="timing.jsonl",
-    )
-
-
-def _summarise(metrics: dict) -> dict:
-    """Chunk means of the per-update metrics; episode counts summed, SR and mean return/length
-    over the episodes that ended in the chunk."""
-    sums = ("episodes_done", "success", "return_sum", "length_sum")
-    out = {k: float(np.asarray(v).mean()) for k, v in metrics.items() if k not in sums}
-    n = float(np.asarray(metrics["episodes_done"]).sum())
-    out["episodes_done"] = n
-    out["sr"] = float(np.asarray(metrics["success"]).sum()) / max(n, 1.0)
-    out["episode_return"] = float(np.asarray(metrics["return_sum"]).sum()) / max(n, 1.0)
-    out["episode_length"] = float(np.asarray(metrics["length_sum"]).sum()) / max(n, 1.0)
-    return out
+    return make_policy(model, variables_of(items["train_state"]), greedy), step

@@ -25,12 +25,8 @@ sweep as they read a single run.
 
 from __future__ import annotations
 
-import csv
-import io
 import itertools
 import json
-import math
-import shutil
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -42,10 +38,17 @@ import jax.numpy as jnp
 import ml_collections
 import numpy as np
 
-from neonav_jax.train import imitation, parallel, trainer
+from neonav_jax import evaluate, losses
+from neonav_jax.train import build, evaluation, imitation, loop, parallel
 from neonav_jax.train.checkpoint import Checkpointer
 from neonav_jax.train.config import ConfigError, apply_overrides, to_json, validate
-from neonav_jax.train.writer import MetricWriter, first_non_finite, plot_curves, read_jsonl
+from neonav_jax.train.sweep_summary import (
+    SUMMARY_METRICS,
+    fmt_value,
+    summarise_sweep,
+    write_summary,
+)
+from neonav_jax.train.writer import read_jsonl
 
 __all__ = [
     "NUMERIC_AXES",
@@ -73,19 +76,6 @@ NUMERIC_AXES: dict[str, str] = {
     "epsilon": "loss.weights.epsilon",
     "learning_rate": "optimizer.learning_rate",
 }
-
-#: Columns of the summary table: (source, key). "eval" = final evaluation, overall;
-#: "train" = the last logged chunk of training.
-SUMMARY_METRICS: tuple[tuple[str, str], ...] = (
-    ("eval", "sr"),
-    ("eval", "spl"),
-    ("eval", "action_accuracy"),
-    ("eval", "auc"),
-    ("eval", "collision_rate"),
-    ("eval", "path_length"),
-    ("train", "loss"),
-    ("train", "accuracy"),
-)
 
 
 @dataclass(frozen=True)
@@ -130,10 +120,6 @@ def group_names(sweep) -> list[str]:
     return list(sweep.groups.keys())
 
 
-def _fmt_value(v) -> str:
-    return f"{v:g}" if isinstance(v, float) else str(v)
-
-
 def expand_runs(sweep, group: str) -> list[Run]:
     """The runs of `group`: the base config with the group's overrides and each combination of
     the axes' values (their product, or zipped), validated."""
@@ -153,7 +139,7 @@ def expand_runs(sweep, group: str) -> list[Run]:
         values = dict(zip(names, combo, strict=True))
         cfg = apply_overrides(base, [f"{NUMERIC_AXES[a]}={v!r}" for a, v in values.items()])
         validate(cfg)
-        name = "-".join(f"{a}{_fmt_value(v)}" for a, v in values.items()) or "run"
+        name = "-".join(f"{a}{fmt_value(v)}" for a, v in values.items()) or "run"
         runs.append(Run(name=name, values=values, config=cfg))
     if len({r.name for r in runs}) != len(runs):
         raise ConfigError("config.axes: two runs have the same values (duplicate axis entries)")
@@ -190,13 +176,11 @@ def set_learning_rate(opt_state: Any, lr: float) -> Any:
 def init_group(runs: Sequence[Run], train_env, env_params, model):
     """Stacked carry, train keys and loss weights of `runs`, each run started exactly as
     `trainer.train_and_evaluate` starts its config (same key splits, same init)."""
-    from neonav_jax import losses
-
     carries, keys, weights, tx = [], [], [], None
     for run in runs:
         cfg = run.config
         k_init, k_env, k_train = jax.random.split(jax.random.PRNGKey(cfg.seed), 3)
-        state = trainer.create_train_state(model, cfg, k_init)
+        state = build.create_train_state(model, cfg, k_init)
         # One optimizer object for the group (its static part); each run's learning rate is in
         # its own optimizer state, where inject_hyperparams reads it.
         tx = tx or state.tx
@@ -218,11 +202,7 @@ def make_group_chunk(
     (benchmarks). ``config.chunk_loop``: "scan" vmaps `imitation.make_train_chunk`
     (``in_axes=(0, 0, None, 0)``); "host" loops in Python over the vmapped
     `imitation.make_one_step`. Metrics are ``[R, steps]`` either way."""
-    kwargs = dict(
-        dagger_prob=config.dagger_prob,
-        prev_action_dropout=config.get("prev_action_dropout", 0.0),
-        curriculum=trainer.curriculum_of(config),
-    )
+    kwargs = imitation.step_kwargs(config)
     if config.get("chunk_loop", "host") == "host":
         step = imitation.make_one_step(train_env, env_params, loss_fn, act_fn, **kwargs)
         if vmapped:
@@ -244,8 +224,6 @@ def make_group_eval(env, act_fn, episodes: int, max_steps: int, greedy: bool = T
     episode scan of `evaluate.run_episodes`, vmapped over the stacked train states, which ride
     in the policy state (`evaluation.make_policy`, greedy or sampling as `config.eval.greedy`).
     """
-    from neonav_jax import evaluate
-    from neonav_jax.train import evaluation
 
     def policy(train_state, obs, prev_action, key):
         act, _ = evaluation.make_policy(act_fn, train_state, greedy)(None, obs, prev_action, key)
@@ -285,8 +263,6 @@ def evaluate_group(
 
 def _write_eval(out: Path, name: str, learner: dict, rw: dict, bank, meta: dict) -> dict:
     """The files `evaluation.final_evaluation` writes, for one run of a sweep."""
-    from neonav_jax import evaluate
-
     tables = {
         "learner": evaluate.summary_tables(learner, bank),
         "random_walk": evaluate.summary_tables(rw, bank),
@@ -304,66 +280,112 @@ def _write_eval(out: Path, name: str, learner: dict, rw: dict, bank, meta: dict)
     return tables
 
 
-# ----------------------------------------------------------------------------- main loop
+# ----------------------------------------------------------------------------- the run
 def _group_dir(workdir: Path, group: str) -> Path:
     return workdir / group
+
+
+def algorithm(sweep, runs: Sequence[Run], world, learner, mesh, status: dict, save_status, gdir):
+    """A group's R runs as one `loop.Algorithm`: the vmapped chunk, a metric folder per run, a
+    run that diverges marked in `status` (``diverged_at``, ``diverged_term``) while the others
+    go on, and at the end each run's final learner saved as a single-run checkpoint."""
+    cfg0 = runs[0].config
+    train_env, test_env, env_params = world
+    model, loss_fn, act_fn, _ = learner
+    carry, train_keys, weights = init_group(runs, train_env, env_params, model)
+    train_keys, weights = parallel.shard_batch_axis((train_keys, weights), mesh)
+    chunk_fn = make_group_chunk(train_env, env_params, loss_fn, act_fn, cfg0, mesh=mesh)
+    during = None
+
+    def evaluate_during(c) -> list[dict]:
+        nonlocal during
+        params = evaluation.eval_params(cfg0, env_params)
+        if during is None:  # compiled once, at the first evaluation
+            during = make_group_eval(
+                test_env,
+                act_fn,
+                cfg0.eval.episodes_during_training,
+                params.max_steps,
+                cfg0.eval.get("greedy", True),
+                mesh,
+            )
+        out = jax.device_get(during(params, jax.random.PRNGKey(cfg0.eval.seed), c.train_state))
+        tables = []
+        for i in range(len(runs)):
+            rec = {k: np.asarray(v[i]) for k, v in out.items()}
+            rec["max_steps"] = int(params.max_steps)
+            tables.append(evaluate.summary_tables(rec, test_env.bank)["overall"])
+        return tables
+
+    def on_diverged(i: int, step: int, term: str) -> None:
+        st = status[runs[i].name]
+        if st.get("diverged_at") is None:
+            st["diverged_at"], st["diverged_term"] = step, term
+            save_status()
+            print(f"[sweep {gdir.name}] run {runs[i].name}: {term!r} not finite at step {step}; "
+                  "the other runs go on")  # fmt: skip
+
+    def finish(c, step: int, writers, summaries) -> list[dict]:
+        results = []
+        for i, run in enumerate(runs):
+            # Each run's final learner and world as a single-run checkpoint (experiments.evaluate).
+            rc = Checkpointer(gdir / run.name / "checkpoints", keep=1)
+            rc.save(step, imitation.checkpoint_items(unstack(c, i)))
+            rc.close()
+            records = read_jsonl(gdir / run.name / "metrics.jsonl")
+            results.append({"run": run, "train": records[-1] if records else {}})
+        if cfg0.eval.at_end:
+            budgets = [int(m) for m in sweep.get("extra_eval_max_steps", ())]
+            final_evaluation(
+                cfg0, gdir, world, act_fn, c.train_state, step, budgets, results, writers, mesh
+            )
+        return results
+
+    return loop.Algorithm(
+        name=f"sweep {gdir.name} ({len(runs)} runs)",
+        carry=carry,
+        chunk=lambda c, start: chunk_fn(c, train_keys, start, weights),
+        to_items=imitation.checkpoint_items,
+        from_items=lambda items: parallel.shard_batch_axis(imitation.carry_from_items(items), mesh),
+        summarise=imitation.summarise,
+        postfix=lambda s: dict(loss=f"{s['loss']:.3f}"),
+        frames_per_step=cfg0.num_envs,
+        evaluate=evaluate_during,
+        finish=finish,
+        num_runs=len(runs),
+        on_diverged=on_diverged,
+    )
 
 
 def run_group(
     sweep, group: str, workdir: Path, resume: bool, *, verbose: bool = True
 ) -> list[dict]:
     """Train (or resume) and evaluate one group's runs together; returns one record per run."""
-    from neonav_jax import evaluate
-    from neonav_jax.train import evaluation
-
     runs = expand_runs(sweep, group)
     cfg0 = runs[0].config
     gdir = _group_dir(workdir, group)
     gdir.mkdir(parents=True, exist_ok=True)
-    if cfg0.total_steps % cfg0.steps_per_chunk or cfg0.checkpoint_every % cfg0.steps_per_chunk:
-        raise ConfigError(
-            "config.base: total_steps and checkpoint_every must be multiples of steps_per_chunk"
-        )
-    train_env, test_env, env_params = trainer.build_world(cfg0)
-    model, loss_fn, act_fn, _ = trainer.build_learner(cfg0)
-    carry, train_keys, weights = init_group(runs, train_env, env_params, model)
+    loop.check_chunking(cfg0)
+    world = build.build_world(cfg0)
+    learner = build.build_learner(cfg0)
     # The run axis split over the local devices: each device trains whole runs (identity on one).
     mesh = parallel.runs_mesh(len(runs))
-    carry, train_keys, weights = parallel.shard_batch_axis((carry, train_keys, weights), mesh)
     if verbose and mesh.devices.size > 1:
         print(f"[sweep {group}] {len(runs)} runs over {mesh.devices.size} devices")
 
-    ckpt = Checkpointer(gdir / "checkpoints", keep=cfg0.keep_checkpoints)
-    start = 0
-    if resume and ckpt.latest_step() is not None:
-        start, items = ckpt.restore(trainer.checkpoint_items(carry))
-        carry = trainer.carry_from_items(items)
-        if verbose:
-            print(f"[sweep {group}] resumed from {gdir / 'checkpoints' / str(start)}")
-    elif ckpt.all_steps():
-        for s in ckpt.all_steps():
-            shutil.rmtree(ckpt.directory / str(s), ignore_errors=True)
-        ckpt = Checkpointer(gdir / "checkpoints", keep=cfg0.keep_checkpoints)
-
+    # What the driver will resume from, to keep the runs' divergence records up to that step.
+    start = (Checkpointer(gdir / "checkpoints").latest_step() or 0) if resume else 0
     status_path = gdir / "runs.json"
     status = {}
     if start and status_path.exists():
         status = {r["name"]: r for r in json.loads(status_path.read_text())["runs"]}
-    writers = []
     for run in runs:
-        rdir = gdir / run.name
-        rdir.mkdir(parents=True, exist_ok=True)
-        (rdir / "config.json").write_text(to_json(run.config))
-        w = MetricWriter(rdir, tensorboard=run.config.tensorboard)
-        w.truncate_after(start)
-        w.truncate_after(start, "timing.jsonl")
-        writers.append(w)
+        (gdir / run.name).mkdir(parents=True, exist_ok=True)
+        (gdir / run.name / "config.json").write_text(to_json(run.config))
         st = status.get(run.name, {})
         if st.get("diverged_at") is not None and st["diverged_at"] > start:
             st = {}
         status[run.name] = {"name": run.name, "values": run.values, **st}
-    timing = MetricWriter(gdir, tensorboard=False)
-    timing.truncate_after(start, "timing.jsonl")
 
     def save_status():
         status_path.write_text(
@@ -371,96 +393,22 @@ def run_group(
         )
 
     save_status()
-    chunk = make_group_chunk(train_env, env_params, loss_fn, act_fn, cfg0, mesh=mesh)
-    during = None
-    n_runs = len(runs)
-    step = start
-    with trainer.Interrupt() as interrupt:
-        while step < cfg0.total_steps:
-            t0 = time.perf_counter()
-            carry, metrics = chunk(carry, train_keys, jnp.asarray(step, jnp.int32), weights)
-            metrics = jax.device_get(metrics)
-            dt = time.perf_counter() - t0
-            for i, (run, w) in enumerate(zip(runs, writers, strict=True)):
-                m = {k: np.asarray(v)[i] for k, v in metrics.items()}
-                bad = first_non_finite(m)
-                if bad is not None and status[run.name].get("diverged_at") is None:
-                    status[run.name]["diverged_at"] = step + bad[0] + 1
-                    status[run.name]["diverged_term"] = bad[1]
-                    save_status()
-                    print(
-                        f"[sweep {group}] run {run.name}: {bad[1]!r} not finite at step "
-                        f"{step + bad[0] + 1}; the other runs go on"
-                    )
-                summary = trainer.summarise(m)
-                w.write(step + cfg0.steps_per_chunk, {f"train/{k}": v for k, v in summary.items()})
-            step += cfg0.steps_per_chunk
-            fps = n_runs * cfg0.num_envs * cfg0.steps_per_chunk / dt
-            timing.write(
-                step, {"frames_per_s": fps, "chunk_s": dt, "runs": n_runs}, name="timing.jsonl"
-            )
-            if verbose:
-                loss = np.asarray(metrics["loss"]).mean(-1)
-                print(
-                    f"[sweep {group}] step {step}/{cfg0.total_steps} loss "
-                    + " ".join(f"{v:.3f}" for v in loss)
-                    + f" ({fps:,.0f} frames/s, {n_runs} runs)",
-                    flush=True,
-                )
-            if cfg0.eval_every and step % cfg0.eval_every == 0 and step < cfg0.total_steps:
-                params = evaluation.eval_params(cfg0, env_params)
-                if during is None:
-                    during = make_group_eval(
-                        test_env,
-                        act_fn,
-                        cfg0.eval.episodes_during_training,
-                        params.max_steps,
-                        cfg0.eval.get("greedy", True),
-                        mesh,
-                    )
-                out = jax.device_get(
-                    during(params, jax.random.PRNGKey(cfg0.eval.seed), carry.train_state)
-                )
-                for i, w in enumerate(writers):
-                    rec = {k: np.asarray(v[i]) for k, v in out.items()}
-                    rec["max_steps"] = int(params.max_steps)
-                    ev = evaluate.summary_tables(rec, test_env.bank)
-                    _write_eval_metrics(w, step, ev["overall"])
-            if step % cfg0.checkpoint_every == 0 or step == cfg0.total_steps:
-                ckpt.save(step, trainer.checkpoint_items(carry))
-            if interrupt.hit:
-                if ckpt.latest_step() != step:
-                    ckpt.save(step, trainer.checkpoint_items(carry))
-                print(
-                    f"[sweep {group}] interrupted at step {step}: saved "
-                    f"{gdir / 'checkpoints' / str(step)}; rerun the same command to resume"
-                )
-                for w in writers:
-                    w.close()
-                ckpt.close()
-                return [{"interrupted_at": step}]
-    ckpt.close()
+    algo = algorithm(sweep, runs, world, learner, mesh, status, save_status, gdir)
+    paths = loop.Paths(gdir / "checkpoints", [gdir / r.name for r in runs], gdir)
+    results = loop.run(algo, cfg0, paths, resume, verbose=verbose)
+    if isinstance(results, dict):  # interrupted
+        return [results]
+    return [_run_record(group, r, status) for r in results]
 
-    # Each run's final learner and world as a single-run checkpoint (experiments.evaluate).
-    results = []
-    for i, run in enumerate(runs):
-        rdir = gdir / run.name
-        records = read_jsonl(rdir / "metrics.jsonl")
-        plot_curves(
-            records,
-            rdir / "learning_curves.png",
-            keys=[k for k in records[-1] if k.startswith("train/")] if records else None,
-        )
-        rc = Checkpointer(rdir / "checkpoints", keep=1)
-        rc.save(step, trainer.checkpoint_items(unstack(carry, i)))
-        rc.close()
-        results.append({"run": run, "train": records[-1] if records else {}})
-    if not cfg0.eval.at_end:
-        for w in writers:
-            w.close()
-        return [_run_record(group, r, status) for r in results]
 
-    budgets = [int(cfg0.eval.max_steps), *[int(m) for m in sweep.get("extra_eval_max_steps", ())]]
+def final_evaluation(
+    cfg0, gdir: Path, world, act_fn, train_states, step: int, extra_budgets, results, writers, mesh
+) -> None:
+    """Each run and the random walk on the same test episodes, at ``config.eval.max_steps``
+    and each of `extra_budgets`; tables in each run's ``eval/`` (``eval/test-step<N>-max<M>/``
+    for the extra budgets), the first budget's overall metrics to its metrics.jsonl."""
+    _, test_env, env_params = world
+    budgets = [int(cfg0.eval.max_steps), *extra_budgets]
     key = jax.random.PRNGKey(cfg0.eval.seed)
     for budget in dict.fromkeys(budgets):
         params = evaluation.eval_params(cfg0, env_params, budget)
@@ -468,7 +416,7 @@ def run_group(
             test_env,
             params,
             act_fn,
-            carry.train_state,
+            train_states,
             key,
             cfg0.eval.episodes,
             budget,
@@ -482,36 +430,19 @@ def run_group(
             "episodes": int(cfg0.eval.episodes),
             "max_steps": budget,
             "device": jax.devices()[0].device_kind,
-            "sweep_group": group,
+            "sweep_group": gdir.name,
         }
-        for i, (res, rec) in enumerate(zip(results, per_run, strict=True)):
+        for res, rec, writer in zip(results, per_run, writers, strict=True):
             run = res["run"]
             rdir = gdir / run.name
-            out = (
-                rdir / "eval"
-                if budget == budgets[0]
-                else rdir / "eval" / f"test-step{step}-max{budget}"
-            )
+            first = budget == budgets[0]
+            out = rdir / "eval" if first else rdir / "eval" / f"test-step{step}-max{budget}"
             tables = _write_eval(out, run.config.model.variant, rec, rw, test_env.bank, meta)
-            if budget == budgets[0]:
-                _write_eval_metrics(writers[i], step, tables["learner"]["overall"])
+            if first:
+                loop.write_eval(writer, step, tables["learner"]["overall"])
                 res["eval"] = tables["learner"]["overall"]
             else:
                 res.setdefault("eval_budgets", {})[budget] = tables["learner"]["overall"]
-    for w in writers:
-        w.close()
-    return [_run_record(group, r, status) for r in results]
-
-
-def _write_eval_metrics(writer: MetricWriter, step: int, overall: dict) -> None:
-    """`eval/*` to metrics.jsonl, wall-clock ones to timing.jsonl (so that metrics.jsonl is
-    the same for the same config and seeds, resumed or not)."""
-    writer.write(step, {f"eval/{k}": v for k, v in overall.items() if "wall_time" not in k})
-    writer.write(
-        step,
-        {f"eval/{k}": v for k, v in overall.items() if "wall_time" in k},
-        name="timing.jsonl",
-    )
 
 
 def _run_record(group: str, res: dict, status: dict) -> dict:
@@ -538,7 +469,7 @@ def run_sweep(sweep, workdir: str | Path, force: bool = False, *, verbose: bool 
     names = group_names(sweep)
     for g in names:  # expand (and validate) everything before any work
         expand_runs(sweep, g)
-    resume = trainer.prepare_workdir(sweep, workdir, force)
+    resume = loop.prepare_workdir(sweep, workdir, force)
     records = []
     t0 = time.perf_counter()
     for g in names:
@@ -556,118 +487,3 @@ def run_sweep(sweep, workdir: str | Path, force: bool = False, *, verbose: bool 
         )
         print(table["markdown"])
     return {"runs": records, "summary": table}
-
-
-# ----------------------------------------------------------------------------- summary
-def summarise_sweep(records: list[dict], seed_axis: str = "seed") -> dict:
-    """One row per setting (group and every axis value but the seed): for each metric of
-    `SUMMARY_METRICS` the mean, the standard deviation (ddof 1; 0 with one seed) and min/max
-    over the seeds. Diverged runs are left out of the statistics and counted in `diverged`."""
-    rows: dict[tuple, dict] = {}
-    for r in records:
-        setting = {k: v for k, v in r["values"].items() if k != seed_axis}
-        key = (r["group"], tuple(sorted(setting.items())))
-        row = rows.setdefault(
-            key,
-            {
-                "group": r["group"],
-                "variant": r["variant"],
-                "setting": setting,
-                "seeds": [],
-                "diverged": 0,
-                "_vals": {},
-            },
-        )
-        if r.get("diverged_at") is not None:
-            row["diverged"] += 1
-            continue
-        row["seeds"].append(r["values"].get(seed_axis))
-        for src, m in SUMMARY_METRICS:
-            v = r.get(src, {}).get(m)
-            if v is not None and math.isfinite(float(v)):
-                row["_vals"].setdefault(f"{src}/{m}", []).append(float(v))
-    out_rows = []
-    for row in rows.values():
-        stats = {}
-        for name, vals in row.pop("_vals").items():
-            a = np.asarray(vals, np.float64)
-            stats[name] = {
-                "mean": float(a.mean()),
-                "std": float(a.std(ddof=1)) if len(a) > 1 else 0.0,
-                "min": float(a.min()),
-                "max": float(a.max()),
-                "n": len(a),
-            }
-        out_rows.append({**row, "metrics": stats})
-    return {"rows": out_rows, "markdown": _summary_markdown(out_rows)}
-
-
-def _cell(stats: dict | None, pct: bool) -> str:
-    if not stats:
-        return "-"
-    s = 100.0 if pct else 1.0
-    return f"{s * stats['mean']:.{1 if pct else 3}f} ± {s * stats['std']:.{1 if pct else 3}f}"
-
-
-def _setting_str(setting: dict) -> str:
-    return ", ".join(f"{k}={_fmt_value(v)}" for k, v in setting.items()) or "-"
-
-
-def _summary_markdown(rows: list[dict]) -> str:
-    cols = [f"{s}/{m}" for s, m in SUMMARY_METRICS]
-    pct = {c: c.startswith("eval/") and not c.endswith("path_length") for c in cols}
-    pct["train/accuracy"] = True
-    head = "| group | variant | setting | seeds | " + " | ".join(
-        f"{c}{' %' if pct[c] else ''}" for c in cols
-    )
-    lines = [head + " |", "|---|---|---|---:|" + "---:|" * len(cols)]
-    for r in rows:
-        n = f"{len(r['seeds'])}" + (f" (+{r['diverged']} diverged)" if r["diverged"] else "")
-        cells = [_cell(r["metrics"].get(c), pct[c]) for c in cols]
-        lines.append(
-            f"| {r['group']} | {r['variant']} | {_setting_str(r['setting'])} | {n} | "
-            + " | ".join(cells)
-            + " |"
-        )
-    return "\n".join(lines) + "\n\nCells: mean ± standard deviation over seeds (ddof 1)."
-
-
-def write_summary(table: dict, workdir: Path) -> None:
-    """`summary.md`, `summary.json` and `summary.csv` (one line per setting and metric)."""
-    (workdir / "summary.md").write_text(table["markdown"] + "\n")
-    (workdir / "summary.json").write_text(json.dumps(table["rows"], indent=2, default=float))
-    buf = io.StringIO()
-    w = csv.writer(buf)
-    w.writerow(
-        [
-            "group",
-            "variant",
-            "setting",
-            "seeds",
-            "diverged",
-            "metric",
-            "mean",
-            "std",
-            "min",
-            "max",
-            "n",
-        ]
-    )
-    for r in table["rows"]:
-        for name, s in r["metrics"].items():
-            w.writerow(
-                [
-                    r["group"],
-                    r["variant"],
-                    _setting_str(r["setting"]),
-                    len(r["seeds"]),
-                    r["diverged"],
-                    name,
-                    s["mean"],
-                    s["std"],
-                    s["min"],
-                    s["max"],
-                    s["n"],
-                ]
-            )
-    (workdir / "summary.csv").write_text(buf.getvalue())

@@ -21,7 +21,7 @@ from flax import struct
 
 from neonav_jax.env import AutoReset
 from neonav_jax.models.baselines import ACOutput, build_baseline
-from neonav_jax.train import rl
+from neonav_jax.train import actor_critic, baselines, rl
 from neonav_jax.train.cache import enable_compilation_cache
 from neonav_jax.train.checkpoint import Checkpointer
 from neonav_jax.train.config import ConfigError, apply_overrides, load_config, validate
@@ -262,7 +262,7 @@ def test_gae_matches_numpy_reference(rng, lam):
     term = rng.random((t_len, b)) < 0.2
     trunc = ~term & (rng.random((t_len, b)) < 0.2)
     boot = np.where(trunc, rng.normal(size=(t_len, b)), 0).astype(np.float32)
-    adv, ret = rl.compute_gae(
+    adv, ret = actor_critic.compute_gae(
         *map(jnp.asarray, (reward, value, last, term, trunc, boot)), gamma, lam
     )
     adv_np, ret_np = gae_numpy(reward, value, last, term, trunc, boot, gamma, lam)
@@ -273,7 +273,7 @@ def test_gae_matches_numpy_reference(rng, lam):
 def test_gae_truncation_bootstraps_but_termination_does_not():
     # One env, two steps, each ending an episode; V = 0 everywhere except the bootstrap.
     z = jnp.zeros((2, 1))
-    adv, _ = rl.compute_gae(
+    adv, _ = actor_critic.compute_gae(
         z + 1.0,
         z,
         jnp.zeros(1),
@@ -296,7 +296,9 @@ def test_successor_targets_follow_the_td_recursion_per_feature(rng):
     term = rng.random((t_len, b)) < 0.25
     trunc = ~term & (rng.random((t_len, b)) < 0.25)
     boot = np.where(trunc[..., None], rng.normal(size=(t_len, b, d)), 0).astype(np.float32)
-    got = rl.successor_targets(*map(jnp.asarray, (phi, psi, last, term, trunc, boot)), gamma)
+    got = actor_critic.successor_targets(
+        *map(jnp.asarray, (phi, psi, last, term, trunc, boot)), gamma
+    )
     want = np.zeros_like(phi)
     nxt = last
     for t in reversed(range(t_len)):
@@ -312,7 +314,7 @@ def test_successor_losses_by_hand():
         "phi": jnp.array([[0.5, -1.0]]),
         "w": jnp.array([[2.0, 1.0]]),
     }
-    out = rl.successor_losses(extras, jnp.array([1.0]), jnp.array([[0.0, 4.0]]))
+    out = actor_critic.successor_losses(extras, jnp.array([1.0]), jnp.array([[0.0, 4.0]]))
     np.testing.assert_allclose(float(out["loss_sf"]), 0.5 * (1.0 + 4.0) / 2)  # mean over d
     np.testing.assert_allclose(float(out["loss_reward"]), 0.5 * (0.0 - 1.0) ** 2)
 
@@ -323,7 +325,7 @@ def test_a2c_policy_gradient_is_the_score_function_times_advantage():
     action, adv = jnp.array([4]), jnp.array([2.0])
 
     def loss(z):
-        return rl.actor_critic_loss(
+        return actor_critic.actor_critic_loss(
             z,
             jnp.zeros(1),
             action,
@@ -349,7 +351,7 @@ def test_ppo_matches_a2c_at_ratio_one_and_clips_beyond():
     kw = dict(clip_eps=0.2, vf_coef=0.0, ent_coef=0.0)
 
     def loss(z, old, ppo):
-        return rl.actor_critic_loss(
+        return actor_critic.actor_critic_loss(
             z, jnp.zeros(1), action, old, jnp.zeros(1), adv, jnp.zeros(1), ppo=ppo, **kw
         )[0]
 
@@ -359,7 +361,7 @@ def test_ppo_matches_a2c_at_ratio_one_and_clips_beyond():
     # ratio = e^1 > 1 + eps with a positive advantage: the clipped surrogate has no gradient
     g_clip = jax.grad(loss)(logits, jnp.array([logp - 1.0]), True)
     np.testing.assert_allclose(g_clip, 0.0, atol=1e-7)
-    _, m = rl.actor_critic_loss(
+    _, m = actor_critic.actor_critic_loss(
         logits,
         jnp.zeros(1),
         action,
@@ -376,7 +378,7 @@ def test_ppo_matches_a2c_at_ratio_one_and_clips_beyond():
 
 def test_value_loss_and_entropy_by_hand():
     logits = jnp.zeros((2, 7))  # uniform: entropy log 7
-    _, m = rl.actor_critic_loss(
+    _, m = actor_critic.actor_critic_loss(
         logits,
         jnp.array([1.0, 2.0]),
         jnp.array([0, 1]),
@@ -489,11 +491,11 @@ def test_chunks_resume_exactly_through_a_checkpoint(key, tmp_path):
         straight, _ = chunk(straight, base, jnp.int32(start))
     c, _ = chunk(carry, base, jnp.int32(0))
     ckpt = Checkpointer(tmp_path / "ckpt")
-    ckpt.save(2, rl.checkpoint_items(c))
+    ckpt.save(2, baselines.checkpoint_items(c))
     ckpt.close()
     template = setup(model, jax.random.PRNGKey(99), max_steps=4, num_envs=4)[2]
-    step, items = Checkpointer(tmp_path / "ckpt").restore(rl.checkpoint_items(template))
-    resumed = rl.carry_from_items(items)
+    step, items = Checkpointer(tmp_path / "ckpt").restore(baselines.checkpoint_items(template))
+    resumed = baselines.carry_from_items(items)
     assert step == 2
     for start in (2, 4):
         resumed, _ = chunk(resumed, base, jnp.int32(start))
@@ -514,24 +516,24 @@ def test_configs_load_validate_and_shrink(name):
     from experiments.configs.baselines import common
 
     c = load_config(CONFIGS / f"{name}.py")
-    rl._check(c)
+    baselines.check(c)
     assert c.trainer == ("none" if name == "random_walk" else "rl")
     if name != "random_walk":
         assert c.model.backbone == "resnet50" and c.model.variant == name
         frames = c.total_steps * c.num_envs * c.rl.rollout_length
         assert frames == pytest.approx(common.BUDGET_FRAMES, rel=0.01)
     tiny = apply_overrides(c, common.tiny(c))
-    rl._check(tiny)
+    baselines.check(tiny)
     if name == "random_walk":
         with pytest.raises(ConfigError, match="random_walk"):
-            rl._check(apply_overrides(tiny, ["trainer=rl"]))
+            baselines.check(apply_overrides(tiny, ["trainer=rl"]))
     else:
         with pytest.raises(ConfigError, match="rl.algorithm"):
-            rl._check(apply_overrides(c, ["rl.algorithm=a3c"]))
+            baselines.check(apply_overrides(c, ["rl.algorithm=a3c"]))
         assert (c.rl.sf_coef > 0) == (name == "hausr")  # successor features: HAUSR only
         if name != "hausr":
             with pytest.raises(ConfigError, match="hausr"):
-                rl._check(apply_overrides(c, ["rl.sf_coef=1.0"]))
+                baselines.check(apply_overrides(c, ["rl.sf_coef=1.0"]))
 
 
 def _tiny(name, *extra):
@@ -548,7 +550,7 @@ def test_train_resume_and_evaluate_workdir(tmp_path):
     enable_compilation_cache(tmp_path / "xla")  # the resumed run reuses the first's programs
     config = _tiny("lstm_nav")
     a = tmp_path / "a"
-    result = rl.train_and_evaluate_rl(config, a)
+    result = baselines.train_and_evaluate_rl(config, a)
     assert result["frames"] == config.total_steps * config.num_envs * config.rl.rollout_length
     for f in (
         "config.json",
@@ -565,7 +567,7 @@ def test_train_resume_and_evaluate_workdir(tmp_path):
     b = tmp_path / "b"
     shutil.copytree(a, b, ignore=shutil.ignore_patterns("4", "eval"))
     assert sorted(p.name for p in (b / "checkpoints").iterdir() if p.name.isdigit()) == ["2"]
-    rl.train_and_evaluate_rl(config, b)
+    baselines.train_and_evaluate_rl(config, b)
     assert (a / "metrics.jsonl").read_text() == (b / "metrics.jsonl").read_text()
     pa, _ = rl.restore_policy(config, a)
     pb, step = rl.restore_policy(config, b)
@@ -576,4 +578,4 @@ def test_train_resume_and_evaluate_workdir(tmp_path):
     from neonav_jax.train.trainer import WorkdirError
 
     with pytest.raises(WorkdirError):
-        rl.train_and_evaluate_rl(_tiny("lstm_nav", "seed=1"), b)
+        baselines.train_and_evaluate_rl(_tiny("lstm_nav", "seed=1"), b)

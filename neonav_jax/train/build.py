@@ -1,0 +1,119 @@
+"""From a config to the things every kind of run is made of: the world and the learner.
+
+    train_env, test_env, env_params = build_world(config)
+    model, loss_fn, act_fn, weights = build_learner(config)
+    state = create_train_state(model, config, key)
+
+Shared by the imitation algorithm, the actor-critic baselines (the world only), sweeps,
+workdir evaluation and the benchmarks, so each builds its world the same way.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from neonav_jax import losses
+from neonav_jax.env import EnvConfig, EnvParams, NavEnv
+from neonav_jax.models import build_variant, init_variables
+from neonav_jax.scenes import ROOM_TYPES, compile_bank, concat_banks, load_ithor
+from neonav_jax.scenes.procedural import sample_rooms
+from neonav_jax.train.state import TrainState, make_optimizer
+
+__all__ = ["build_bank", "build_world", "build_learner", "create_train_state", "curriculum_of"]
+
+
+# ----------------------------------------------------------------------------- world
+def build_bank(data_cfg, split: str, seed: int = 0):
+    """The iTHOR rooms of `split` (optionally the first few per room type), compiled; on the
+    training split plus `data_cfg.procedural_per_type` procedural rooms of each type."""
+    types = tuple(data_cfg.room_types) or None
+    rooms = load_ithor(split=split, room_types=types)
+    if data_cfg.get("max_scenes_per_type", 0):
+        rooms = _per_type_prefix(rooms, data_cfg.max_scenes_per_type)
+    bank = compile_bank(rooms)
+    n_proc = data_cfg.get("procedural_per_type", 0)
+    if n_proc and split == data_cfg.train_split:
+        key = jax.random.PRNGKey(seed)
+        extra = [
+            sample_rooms(jax.random.fold_in(key, i), n_proc, t)
+            for i, t in enumerate(types or ROOM_TYPES)
+        ]
+        bank = concat_banks(bank, *extra)
+    return bank
+
+
+def _per_type_prefix(rooms, n):
+    counts, keep = {}, []
+    for r in rooms:
+        counts[r.room_type] = counts.get(r.room_type, 0) + 1
+        if counts[r.room_type] <= n:
+            keep.append(r)
+    return keep
+
+
+def build_env(config, split: str) -> NavEnv:
+    """One split's `NavEnv` (``config.env`` holds its `EnvConfig` fields)."""
+    return NavEnv(build_bank(config.data, split, config.seed), EnvConfig(**config.env.to_dict()))
+
+
+def build_world(config):
+    """Train and test environments (same config, different banks) and their shared params.
+
+    `config.env` holds `EnvConfig` fields (static: renderer, image size, headings, success
+    radius); `config.env_params` holds `EnvParams` fields (numeric: episode limit, rewards).
+    """
+    env_cfg = EnvConfig(**config.env.to_dict())
+    train_env = NavEnv(build_bank(config.data, config.data.train_split, config.seed), env_cfg)
+    test_env = NavEnv(build_bank(config.data, config.data.test_split), env_cfg)
+    params = EnvParams(**config.env_params.to_dict())
+    return train_env, test_env, params
+
+
+# ----------------------------------------------------------------------------- learner
+def build_learner(config):
+    """Model, pure `loss_fn` and `act_fn` closures, and the config's loss weights.
+
+    `loss_fn(params, batch_stats, batch, key, weights) -> (J, (metrics, new_batch_stats))`;
+    `act_fn(params, batch_stats, obs, prev_action) -> logits [B, 7]` (greedy inference path).
+    """
+    model_kwargs = config.model.kwargs.to_dict()
+    backbone_kwargs = config.model.backbone_kwargs.to_dict()
+    if config.precision == "bfloat16":
+        model_kwargs["dtype"] = jnp.bfloat16
+        backbone_kwargs["dtype"] = jnp.bfloat16
+    model, loss_kwargs = build_variant(
+        config.model.variant, backbone_kwargs=backbone_kwargs, **model_kwargs
+    )
+    objective = losses.make_loss_fn(model, **loss_kwargs, **config.loss.kwargs.to_dict())
+    weights = losses.LossWeights.create(**config.loss.weights.to_dict())
+
+    def loss_fn(params, batch_stats, batch, key, weights):
+        total, aux = objective(params, batch, key, weights, batch_stats)
+        return total, (aux.metrics, aux.batch_stats)
+
+    def act_fn(params, batch_stats, obs, prev_action):
+        variables = {"params": params}
+        if batch_stats:
+            variables["batch_stats"] = batch_stats
+        return model.apply(variables, obs["rgb"], obs["goal_rgb"], prev_action, method="act")
+
+    return model, loss_fn, act_fn, weights
+
+
+def create_train_state(model, config, key) -> TrainState:
+    variables = init_variables(model, key, image_size=config.env.image_size)
+    return TrainState.create(
+        apply_fn=model.apply,
+        params=variables["params"],
+        batch_stats=variables.get("batch_stats", {}),
+        tx=make_optimizer(config.optimizer),
+    )
+
+
+def curriculum_of(config) -> tuple[int, int, int] | None:
+    """``config.curriculum`` as `imitation.make_one_step` takes it (None when off)."""
+    cur = config.get("curriculum")
+    if cur is None or not cur.get("start", 0):
+        return None
+    return int(cur.start), int(cur.final), int(cur.steps)

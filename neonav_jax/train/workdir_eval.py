@@ -1,0 +1,106 @@
+"""Evaluate a run folder: read its config, restore its learner from a checkpoint, and run the
+final tables (beside the random walk), probes and strips on a split. What
+`python -m experiments.evaluate --workdir W` calls, for any trainer (imitation, the
+actor-critic baselines, the random walk)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import jax
+
+from neonav_jax.env import EnvConfig, EnvParams, NavEnv
+from neonav_jax.train import baselines, build, evaluation, rl
+from neonav_jax.train.checkpoint import Checkpointer
+from neonav_jax.train.config import from_json
+
+__all__ = ["evaluate_workdir", "evaluate_workdir_rl", "read_config"]
+
+
+def read_config(workdir: str | Path):
+    """The run config a workdir was trained with (``config.json``)."""
+    path = Path(workdir) / "config.json"
+    if not path.exists():
+        raise FileNotFoundError(f"{path} not found: is {workdir} a training workdir?")
+    return from_json(path.read_text())
+
+
+def evaluate_workdir(
+    workdir: Path,
+    checkpoint: int | None = None,
+    split: str = "test",
+    episodes: int | None = None,
+    max_steps: int | None = None,
+    strip: int = 4,
+    probes: bool = False,
+) -> Path:
+    """Restore the learner of `workdir` (latest or `checkpoint`) and evaluate it on `split`;
+    returns the folder of the tables, ``eval/<split>-step<N>-max<M>/``."""
+    config = read_config(workdir)
+    if config.get("trainer", "imitation") in ("rl", "none"):
+        return evaluate_workdir_rl(config, workdir, checkpoint, split, episodes, max_steps)
+    ckpt = Checkpointer(Path(workdir) / "checkpoints", keep=config.keep_checkpoints)
+    model, _, act_fn, _ = build.build_learner(config)
+    like = build.create_train_state(model, config, jax.random.PRNGKey(0))
+    step, items = ckpt.restore({"train_state": like}, step=checkpoint)
+    train_state = items["train_state"]
+    env = build.build_env(config, split)
+    env_params = EnvParams(**config.env_params.to_dict())
+    max_steps = int(max_steps or config.eval.max_steps)
+    out = Path(workdir) / "eval" / f"{split}-step{step}-max{max_steps}"
+    evaluation.final_evaluation(
+        config, env, env_params, train_state, act_fn, out, episodes=episodes, max_steps=max_steps
+    )
+    if probes:
+        evaluation.probe_evaluation(
+            config,
+            env,
+            env_params.replace(max_steps=max_steps),
+            train_state,
+            act_fn,
+            out,
+            int(episodes or config.eval.episodes),
+        )
+        print((out / "probes.md").read_text())
+    if strip:
+        params = evaluation.eval_params(config, env_params, max_steps)
+        trace = evaluation.rollout_trace(
+            env,
+            params,
+            evaluation.make_policy(act_fn, train_state, config.eval.get("greedy", True)),
+            jax.random.PRNGKey(config.eval.seed + 1),
+            strip,
+            max_steps,
+        )
+        evaluation.draw_strip(env.bank, trace, out / "strip.png")
+    (out / "checkpoint.json").write_text(
+        json.dumps(
+            {"step": step, **dataclasses.asdict(EnvConfig(**config.env.to_dict()))}, default=str
+        )
+    )
+    return out
+
+
+def evaluate_workdir_rl(
+    config,
+    workdir: Path,
+    checkpoint: int | None = None,
+    split: str = "test",
+    episodes: int | None = None,
+    max_steps: int | None = None,
+) -> Path:
+    """`evaluate_workdir` for a baseline workdir (``config.trainer`` "rl" or "none"): the
+    same episodes and the same files, under ``eval/<split>-step<N>-max<M>/``."""
+    policy, step = rl.restore_policy(config, workdir, checkpoint)
+    env = rl.WithRoomType(
+        NavEnv(build.build_bank(config.data, split), EnvConfig(**config.env.to_dict()))
+    )
+    env_params = EnvParams(**config.env_params.to_dict())
+    max_steps = int(max_steps or config.eval.max_steps)
+    out = Path(workdir) / "eval" / f"{split}-step{step}-max{max_steps}"
+    baselines.final_evaluation(
+        config, env, env_params, policy, out, episodes=episodes, max_steps=max_steps, where=split
+    )
+    return out

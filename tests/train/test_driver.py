@@ -1,0 +1,128 @@
+"""The one driver (`neonav_jax.train.loop`): the imitation run, a baseline and a two-run sweep
+each write the metrics the three drivers wrote before they became one (tests/data/golden,
+commit 7637f72), and each resumes bit-exactly from a checkpoint through the same loop."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+from pathlib import Path
+
+import jax
+import numpy as np
+import orbax.checkpoint as ocp
+import pytest
+
+from neonav_jax.train import baselines, sweep, trainer
+from neonav_jax.train.cache import enable_compilation_cache
+from neonav_jax.train.config import apply_overrides, load_config, validate
+
+ROOT = Path(__file__).resolve().parents[2]
+GOLDEN = ROOT / "tests" / "data" / "golden"
+CONFIGS = ROOT / "experiments" / "configs"
+
+
+@pytest.fixture(scope="module", autouse=True)
+def cache(tmp_path_factory):
+    return enable_compilation_cache(tmp_path_factory.mktemp("xla-cache"))
+
+
+def _records(path: Path) -> list[dict]:
+    return [json.loads(x) for x in path.read_text().splitlines() if x.strip()]
+
+
+def _close(a, b, rtol: float) -> bool:
+    if isinstance(a, float) and math.isnan(a):
+        return isinstance(b, float) and math.isnan(b)
+    return math.isclose(a, b, rel_tol=rtol, abs_tol=1e-6)
+
+
+def assert_matches_golden(path: Path, golden: Path, rtol: float = 1e-3) -> None:
+    """Same records, same steps, same keys; values equal up to `rtol` (another CPU may round
+    reductions differently)."""
+    got, want = _records(path), _records(golden)
+    assert [sorted(r) for r in got] == [sorted(r) for r in want]
+    assert [r["step"] for r in got] == [r["step"] for r in want]
+    for g, w in zip(got, want, strict=True):
+        bad = {k: (g[k], w[k]) for k in w if not _close(g[k], w[k], rtol)}
+        assert not bad, f"step {w['step']}: {bad}"
+
+
+def _drop_last_checkpoint(src: Path, dst: Path, ckpt_dirs=("checkpoints",)) -> None:
+    """A copy of a finished workdir as a run killed after its second-to-last checkpoint."""
+    shutil.copytree(src, dst, ignore=shutil.ignore_patterns("eval", "*.png"))
+    for d in ckpt_dirs:
+        steps = sorted(int(p.name) for p in (dst / d).iterdir() if p.name.isdigit())
+        shutil.rmtree(dst / d / str(steps[-1]))
+
+
+def _same_tree(a, b) -> bool:
+    return all(jax.tree_util.tree_leaves(jax.tree_util.tree_map(np.array_equal, a, b)))
+
+
+def _train_state(ckpt_dir: Path):
+    """The latest checkpoint's ``train_state`` item as saved (no template)."""
+    step = max(int(p.name) for p in ckpt_dir.iterdir() if p.name.isdigit())
+    return ocp.StandardCheckpointer().restore(ckpt_dir / str(step) / "train_state")
+
+
+def test_imitation_matches_golden_and_resumes_exactly(tmp_path):
+    c = load_config(CONFIGS / "tiny.py")
+    c = validate(
+        apply_overrides(
+            c,
+            [
+                "total_steps=10",
+                "steps_per_chunk=5",
+                "checkpoint_every=5",
+                "eval_every=5",
+                "dagger_prob=0.0",
+                "eval.at_end=False",
+            ],
+        )
+    )
+    a, b = tmp_path / "a", tmp_path / "b"
+    trainer.train_and_evaluate(c, a)
+    assert_matches_golden(a / "metrics.jsonl", GOLDEN / "imitation.metrics.jsonl")
+    _drop_last_checkpoint(a, b)
+    trainer.train_and_evaluate(c, b)
+    assert (a / "metrics.jsonl").read_text() == (b / "metrics.jsonl").read_text()
+    assert _same_tree(_train_state(a / "checkpoints"), _train_state(b / "checkpoints"))
+
+
+def test_baseline_matches_golden_and_resumes_exactly(tmp_path):
+    from experiments.configs.baselines import common
+
+    c = load_config(CONFIGS / "baselines" / "lstm_nav.py")
+    c = validate(apply_overrides(c, common.tiny(c)))
+    a, b = tmp_path / "a", tmp_path / "b"
+    result = baselines.train_and_evaluate_rl(c, a)
+    assert result["frames"] == c.total_steps * c.num_envs * c.rl.rollout_length
+    assert_matches_golden(a / "metrics.jsonl", GOLDEN / "lstm_nav.metrics.jsonl")
+    _drop_last_checkpoint(a, b)
+    baselines.train_and_evaluate_rl(c, b)
+    assert (a / "metrics.jsonl").read_text() == (b / "metrics.jsonl").read_text()
+    assert _same_tree(_train_state(a / "checkpoints"), _train_state(b / "checkpoints"))
+
+
+def test_two_run_sweep_matches_golden_and_resumes_exactly(tmp_path):
+    s = load_config(CONFIGS / "sweeps" / "tiny.py")
+    s.base.eval.at_end = False
+    s.base.dagger_prob = 0.0
+    a, b = tmp_path / "a", tmp_path / "b"
+    sweep.run_sweep(s, a, verbose=False)
+    runs = sweep.expand_runs(s, "neonav")
+    assert len(runs) == 2
+    for run in runs:
+        got = a / "neonav" / run.name / "metrics.jsonl"
+        assert_matches_golden(got, GOLDEN / f"sweep.{run.name}.metrics.jsonl")
+    _drop_last_checkpoint(a, b, ckpt_dirs=("neonav/checkpoints",))
+    for run in runs:
+        shutil.rmtree(b / "neonav" / run.name / "checkpoints")
+    sweep.run_sweep(s, b, verbose=False)
+    for run in runs:
+        rel = Path("neonav") / run.name
+        assert (a / rel / "metrics.jsonl").read_text() == (b / rel / "metrics.jsonl").read_text()
+        pa, pb = _train_state(a / rel / "checkpoints"), _train_state(b / rel / "checkpoints")
+        assert _same_tree(pa, pb)
