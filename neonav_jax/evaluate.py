@@ -28,8 +28,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from neonav_jax.env import core, metrics
+from neonav_jax.env import EnvConfig, NavEnv, core, metrics
 from neonav_jax.scenes.bank import ROOM_TYPES, SceneBank
+from neonav_jax.scenes.categories import TARGETS
+from neonav_jax.scenes.compile import compile_bank
+from neonav_jax.scenes.ithor import load_ithor
 
 __all__ = [
     "PolicyFn",
@@ -175,10 +178,6 @@ def run_episodes(
 
 # ------------------------------------------------------------------------------- tables
 def _target_names(records, bank: SceneBank) -> np.ndarray:
-    try:
-        from neonav_jax.scenes.categories import TARGETS
-    except ImportError:  # pragma: no cover - the vocabulary ships with the package
-        TARGETS = ()
     ids = np.asarray(records["target_id"])
     return np.array([TARGETS[i] if 0 <= i < len(TARGETS) else f"target {i}" for i in ids])
 
@@ -298,10 +297,6 @@ def records_to_json(records: dict, bank: SceneBank) -> list[dict]:
 
 # ---------------------------------------------------------------------------------- CLI
 def main(argv: list[str] | None = None) -> int:
-    from neonav_jax.env import EnvConfig, NavEnv
-    from neonav_jax.scenes.compile import compile_bank
-    from neonav_jax.scenes.ithor import load_ithor
-
     p = argparse.ArgumentParser(
         prog="python -m neonav_jax.evaluate",
         description=__doc__,

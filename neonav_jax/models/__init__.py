@@ -20,6 +20,7 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
+from neonav_jax.models.backbones import get_backbone
 from neonav_jax.models.neonav import NUM_ACTIONS, NeoNav, PlainNav
 
 __all__ = [
@@ -87,8 +88,6 @@ def _resolve_backbone(backbone: str | nn.Module, backbone_kwargs: Mapping[str, A
         return backbone
     if not isinstance(backbone, str):
         raise TypeError(f"backbone must be a name or a flax Module, got {type(backbone)!r}")
-    from neonav_jax.models.backbones import get_backbone
-
     return get_backbone(backbone, **dict(backbone_kwargs or {}))
 
 

@@ -45,6 +45,7 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
+from neonav_jax.models.backbones import get_backbone
 from neonav_jax.models.neonav import IMAGENET_MEAN, IMAGENET_STD, NUM_ACTIONS, normalize_images
 
 __all__ = [
@@ -369,7 +370,5 @@ def build_baseline(
     if variant not in BASELINES:
         raise ValueError(f"unknown baseline {variant!r}; choose one of {sorted(BASELINES)}")
     if isinstance(backbone, str):
-        from neonav_jax.models.backbones import get_backbone
-
         backbone = get_backbone(backbone, **(backbone_kwargs or {}))
     return BASELINES[variant](backbone=backbone, **kwargs)

@@ -15,34 +15,35 @@ import sys
 import time
 from pathlib import Path
 
+import jax
+import numpy as np
+
 from neonav_jax.scenes.bank import ROOM_TYPES
+from neonav_jax.scenes.compile import compile_bank
+from neonav_jax.scenes.draw import draw_scene
+from neonav_jax.scenes.grid import GridOptions
+from neonav_jax.scenes.ithor import get_room, load_ithor
+from neonav_jax.scenes.mjcf import to_mjcf
+from neonav_jax.scenes.procedural import sample_rooms
+from neonav_jax.scenes.schema import SceneError, load_room, save_room
+from neonav_jax.scenes.stats import format_table, per_scene, per_type
 
 
 def _room(spec: str):
-    from neonav_jax.scenes.ithor import get_room
-    from neonav_jax.scenes.schema import load_room
-
     return load_room(spec) if spec.endswith((".json", ".json.gz")) else get_room(spec)
 
 
 def _options(args):
-    from neonav_jax.scenes.grid import GridOptions
-
     return GridOptions(agent_radius=args.agent_radius, n_headings=args.n_headings)
 
 
 def cmd_show(args) -> int:
-    from neonav_jax.scenes.compile import compile_bank
-    from neonav_jax.scenes.draw import draw_scene
-
     bank = compile_bank([_room(args.scene)], options=_options(args))
     print(draw_scene(bank, 0, args.out))
     return 0
 
 
 def cmd_validate(args) -> int:
-    from neonav_jax.scenes.schema import SceneError, load_room
-
     bad = 0
     for f in args.files:
         try:
@@ -55,26 +56,18 @@ def cmd_validate(args) -> int:
 
 
 def cmd_export(args) -> int:
-    from neonav_jax.scenes.schema import save_room
-
     save_room(_room(args.scene), args.out)
     print(args.out)
     return 0
 
 
 def cmd_mjcf(args) -> int:
-    from neonav_jax.scenes.mjcf import to_mjcf
-
     Path(args.out).write_text(to_mjcf(_room(args.scene), options=_options(args)))
     print(args.out)
     return 0
 
 
 def cmd_stats(args) -> int:
-    from neonav_jax.scenes.compile import compile_bank
-    from neonav_jax.scenes.ithor import load_ithor
-    from neonav_jax.scenes.stats import format_table, per_type
-
     bank = compile_bank(load_ithor(args.split), options=_options(args))
     print(
         f"iTHOR split={args.split}: {bank.num_scenes} rooms, grid {bank.grid_shape}, "
@@ -85,14 +78,6 @@ def cmd_stats(args) -> int:
 
 
 def cmd_procedural(args) -> int:
-    import jax
-    import numpy as np
-
-    from neonav_jax.scenes.compile import compile_bank
-    from neonav_jax.scenes.ithor import load_ithor
-    from neonav_jax.scenes.procedural import sample_rooms
-    from neonav_jax.scenes.stats import per_scene, per_type
-
     types = np.arange(args.n) % len(ROOM_TYPES)
     opts = _options(args)
     t0 = time.perf_counter()
