@@ -23,10 +23,12 @@ from experiments.bench import common
 def _suites() -> list[str]:
     import experiments.bench as pkg
 
-    # Suites are the modules that define run(); helpers (common, torch_neonav) are skipped
-    # by name so that listing suites imports neither torch nor anything heavy.
-    helpers = ("common", "__init__", "torch_neonav")
-    return sorted(m.name for m in pkgutil.iter_modules(pkg.__path__) if m.name not in helpers)
+    # Suites are the modules that define run(); helpers (common, torch_neonav, and every
+    # module whose name starts with "_", such as the train suite's parts) are skipped by name
+    # so that listing suites imports neither torch nor anything heavy.
+    helpers = ("common", "torch_neonav")
+    names = (m.name for m in pkgutil.iter_modules(pkg.__path__))
+    return sorted(n for n in names if n not in helpers and not n.startswith("_"))
 
 
 def main(argv: list[str] | None = None) -> int:
