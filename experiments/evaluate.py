@@ -1,12 +1,15 @@
 """Evaluate a trained run: tables per room type and per target, and a strip of episodes.
 
     python -m experiments.evaluate --workdir W [--checkpoint N] [--split test] [--episodes N]
-        [--max-steps 100|1000] [--strip 4] [--probes]
+        [--max-steps 100|1000] [--strip 4] [--probes] [--video N [--video-format mp4|gif]]
 
 Writes `W/eval/<split>-<step>-<max_steps>/tables.{md,json}`, `episodes.json` and `strip.png`
 (first-person frames beside the top-down path, like the paper's Figure 13). `--probes` also
 runs the learner with the goal view shuffled across episodes and with the previous action
-hidden, on the same episodes (`probes.md`: does the policy use its goal?).
+hidden, on the same episodes (`probes.md`: does the policy use its goal?). `--video N` also
+writes N episodes as videos in `videos/` there (`episode-00.mp4`, ..., and `index.json`):
+first-person view, goal view and the top-down map with the path, side by side, with the step
+and the action in the frame (`neonav_jax.video`; MP4 needs imageio-ffmpeg, GIF only Pillow).
 """
 
 from __future__ import annotations
@@ -30,12 +33,17 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--max-steps", type=int, default=None, help="default: config.eval.max_steps")
     p.add_argument("--strip", type=int, default=4, help="episodes drawn in strip.png (0: none)")
     p.add_argument("--probes", action="store_true", help="goal-shuffle / no-prev-action rows")
+    p.add_argument("--video", type=int, default=0, help="episodes written as videos (0: none)")
+    p.add_argument("--video-format", default="mp4", choices=["mp4", "gif"])
+    p.add_argument("--video-fps", type=float, default=4.0)
     args = p.parse_args(argv)
+    if args.video < 0:
+        p.error(f"--video must be >= 0; got {args.video}")
 
     from neonav_jax.train.cache import enable_compilation_cache
     from neonav_jax.train.checkpoint import CheckpointError
     from neonav_jax.train.config import ConfigError
-    from neonav_jax.train.evaluation import evaluate_workdir
+    from neonav_jax.train.workdir_eval import evaluate_workdir
 
     enable_compilation_cache()
     try:
@@ -48,10 +56,27 @@ def main(argv: list[str] | None = None) -> int:
             strip=args.strip,
             probes=args.probes,
         )
+        videos = []
+        if args.video:
+            from neonav_jax.video import workdir_videos
+
+            videos = workdir_videos(
+                Path(args.workdir),
+                args.video,
+                checkpoint=args.checkpoint,
+                split=args.split,
+                max_steps=args.max_steps,
+                out_dir=out / "videos",
+                fmt=args.video_format,
+                fps=args.video_fps,
+            )
     except (CheckpointError, ConfigError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    print(json.dumps({"wrote": str(out)}))
+    result = {"wrote": str(out)}
+    if videos:
+        result["videos"] = [str(v) for v in videos]
+    print(json.dumps(result))
     return 0
 
 

@@ -11,56 +11,26 @@ single-run workdir per run under `W/<group>/<run>/`. A bad key or value exits wi
 
 from __future__ import annotations
 
-import argparse
 import sys
 
-from experiments import multihost
+from experiments import cli
 
 
-def parse_args(argv: list[str] | None = None):
-    parser = argparse.ArgumentParser(
-        prog="python -m experiments.sweep",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    parser.add_argument("--config", required=True, help="sweep config file with get_config()")
-    parser.add_argument("--workdir", required=True, help="sweep folder (resumed if it exists)")
-    parser.add_argument(
-        "--force", action="store_true", help="start over in a workdir of another config"
-    )
-    multihost.add_args(parser)
-    args, rest = parser.parse_known_args(argv)
-    from neonav_jax.train.config import split_overrides
+def _check(config):
+    from neonav_jax.train import sweep
 
-    return args, split_overrides(parser, rest)
+    for group in sweep.group_names(config):
+        sweep.expand_runs(config, group)
 
 
 def main(argv: list[str] | None = None) -> int:
-    args, overrides = parse_args(argv)
-    from neonav_jax.train.config import ConfigError, apply_overrides, load_config
-
-    try:
-        config = apply_overrides(load_config(args.config), overrides)
-        from neonav_jax.train import sweep
-
-        for group in sweep.group_names(config):
-            sweep.expand_runs(config, group)
-    except ConfigError as e:
-        print(f"error: {e}", file=sys.stderr)
+    args, overrides = cli.parse("python -m experiments.sweep", __doc__, argv, what="sweep")
+    config = cli.load(args, overrides, _check)
+    if config is None:
         return 2
-    if multihost.initialize(args):
-        return 2
-    from neonav_jax.train import trainer
-    from neonav_jax.train.cache import enable_compilation_cache
-    from neonav_jax.train.checkpoint import CheckpointError
+    from neonav_jax.train import sweep
 
-    enable_compilation_cache()
-    try:
-        sweep.run_sweep(config, args.workdir, force=args.force)
-    except (trainer.WorkdirError, ConfigError, CheckpointError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    return 0
+    return cli.run(args, lambda: sweep.run_sweep(config, args.workdir, force=args.force))
 
 
 if __name__ == "__main__":

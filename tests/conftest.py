@@ -1,10 +1,15 @@
-"""Test-wide settings: JAX on the CPU, float32 matmuls, fixed seeds."""
+"""Test-wide settings: JAX on the CPU, float32 matmuls, fixed seeds, one compilation cache."""
 
 import os
+from pathlib import Path
 
 # Before any jax import: pin the CPU so a GPU machine gives the same numbers as CI.
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
+# One persistent XLA cache for every test, in-process and subprocess (commands, notebook
+# kernels and both xdist workers inherit the variable): the tiny configs' programs compile once
+# per fresh clone, not once per test. Under the ignored .cache/, so a fresh clone starts cold.
+os.environ.setdefault("NEONAV_JAX_CACHE", str(Path(__file__).resolve().parents[1] / ".cache/xla"))
 
 import random  # noqa: E402
 
@@ -12,7 +17,10 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
+from neonav_jax.train.cache import enable_compilation_cache  # noqa: E402
+
 jax.config.update("jax_default_matmul_precision", "highest")
+enable_compilation_cache()
 
 SEED = 0
 

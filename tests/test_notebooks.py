@@ -19,7 +19,6 @@ def nb_env(tmp_path_factory):
     """Environment of the kernels: CPU, a shared compilation cache, a results folder."""
     env = {
         "JAX_PLATFORMS": "cpu",
-        "NEONAV_JAX_CACHE": str(tmp_path_factory.mktemp("xla-cache")),
         "NEONAV_NB_WORKDIR": str(tmp_path_factory.mktemp("nb-results")),
         "MPLBACKEND": "Agg",
     }

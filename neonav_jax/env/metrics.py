@@ -1,6 +1,6 @@
 """Episode metrics: pure functions over per-episode records (numpy or jax arrays, ``[E]``).
 
-Records (as produced by `neonav_jax.evaluate.run_episodes`): ``success`` bool, ``steps`` int
+Records (as produced by `neonav_jax.rollouts.run_episodes`): ``success`` bool, ``steps`` int
 (actions taken, the final Stop included), ``shortest`` int (the fewest actions that succeed from
 the start: geodesic distance plus one for the Stop, or without it in the no-stop variant),
 ``collisions`` int, and optionally ``optimal`` int (actions that were among the expert's optimal

@@ -150,6 +150,28 @@ class _ActorCritic(nn.Module):
         return logits.astype(jnp.float32), value.astype(jnp.float32)
 
 
+class _RecurrentActorCritic(_ActorCritic):
+    """The LSTM baselines' shared attributes, carry and recurrent step."""
+
+    backbone: nn.Module
+    hidden_dim: int = 512
+    lstm_dim: int = 512
+    num_actions: int = NUM_ACTIONS
+    pixel_mean: Sequence[float] = IMAGENET_MEAN
+    pixel_std: Sequence[float] = IMAGENET_STD
+    dtype: Any = jnp.float32
+
+    def initialize_carry(self, batch_size: int):
+        return _zero_lstm_carry(batch_size, self.lstm_dim)
+
+    def _lstm(self, carry, parts: list[jax.Array], inputs: ACInputs):
+        """The LSTM over ``[parts..., one-hot previous action]`` (zeroed at resets)."""
+        x = jnp.concatenate([*parts, _one_hot_prev(inputs.prev_action, self.num_actions)], -1)
+        return _ScannedLSTM(self.lstm_dim, name="lstm")(
+            carry, (x.astype(jnp.float32), inputs.reset)
+        )
+
+
 class TDA3C(_ActorCritic):
     """Target-driven A3C (Zhu et al. 2017); feedforward, scene-specific heads.
 
@@ -229,7 +251,7 @@ def _stack_frames(history: jax.Array, feats: jax.Array, reset: jax.Array):
     return jax.lax.scan(step, history.astype(feats.dtype), (feats, reset))
 
 
-class LSTMNav(_ActorCritic):
+class LSTMNav(_RecurrentActorCritic):
     """An LSTM actor-critic over the observation's and the target's embeddings.
 
     Attributes:
@@ -237,31 +259,17 @@ class LSTMNav(_ActorCritic):
       hidden_dim: embedding width (512); lstm_dim: LSTM width (512).
     """
 
-    backbone: nn.Module
-    hidden_dim: int = 512
-    lstm_dim: int = 512
-    num_actions: int = NUM_ACTIONS
-    pixel_mean: Sequence[float] = IMAGENET_MEAN
-    pixel_std: Sequence[float] = IMAGENET_STD
-    dtype: Any = jnp.float32
-
-    def initialize_carry(self, batch_size: int):
-        return _zero_lstm_carry(batch_size, self.lstm_dim)
-
     @nn.compact
     def __call__(self, carry, inputs: ACInputs, *, train: bool = False):
         fx, fg = self._features(inputs, train)
         ex = nn.relu(self._dense(self.hidden_dim, "obs_embed")(fx))
         eg = nn.relu(self._dense(self.hidden_dim, "goal_embed")(fg))
-        x = jnp.concatenate(
-            [ex, eg, _one_hot_prev(inputs.prev_action, self.num_actions)], axis=-1
-        ).astype(jnp.float32)
-        carry, y = _ScannedLSTM(self.lstm_dim, name="lstm")(carry, (x, inputs.reset))
+        carry, y = self._lstm(carry, [ex, eg], inputs)
         logits, value = self._heads(y)
         return carry, ACOutput(logits, value, {})
 
 
-class GLA3C(_ActorCritic):
+class GLA3C(_RecurrentActorCritic):
     """Gated-LSTM A3C (House3D, Wu et al. 2018): the target gates the features and the LSTM.
 
     Attributes:
@@ -269,16 +277,7 @@ class GLA3C(_ActorCritic):
       hidden_dim: embedding and gate width (512); lstm_dim: LSTM width (256, as House3D).
     """
 
-    backbone: nn.Module
-    hidden_dim: int = 512
-    lstm_dim: int = 256
-    num_actions: int = NUM_ACTIONS
-    pixel_mean: Sequence[float] = IMAGENET_MEAN
-    pixel_std: Sequence[float] = IMAGENET_STD
-    dtype: Any = jnp.float32
-
-    def initialize_carry(self, batch_size: int):
-        return _zero_lstm_carry(batch_size, self.lstm_dim)
+    lstm_dim: int = 256  # House3D's
 
     @nn.compact
     def __call__(self, carry, inputs: ACInputs, *, train: bool = False):
@@ -286,16 +285,13 @@ class GLA3C(_ActorCritic):
         ex = nn.relu(self._dense(self.hidden_dim, "obs_embed")(fx))
         eg = nn.relu(self._dense(self.hidden_dim, "goal_embed")(fg))
         gated = ex * nn.sigmoid(self._dense(self.hidden_dim, "input_gate")(eg))
-        x = jnp.concatenate(
-            [gated, _one_hot_prev(inputs.prev_action, self.num_actions)], axis=-1
-        ).astype(jnp.float32)
-        carry, y = _ScannedLSTM(self.lstm_dim, name="lstm")(carry, (x, inputs.reset))
+        carry, y = self._lstm(carry, [gated], inputs)
         y = y * nn.sigmoid(self._dense(self.lstm_dim, "output_gate")(eg))
         logits, value = self._heads(y)
         return carry, ACOutput(logits, value, {})
 
 
-class HAUSR(_ActorCritic):
+class HAUSR(_RecurrentActorCritic):
     """Universal successor features with an LSTM (Siriwardhana et al. 2018).
 
     ``V(s, g) = psi(s, g) . w(g)``: the value head is the dot product of the successor features
@@ -309,17 +305,7 @@ class HAUSR(_ActorCritic):
       lstm_dim: LSTM width (512); sf_dim: successor-feature width d (512).
     """
 
-    backbone: nn.Module
-    hidden_dim: int = 512
-    lstm_dim: int = 512
     sf_dim: int = 512
-    num_actions: int = NUM_ACTIONS
-    pixel_mean: Sequence[float] = IMAGENET_MEAN
-    pixel_std: Sequence[float] = IMAGENET_STD
-    dtype: Any = jnp.float32
-
-    def initialize_carry(self, batch_size: int):
-        return _zero_lstm_carry(batch_size, self.lstm_dim)
 
     @nn.compact
     def __call__(self, carry, inputs: ACInputs, *, train: bool = False):
@@ -328,10 +314,7 @@ class HAUSR(_ActorCritic):
         s = nn.relu(self._dense(self.hidden_dim, "state_1")(s))
         g = nn.relu(self._dense(self.hidden_dim, "target_0")(fg))
         g = nn.relu(self._dense(self.hidden_dim, "target_1")(g))
-        x = jnp.concatenate(
-            [s, g, _one_hot_prev(inputs.prev_action, self.num_actions)], axis=-1
-        ).astype(jnp.float32)
-        carry, y = _ScannedLSTM(self.lstm_dim, name="lstm")(carry, (x, inputs.reset))
+        carry, y = self._lstm(carry, [s, g], inputs)
         sg = jnp.concatenate([y, g.astype(jnp.float32)], axis=-1)
         psi = nn.relu(self._dense(self.hidden_dim, "psi_0")(sg))
         psi = self._dense(self.sf_dim, "psi")(psi).astype(jnp.float32)

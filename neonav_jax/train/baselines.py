@@ -16,7 +16,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from neonav_jax import evaluate
+from neonav_jax import rollouts
 from neonav_jax.env import AutoReset
 from neonav_jax.train import build, loop, rl
 from neonav_jax.train.config import RULES, ConfigError, validate
@@ -118,8 +118,8 @@ def final_evaluation(
     learner_s = time.perf_counter() - t0
     rw = (
         None
-        if policy is evaluate.random_policy
-        else rl.run_policy(env, params, evaluate.random_policy, key, episodes, params.max_steps)
+        if policy is rollouts.random_policy
+        else rl.run_policy(env, params, rollouts.random_policy, key, episodes, params.max_steps)
     )
     return write_tables(out, name, learner, rw, env, params, learner_s, where=where)
 
@@ -171,10 +171,13 @@ def algorithm(config, world=None) -> loop.Algorithm:
     k_init, k_env, k_train = jax.random.split(jax.random.PRNGKey(config.seed), 3)
     state = rl.create_train_state(model, config.optimizer, k_init, rl.sample_obs(config))
     carry = rl.init_carry(env, env_params, model, state, k_env, config.num_envs)
-    chunk_fn = jax.jit(
-        rl.make_train_chunk(config.rl, env, env_params, model, config.steps_per_chunk),
-        donate_argnums=(0,),
-    )
+    n = config.steps_per_chunk
+    if config.get("chunk_loop", "host") == "scan":  # one lax.scan of updates
+        chunk_fn = jax.jit(
+            rl.make_train_chunk(config.rl, env, env_params, model, n), donate_argnums=(0,)
+        )
+    else:  # a host loop over one jitted update: same draws, faster on XLA CPU
+        chunk_fn = rl.make_host_chunk(config.rl, env, env_params, model, n)
 
     def policy_of(c: rl.RLCarry) -> rl.BaselinePolicy:
         return rl.make_policy(model, rl.variables_of(c.train_state))
@@ -189,7 +192,7 @@ def algorithm(config, world=None) -> loop.Algorithm:
             config.eval.episodes_during_training,
             params.max_steps,
         )
-        return [evaluate.summary_tables(records, test_env.bank)["overall"]]
+        return [rollouts.summary_tables(records, test_env.bank)["overall"]]
 
     frames_per_update = config.num_envs * config.rl.rollout_length
 
@@ -261,11 +264,11 @@ def train_and_evaluate_rl(config, workdir: str | Path, force: bool = False, *, w
             config,
             train_env,
             params,
-            evaluate.random_policy,
+            rollouts.random_policy,
             workdir / "eval" / "train",
             episodes=config.eval.train_episodes,
             where="train",
         )
-        test = final_evaluation(config, test_env, params, evaluate.random_policy, workdir / "eval")
+        test = final_evaluation(config, test_env, params, rollouts.random_policy, workdir / "eval")
         return {**test, "train": train, "frames": 0}
     return loop.run(algorithm(config, world), config, loop.Paths.single(workdir), resume)

@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from neonav_jax import evaluate
+from neonav_jax import rollouts
 from neonav_jax.scenes import categories
 
 __all__ = [
@@ -38,7 +38,7 @@ PROBES = ("goal_shuffle", "no_prev_action")
 
 
 def make_policy(act_fn, train_state, greedy: bool = True, probe: str | None = None):
-    """Adapter from the learner to the `evaluate.run_episodes` policy interface; `probe` (one
+    """Adapter from the learner to the `rollouts.run_episodes` policy interface; `probe` (one
     of `PROBES`) alters what the learner sees, not the episode (its goal, success test and
     expert stay the real ones)."""
     if probe is not None and probe not in PROBES:
@@ -65,7 +65,7 @@ def eval_params(config, env_params, max_steps: int | None = None):
 def evaluate_policy(config, env, env_params, train_state, act_fn, episodes: int) -> dict:
 
     params = eval_params(config, env_params)
-    records = evaluate.run_episodes(
+    records = rollouts.run_episodes(
         env,
         params,
         make_policy(act_fn, train_state, config.eval.get("greedy", True)),
@@ -73,7 +73,7 @@ def evaluate_policy(config, env, env_params, train_state, act_fn, episodes: int)
         episodes,
         params.max_steps,
     )
-    return evaluate.summary_tables(records, env.bank)
+    return rollouts.summary_tables(records, env.bank)
 
 
 def final_evaluation(
@@ -100,16 +100,16 @@ def final_evaluation(
     key = jax.random.PRNGKey(config.eval.seed)
     t0 = time.perf_counter()
     policy = make_policy(act_fn, train_state, config.eval.get("greedy", True))
-    learner = evaluate.run_episodes(env, params, policy, key, episodes, params.max_steps)
+    learner = rollouts.run_episodes(env, params, policy, key, episodes, params.max_steps)
     learner_s = time.perf_counter() - t0
-    rw = evaluate.run_episodes(env, params, evaluate.random_policy, key, episodes, params.max_steps)
+    rw = rollouts.run_episodes(env, params, rollouts.random_policy, key, episodes, params.max_steps)
     tables = write_tables(
         out, name or config.model.variant, learner, rw, env, params, learner_s, verbose=verbose
     )
     n_train = int(config.eval.get("train_episodes", 0))
     if train_env is not None and n_train:
-        rec = evaluate.run_episodes(train_env, params, policy, key, n_train, params.max_steps)
-        seen = evaluate.summary_tables(rec, train_env.bank)["overall"]
+        rec = rollouts.run_episodes(train_env, params, policy, key, n_train, params.max_steps)
+        seen = rollouts.summary_tables(rec, train_env.bank)["overall"]
         tables["train_rooms"] = {k: float(seen[k]) for k in ("sr", "spl", "action_accuracy")}
         tables["train_rooms"]["episodes"] = n_train
         (out / "tables.json").write_text(json.dumps(tables, indent=2, default=float))
@@ -136,8 +136,8 @@ def probe_evaluation(
     rows = {}
     for probe in (None, *probes):
         policy = make_policy(act_fn, train_state, greedy, probe)
-        rec = evaluate.run_episodes(env, params, policy, key, episodes, params.max_steps)
-        o = evaluate.summary_tables(rec, env.bank)["overall"]
+        rec = rollouts.run_episodes(env, params, policy, key, episodes, params.max_steps)
+        o = rollouts.summary_tables(rec, env.bank)["overall"]
         rows[probe or "as trained"] = {
             k: float(o[k]) for k in ("sr", "spl", "action_accuracy", "collision_rate")
         }
@@ -173,8 +173,8 @@ def write_tables(
     episodes = int(np.asarray(learner["success"]).shape[0])
     device = jax.devices()[0].device_kind
     tables = {
-        "learner": evaluate.summary_tables(learner, env.bank),
-        "random_walk": evaluate.summary_tables(learner if rw is None else rw, env.bank),
+        "learner": rollouts.summary_tables(learner, env.bank),
+        "random_walk": rollouts.summary_tables(learner if rw is None else rw, env.bank),
         "meta": {
             "variant": name,
             "episodes": episodes,
@@ -185,15 +185,15 @@ def write_tables(
     }
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "episodes.json").write_text(json.dumps(evaluate.records_to_json(learner, env.bank)))
+    (out / "episodes.json").write_text(json.dumps(rollouts.records_to_json(learner, env.bank)))
     (out / "episodes_random_walk.json").write_text(
-        json.dumps(evaluate.records_to_json(learner if rw is None else rw, env.bank))
+        json.dumps(rollouts.records_to_json(learner if rw is None else rw, env.bank))
     )
     (out / "tables.json").write_text(json.dumps(tables, indent=2, default=float))
     rows = {name: tables["learner"]}
     if rw is not None:
         rows["random walk"] = tables["random_walk"]
-    md = evaluate.comparison_markdown(rows)
+    md = rollouts.comparison_markdown(rows)
     detail = tables["learner"]["markdown"]
     (out / "tables.md").write_text(f"{md}\n\n## {name}: per room type and per target\n\n{detail}\n")
     if verbose:

@@ -27,7 +27,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from neonav_jax import evaluate
+from neonav_jax import rollouts
 from neonav_jax.models.baselines import ACInputs, build_baseline, head_index
 from neonav_jax.train.actor_critic import (
     Transition,
@@ -47,6 +47,7 @@ __all__ = [
     "create_train_state",
     "init_carry",
     "make_policy",
+    "make_host_chunk",
     "make_train_chunk",
     "make_update",
     "obs_to_inputs",
@@ -383,9 +384,25 @@ def make_train_chunk(rl_cfg, env, env_params, model, num_updates: int) -> Callab
     return chunk
 
 
+def make_host_chunk(rl_cfg, env, env_params, model, num_updates: int) -> Callable:
+    """`make_train_chunk` as a Python loop over ONE jitted update (carry donated): the same
+    keys and updates without a device while loop, around which XLA on CPU computes the
+    convolution gradients several times slower (docs/performance.md)."""
+    update = jax.jit(make_update(rl_cfg, env, env_params, model), donate_argnums=(0,))
+
+    def chunk(carry: RLCarry, base_key: jax.Array, start: jax.Array):
+        history = []
+        for i in range(num_updates):
+            carry, metrics = update(carry, jax.random.fold_in(base_key, start + i))
+            history.append(metrics)
+        return carry, jax.tree_util.tree_map(lambda *m: jnp.stack(m), *history)
+
+    return chunk
+
+
 # ----------------------------------------------------------------------------- evaluation
 class BaselinePolicy:
-    """A baseline as an `evaluate.run_episodes` policy.
+    """A baseline as an `rollouts.run_episodes` policy.
 
     ``policy(policy_state, obs, prev_action, key) -> (action [E] int32, policy_state)``: obs a
     dict of ``[E, ...]``, prev_action ``[E]`` (-1 at an episode's start, where the recurrent
@@ -429,10 +446,10 @@ def make_policy(model, variables: dict, greedy: bool = False) -> BaselinePolicy:
 
 
 def run_policy(env, params, policy, key, episodes: int, max_steps: int):
-    """`evaluate.run_episodes` with the policy's initial state (None for a stateless one)."""
+    """`rollouts.run_episodes` with the policy's initial state (None for a stateless one)."""
     init = getattr(policy, "initial_state", None)
     state = None if init is None else init(episodes)
-    return evaluate.run_episodes(env, params, policy, key, episodes, max_steps, state)
+    return rollouts.run_episodes(env, params, policy, key, episodes, max_steps, state)
 
 
 def sample_obs(config, n: int = 2) -> dict:
@@ -445,9 +462,9 @@ def sample_obs(config, n: int = 2) -> dict:
 def restore_policy(config, workdir: str | Path, step: int | None = None, greedy: bool = False):
     """The policy of a baseline workdir's checkpoint (default: latest) -> ``(policy, step)``;
     run it with `run_policy` on ``WithRoomType(env)``. A random-walk config gives
-    ``(evaluate.random_policy, 0)``."""
+    ``(rollouts.random_policy, 0)``."""
     if config.model.variant == "random_walk":
-        return evaluate.random_policy, 0
+        return rollouts.random_policy, 0
     model = build_model(config)
     like = create_train_state(model, config.optimizer, jax.random.PRNGKey(0), sample_obs(config))
     ckpt = Checkpointer(Path(workdir) / "checkpoints", keep=config.keep_checkpoints)

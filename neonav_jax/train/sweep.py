@@ -38,7 +38,7 @@ import jax.numpy as jnp
 import ml_collections
 import numpy as np
 
-from neonav_jax import evaluate, losses
+from neonav_jax import losses, rollouts
 from neonav_jax.train import build, evaluation, imitation, loop, parallel
 from neonav_jax.train.checkpoint import Checkpointer
 from neonav_jax.train.config import ConfigError, apply_overrides, to_json, validate
@@ -221,7 +221,7 @@ def make_group_eval(env, act_fn, episodes: int, max_steps: int, greedy: bool = T
     """Evaluation of R learners on the same episodes in one program.
 
     Returns `fn(params, key, train_states) -> records` with ``[R, E]`` arrays: the jitted
-    episode scan of `evaluate.run_episodes`, vmapped over the stacked train states, which ride
+    episode scan of `rollouts.run_episodes`, vmapped over the stacked train states, which ride
     in the policy state (`evaluation.make_policy`, greedy or sampling as `config.eval.greedy`).
     """
 
@@ -229,7 +229,7 @@ def make_group_eval(env, act_fn, episodes: int, max_steps: int, greedy: bool = T
         act, _ = evaluation.make_policy(act_fn, train_state, greedy)(None, obs, prev_action, key)
         return act, train_state
 
-    run = evaluate.episodes_fn(env, policy, int(episodes), int(max_steps))
+    run = rollouts.episodes_fn(env, policy, int(episodes), int(max_steps))
     return jax.jit(parallel.over_runs(run, (None, None, 0), mesh))
 
 
@@ -244,7 +244,7 @@ def evaluate_group(
     greedy: bool = True,
     mesh=None,
 ):
-    """Per-run records (numpy dicts, as `evaluate.run_episodes` returns) for R stacked learners.
+    """Per-run records (numpy dicts, as `rollouts.run_episodes` returns) for R stacked learners.
     ``wall_time_s`` is each run's share of the vmapped program's time (compilation excluded)."""
     fn = make_group_eval(env, act_fn, episodes, max_steps, greedy, mesh)
     compiled = fn.lower(params, key, train_states).compile()
@@ -264,15 +264,15 @@ def evaluate_group(
 def _write_eval(out: Path, name: str, learner: dict, rw: dict, bank, meta: dict) -> dict:
     """The files `evaluation.final_evaluation` writes, for one run of a sweep."""
     tables = {
-        "learner": evaluate.summary_tables(learner, bank),
-        "random_walk": evaluate.summary_tables(rw, bank),
+        "learner": rollouts.summary_tables(learner, bank),
+        "random_walk": rollouts.summary_tables(rw, bank),
         "meta": {**meta, "variant": name, "scenes": list(bank.scene_names)},
     }
     out.mkdir(parents=True, exist_ok=True)
-    (out / "episodes.json").write_text(json.dumps(evaluate.records_to_json(learner, bank)))
-    (out / "episodes_random_walk.json").write_text(json.dumps(evaluate.records_to_json(rw, bank)))
+    (out / "episodes.json").write_text(json.dumps(rollouts.records_to_json(learner, bank)))
+    (out / "episodes_random_walk.json").write_text(json.dumps(rollouts.records_to_json(rw, bank)))
     (out / "tables.json").write_text(json.dumps(tables, indent=2, default=float))
-    md = evaluate.comparison_markdown(
+    md = rollouts.comparison_markdown(
         {name: tables["learner"], "random walk": tables["random_walk"]}
     )
     detail = tables["learner"]["markdown"]
@@ -314,7 +314,7 @@ def algorithm(sweep, runs: Sequence[Run], world, learner, mesh, status: dict, sa
         for i in range(len(runs)):
             rec = {k: np.asarray(v[i]) for k, v in out.items()}
             rec["max_steps"] = int(params.max_steps)
-            tables.append(evaluate.summary_tables(rec, test_env.bank)["overall"])
+            tables.append(rollouts.summary_tables(rec, test_env.bank)["overall"])
         return tables
 
     def on_diverged(i: int, step: int, term: str) -> None:
@@ -423,8 +423,8 @@ def final_evaluation(
             cfg0.eval.get("greedy", True),
             mesh,
         )
-        rw = evaluate.run_episodes(
-            test_env, params, evaluate.random_policy, key, cfg0.eval.episodes, budget
+        rw = rollouts.run_episodes(
+            test_env, params, rollouts.random_policy, key, cfg0.eval.episodes, budget
         )
         meta = {
             "episodes": int(cfg0.eval.episodes),

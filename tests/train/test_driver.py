@@ -14,18 +14,13 @@ import numpy as np
 import orbax.checkpoint as ocp
 import pytest
 
-from neonav_jax.train import baselines, sweep, trainer
-from neonav_jax.train.cache import enable_compilation_cache
+from neonav_jax.train import baselines, rl, sweep, trainer
 from neonav_jax.train.config import apply_overrides, load_config, validate
+from neonav_jax.train.loop import WorkdirError
 
 ROOT = Path(__file__).resolve().parents[2]
 GOLDEN = ROOT / "tests" / "data" / "golden"
 CONFIGS = ROOT / "experiments" / "configs"
-
-
-@pytest.fixture(scope="module", autouse=True)
-def cache(tmp_path_factory):
-    return enable_compilation_cache(tmp_path_factory.mktemp("xla-cache"))
 
 
 def _records(path: Path) -> list[dict]:
@@ -99,11 +94,24 @@ def test_baseline_matches_golden_and_resumes_exactly(tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
     result = baselines.train_and_evaluate_rl(c, a)
     assert result["frames"] == c.total_steps * c.num_envs * c.rl.rollout_length
+    assert set(result["train"]) >= {"learner", "random_walk"}
+    for f in (
+        "learning_curves.png",
+        "eval/tables.json",
+        "eval/tables.md",
+        "eval/train/tables.json",
+    ):
+        assert (a / f).exists(), f
     assert_matches_golden(a / "metrics.jsonl", GOLDEN / "lstm_nav.metrics.jsonl")
     _drop_last_checkpoint(a, b)
     baselines.train_and_evaluate_rl(c, b)
     assert (a / "metrics.jsonl").read_text() == (b / "metrics.jsonl").read_text()
     assert _same_tree(_train_state(a / "checkpoints"), _train_state(b / "checkpoints"))
+    pa, _ = rl.restore_policy(c, a)
+    pb, step = rl.restore_policy(c, b)
+    assert step == c.total_steps and _same_tree(pa.variables, pb.variables)
+    with pytest.raises(WorkdirError):  # another config in the same workdir is refused
+        baselines.train_and_evaluate_rl(apply_overrides(c, ["seed=1"]), b)
 
 
 def test_two_run_sweep_matches_golden_and_resumes_exactly(tmp_path):

@@ -55,7 +55,7 @@ def _tiny_world_and_learner(overrides=()):
 
 def test_host_loop_chunk_matches_the_scan_chunk():
     config, env, params, loss_fn, act_fn, weights, state = _tiny_world_and_learner(
-        ["dagger_prob=0.5", "prev_action_dropout=0.5"]
+        ["dagger_prob=0.5", "prev_action_dropout=0.5", "steps_per_chunk=2"]
     )
     out = {}
     for loop in ("host", "scan"):

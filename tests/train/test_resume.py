@@ -36,7 +36,6 @@ ARGS = [
 def env_vars(tmp_path_factory):
     env = dict(os.environ)
     env["JAX_PLATFORMS"] = "cpu"
-    env["NEONAV_JAX_CACHE"] = str(tmp_path_factory.mktemp("xla-cache"))
     env["PYTHONUNBUFFERED"] = "1"
     return env
 

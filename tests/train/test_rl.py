@@ -8,7 +8,6 @@ observe / goal_view, wrapped by the real `AutoReset`), so these tests do not wai
 
 from __future__ import annotations
 
-import shutil
 from pathlib import Path
 
 import flax.linen as nn
@@ -22,7 +21,6 @@ from flax import struct
 from neonav_jax.env import AutoReset
 from neonav_jax.models.baselines import ACOutput, build_baseline
 from neonav_jax.train import actor_critic, baselines, rl
-from neonav_jax.train.cache import enable_compilation_cache
 from neonav_jax.train.checkpoint import Checkpointer
 from neonav_jax.train.config import ConfigError, apply_overrides, load_config, validate
 
@@ -507,6 +505,27 @@ def test_chunks_resume_exactly_through_a_checkpoint(key, tmp_path):
     assert all(jax.tree_util.tree_leaves(same))
 
 
+def test_host_loop_chunk_equals_the_scan_chunk(key):
+    """The host loop over one jitted update draws the same keys as the scan of updates: same
+    metrics and parameters (up to the order of float reductions in the two programs)."""
+    model = build_baseline("lstm_nav", backbone=TinyConv(), hidden_dim=8, lstm_dim=8)
+    env, params, carry = setup(model, key, max_steps=4, num_envs=4)
+    cfg = rl_config(algorithm="ppo", rollout_length=3)
+    copy = jax.tree_util.tree_map(jnp.copy, carry)  # the host loop donates its carry
+    scan, m_scan = jax.jit(rl.make_train_chunk(cfg, env, params, model, 3))(
+        carry, key, jnp.int32(5)
+    )
+    host, m_host = rl.make_host_chunk(cfg, env, params, model, 3)(copy, key, jnp.int32(5))
+    for k in m_scan:
+        np.testing.assert_allclose(m_host[k], m_scan[k], rtol=1e-4, atol=1e-6, err_msg=k)
+    jax.tree_util.tree_map(
+        lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6),
+        host.train_state.params,
+        scan.train_state.params,
+    )
+    np.testing.assert_array_equal(host.env_state.pos, scan.env_state.pos)
+
+
 # ----------------------------------------------------------------------------- end to end
 CONFIGS = ROOT / "experiments" / "configs" / "baselines"
 
@@ -541,41 +560,3 @@ def _tiny(name, *extra):
 
     c = load_config(CONFIGS / f"{name}.py")
     return validate(apply_overrides(c, common.tiny(c) + list(extra)))
-
-
-@pytest.mark.slow
-def test_train_resume_and_evaluate_workdir(tmp_path):
-    """A tiny LSTM-Nav run on the iTHOR rooms; a copy of its workdir without the last
-    checkpoint resumes from the one before and ends with the same parameters and metrics."""
-    enable_compilation_cache(tmp_path / "xla")  # the resumed run reuses the first's programs
-    config = _tiny("lstm_nav")
-    a = tmp_path / "a"
-    result = baselines.train_and_evaluate_rl(config, a)
-    assert result["frames"] == config.total_steps * config.num_envs * config.rl.rollout_length
-    for f in (
-        "config.json",
-        "metrics.jsonl",
-        "timing.jsonl",
-        "learning_curves.png",
-        "eval/tables.json",
-        "eval/tables.md",
-        "eval/episodes.json",
-        "eval/train/tables.json",
-    ):
-        assert (a / f).exists(), f
-    assert set(result["train"]) >= {"learner", "random_walk"}
-    b = tmp_path / "b"
-    shutil.copytree(a, b, ignore=shutil.ignore_patterns("4", "eval"))
-    assert sorted(p.name for p in (b / "checkpoints").iterdir() if p.name.isdigit()) == ["2"]
-    baselines.train_and_evaluate_rl(config, b)
-    assert (a / "metrics.jsonl").read_text() == (b / "metrics.jsonl").read_text()
-    pa, _ = rl.restore_policy(config, a)
-    pb, step = rl.restore_policy(config, b)
-    assert step == config.total_steps
-    same = jax.tree_util.tree_map(lambda x, y: np.array_equal(x, y), pa.variables, pb.variables)
-    assert all(jax.tree_util.tree_leaves(same))
-    # another config in the same workdir is refused
-    from neonav_jax.train.trainer import WorkdirError
-
-    with pytest.raises(WorkdirError):
-        baselines.train_and_evaluate_rl(_tiny("lstm_nav", "seed=1"), b)

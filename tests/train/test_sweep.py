@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import csv
 import json
-import shutil
 from pathlib import Path
 
 import jax
@@ -21,19 +20,12 @@ TINY_SWEEP = ROOT / "experiments" / "configs" / "sweeps" / "tiny.py"
 
 
 @pytest.fixture(scope="module")
-def cache(tmp_path_factory):
-    from neonav_jax.train.cache import enable_compilation_cache
-
-    return enable_compilation_cache(tmp_path_factory.mktemp("xla-cache"))
-
-
-@pytest.fixture(scope="module")
 def sweep_cfg():
     return load_config(TINY_SWEEP)
 
 
 @pytest.fixture(scope="module")
-def swept(tmp_path_factory, sweep_cfg, cache):
+def swept(tmp_path_factory, sweep_cfg):
     workdir = tmp_path_factory.mktemp("sweep")
     result = sweep.run_sweep(sweep_cfg, workdir, verbose=False)
     return workdir, result
@@ -101,32 +93,6 @@ def test_vmapped_runs_equal_runs_one_by_one(swept, sweep_cfg, tmp_path):
         assert ours["learner"]["overall"][k] == pytest.approx(theirs["learner"]["overall"][k])
     for k in ("sr", "spl", "path_length"):
         assert ours["random_walk"]["overall"][k] == theirs["random_walk"]["overall"][k]
-
-
-@pytest.mark.slow
-def test_resume_from_a_checkpoint_repeats_the_sweep(swept, sweep_cfg, tmp_path, capsys):
-    workdir, _ = swept
-    copy = tmp_path / "resumed"
-    shutil.copytree(workdir, copy)
-    # As if killed after the step-5 checkpoint: later checkpoints and all outputs gone.
-    group = copy / "neonav"
-    shutil.rmtree(group / "checkpoints" / "10")
-    for run in sweep.expand_runs(sweep_cfg, "neonav"):
-        shutil.rmtree(group / run.name / "eval")
-        shutil.rmtree(group / run.name / "checkpoints")
-    for name in ("summary.md", "summary.json", "summary.csv"):
-        (copy / name).unlink()
-    sweep.run_sweep(sweep_cfg, copy, verbose=True)
-    assert "resumed from" in capsys.readouterr().out
-    for run in sweep.expand_runs(sweep_cfg, "neonav"):
-        a = (workdir / "neonav" / run.name / "metrics.jsonl").read_text()
-        b = (group / run.name / "metrics.jsonl").read_text()
-        assert a == b
-        _, pa = _params(workdir / "neonav" / run.name / "checkpoints")
-        _, pb = _params(group / run.name / "checkpoints")
-        for x, y in zip(jax.tree_util.tree_leaves(pa), jax.tree_util.tree_leaves(pb), strict=True):
-            np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
-    assert (copy / "summary.json").read_text() == (workdir / "summary.json").read_text()
 
 
 @pytest.mark.slow
@@ -214,7 +180,6 @@ def test_run_axis_sharded_over_two_host_devices_matches_one_device(swept, sweep_
         os.environ,
         JAX_PLATFORMS="cpu",
         XLA_FLAGS="--xla_force_host_platform_device_count=2",
-        NEONAV_JAX_CACHE=str(tmp_path / "xla-cache"),
     )
     out = tmp_path / "sharded"
     cmd = [sys.executable, "-m", "experiments.sweep", "--config", str(TINY_SWEEP)]

@@ -1,14 +1,15 @@
 """The paper's central claims at CPU size: the plain network (ablation A), NeoNav (ResNet + KL,
 = ablation B) and the improved model (CSP-ResNeSt + Sinkhorn, = ablation D), each from
-`default.py` (what `make train` runs: scaled-down backbones and heads, 32x32 views, 16 envs,
-DAgger 0.5) at 1,000 steps, two seeds vmapped in one program per model, evaluated on the same
-400 test-room episodes.
+`default.py` (what `make train` runs: scaled-down backbones and heads, 32x32 views, 64 envs,
+image-goal episodes, DAgger 0.5, previous-action dropout, the start-distance curriculum and the
+cosine decay, each compressed to the shorter run) at 1,500 steps (96,000 frames a run), two
+seeds vmapped in one program per model, evaluated on the same 400 test-room episodes.
 
     python -m experiments.sweep --config experiments/configs/sweeps/cpu_claims.py \
         --workdir runs/cpu_claims/sweep
     python -m experiments.reproduce --results runs/cpu_claims --out experiments/results/cpu_claims
 
-About 30 minutes on a 2-core CPU. A small-scale test of the direction of the claims, not of
+About 35 minutes on a 2-core CPU. A small-scale test of the direction of the claims, not of
 the paper's full-size numbers (sweeps/reproduce.py is the GPU version).
 """
 
@@ -20,7 +21,10 @@ from experiments.configs import default
 def get_config() -> ml_collections.ConfigDict:
     c = ml_collections.ConfigDict()
     c.base = default.get_config()
-    c.base.total_steps = 1000  # a third of make train's, so three models x two seeds fit
+    c.base.total_steps = 1500  # half of make train's, so three models x two seeds fit
+    c.base.optimizer.decay_steps = c.base.total_steps
+    c.base.curriculum.steps = c.base.total_steps // 2  # as default.py: half the run
+    c.base.eval_every = 0
     c.axes = ml_collections.ConfigDict(dict(seed=[0, 1]))
     c.combine = "product"
     c.groups = ml_collections.ConfigDict(
