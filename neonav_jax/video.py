@@ -23,7 +23,6 @@ from pathlib import Path
 from typing import Any
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont, ImageSequence
 
@@ -55,76 +54,9 @@ TEXT = (255, 255, 255)
 
 
 # ---------------------------------------------------------------------------- episodes
-def record_episodes(
-    env,
-    params,
-    policy_fn,
-    key: jax.Array,
-    num_episodes: int,
-    max_steps: int,
-    policy_state: Any = None,
-) -> list[dict[str, Any]]:
-    """Run `num_episodes` episodes step by step on the host, keeping every frame.
-
-    `policy_fn` is a `rollouts.run_episodes` policy; `policy_state` its initial carry (e.g.
-    ``policy.initial_state(num_episodes)`` for a recurrent baseline). The keys are drawn as
-    `train.evaluation.rollout_trace` draws them, so the same key gives the same episodes as
-    ``strip.png``. Finished episodes are kept frozen while the others go on.
-
-    Returns:
-      One dict per episode: ``scene``, ``target``, ``goal`` (slot) int, ``frames [T+1, S, S,
-      3] uint8`` (the view after each action, the first at the start), ``goal_rgb [S, S, 3]
-      uint8``, ``poses [T+1, 3]`` (row, col, heading), ``actions [T]`` int, ``success`` bool.
-    """
-    reset = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))
-    step = jax.jit(jax.vmap(env.step, in_axes=(0, 0, 0, None)))
-    policy = jax.jit(policy_fn)
-    k_reset, k_run = jax.random.split(key)
-    obs, state = reset(jax.random.split(k_reset, num_episodes), params)
-    first = state
-    prev = jnp.full((num_episodes,), -1, jnp.int32)
-    frames, poses, actions = [np.asarray(obs["rgb"])], [_pose(state)], []
-    done_at = np.full(num_episodes, -1)
-    success = np.zeros(num_episodes, bool)
-    pstate = policy_state
-    for t in range(max_steps):
-        k_act, k_step = jax.random.split(jax.random.fold_in(k_run, t))
-        action, pstate = policy(pstate, obs, prev, k_act)
-        obs, state, _, term, trunc, info = step(
-            jax.random.split(k_step, num_episodes), state, action, params
-        )
-        frames.append(np.asarray(obs["rgb"]))
-        poses.append(_pose(state))
-        actions.append(np.asarray(action))
-        done = np.asarray(term | trunc)
-        newly = done & (done_at < 0)
-        success[newly] = np.asarray(info["success"])[newly]
-        done_at[newly] = t + 1
-        prev = action
-        if (done_at >= 0).all():
-            break
-    frames, poses, actions = (np.stack(x, 1) for x in (frames, poses, actions))
-    goal_rgb = np.asarray(first.goal_rgb)
-    out = []
-    for i in range(num_episodes):
-        end = done_at[i] if done_at[i] >= 0 else frames.shape[1] - 1
-        out.append(
-            dict(
-                scene=int(first.scene[i]),
-                target=int(first.target[i]),
-                goal=int(first.goal[i]),
-                frames=frames[i, : end + 1],
-                poses=poses[i, : end + 1],
-                actions=actions[i, :end],
-                goal_rgb=goal_rgb[i],
-                success=bool(success[i]),
-            )
-        )
-    return out
-
-
-def _pose(state) -> np.ndarray:
-    return np.concatenate([np.asarray(state.pos), np.asarray(state.heading)[:, None]], -1)
+#: The episodes of a video: `train.evaluation.rollout_trace` (the same key gives the same
+#: episodes as ``strip.png``).
+record_episodes = evaluation.rollout_trace
 
 
 # ------------------------------------------------------------------------------- map
