@@ -200,7 +200,7 @@ def run(args) -> dict[str, Any]:
 
     cfg = _config(args.config, args.quick)
     if args.quick:
-        args.steps, args.repeats, args.num_envs = 2, 1, "8"
+        args.steps, args.repeats, args.num_envs = 2, 1, ""  # no extra batch-size row
     env, _, params = trainer.build_world(cfg)
     world = (env, params)
     result = {"config": args.config if not args.quick else "tiny", "rows": rows(args, cfg, world)}

@@ -121,3 +121,23 @@ def test_one_step_renders_one_image_and_masks_the_last_transition():
         np.testing.assert_array_equal(np.asarray(stepped)[v], np.asarray(b["next_obs"])[v])
         np.testing.assert_array_equal(np.asarray(after.prev_action)[~v], -1)
     assert valid.any()
+
+
+def test_curriculum_bounds_the_start_distance_then_lets_go():
+    """The reset bound ramps linearly from `start` to `final` over `steps`, then the env
+    params' own bound returns; resets under it start no farther than the bound."""
+    config = apply_overrides(load_config(TINY), [])
+    env, _, params = trainer.build_world(config)
+    cur = (2, 10, 100)
+    bounds = [
+        int(imitation.curriculum_params(params, cur, jnp.int32(s)).max_start_distance)
+        for s in (0, 50, 99, 100, 5000)
+    ]
+    assert bounds == [2, 6, 10, params.max_start_distance, params.max_start_distance]
+    assert imitation.curriculum_params(params, None, jnp.int32(0)) is params
+    reset = jax.jit(jax.vmap(env.reset_state, in_axes=(0, None)))
+    keys = jax.random.split(jax.random.PRNGKey(3), 256)
+    early = reset(keys, imitation.curriculum_params(params, cur, jnp.int32(0)))
+    late = reset(keys, imitation.curriculum_params(params, cur, jnp.int32(100)))
+    assert int(early.shortest.max()) <= 2 and int(early.shortest.min()) >= 1
+    assert int(late.shortest.max()) > 2  # the bound really constrained the early resets
