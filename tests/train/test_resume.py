@@ -60,6 +60,12 @@ def _run(workdir: Path, env, *extra: str) -> subprocess.CompletedProcess:
     )
 
 
+def _start(workdir: Path, env) -> subprocess.Popen:
+    return subprocess.Popen(
+        _cmd(workdir), cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+
+
 def _wait_for_checkpoint(proc: subprocess.Popen, workdir: Path, step: int, timeout=600):
     done = workdir / "checkpoints" / str(step)
     t0 = time.time()
@@ -104,14 +110,7 @@ def reference(tmp_path_factory, env_vars):
 def test_kill_and_interrupt_then_resume_matches_uninterrupted(reference, tmp_path, env_vars):
     workdir = tmp_path / "run"
     # 1) SIGKILL once checkpoint 10 is on disk.
-    proc = subprocess.Popen(
-        _cmd(workdir),
-        cwd=ROOT,
-        env=env_vars,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    proc = _start(workdir, env_vars)
     _wait_for_checkpoint(proc, workdir, 10)
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=60)
@@ -120,14 +119,7 @@ def test_kill_and_interrupt_then_resume_matches_uninterrupted(reference, tmp_pat
     junk.mkdir(exist_ok=True)
     (junk / "garbage").write_bytes(b"\x00" * 64)
     # 2) Resume, then Ctrl-C: saves and exits cleanly.
-    proc = subprocess.Popen(
-        _cmd(workdir),
-        cwd=ROOT,
-        env=env_vars,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    proc = _start(workdir, env_vars)
     _wait_for_checkpoint(proc, workdir, 15)
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=300)
