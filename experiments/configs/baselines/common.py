@@ -43,14 +43,15 @@ TINY = (
 
 
 #: Overrides for the CPU-size comparison (experiments/results/cpu_claims): the sizes of
-#: `default.py` (32x32 views, width-16 backbone, 256-wide heads, 16 envs) and its frame budget,
-#: `CPU_FRAMES` (total_steps is set from it and the rollout length); evaluation as default.py's.
-CPU_FRAMES = 16_000
+#: `default.py` (32x32 views, width-8 backbone, 256-wide heads; 16 envs, so that A2C gets 300
+#: updates) and the frame budget of the CPU claims sweep, `CPU_FRAMES` (total_steps is set from
+#: it and the rollout length); evaluation as default.py's.
+CPU_FRAMES = 96_000
 CPU = (
     "env.image_size=32",
-    "model.backbone_kwargs.width=16",
+    "model.backbone_kwargs.width=8",
     "model.backbone_kwargs.stage_sizes=(1,1,1,1)",
-    "model.backbone_kwargs.stem_width=16",
+    "model.backbone_kwargs.stem_width=8",
     "model.kwargs.hidden_dim=256",
     "model.kwargs.lstm_dim=256",
     "model.kwargs.sf_dim=64",

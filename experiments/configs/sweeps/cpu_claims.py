@@ -9,7 +9,7 @@ seeds vmapped in one program per model, evaluated on the same 400 test-room epis
         --workdir runs/cpu_claims/sweep
     python -m experiments.reproduce --results runs/cpu_claims --out experiments/results/cpu_claims
 
-About 35 minutes on a 2-core CPU. A small-scale test of the direction of the claims, not of
+31 minutes on the 2-core CPU (experiments/results/cpu_claims/README.md). A small-scale test of the direction of the claims, not of
 the paper's full-size numbers (sweeps/reproduce.py is the GPU version).
 """
 
