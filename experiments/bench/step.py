@@ -107,12 +107,15 @@ def rows(args, cfg, world) -> list[dict[str, Any]]:
         else apply_overrides(cfg.copy_and_resolve_references(), list(PREVIOUS_MODEL))
     )
     sizes = [int(s) for s in args.num_envs.split(",") if s]
+    # --quick: the tiny config's own batch, so the last row repeats the dense_convs program
+    # (a compilation-cache hit) instead of compiling another.
+    n0 = cfg.num_envs if args.quick else 16
     plan = [
-        ("reference", previous, "scan", True, 16),
-        ("host_loop", previous, "host", True, 16),
-        ("dense_convs", previous, "host", False, 16),
+        ("reference", previous, "scan", True, n0),
+        ("host_loop", previous, "host", True, n0),
+        ("dense_convs", previous, "host", False, n0),
     ]
-    plan += [(f"dense_convs, num_envs={n}", previous, "host", False, n) for n in sizes if n != 16]
+    plan += [(f"dense_convs, num_envs={n}", previous, "host", False, n) for n in sizes if n != n0]
     plan += [(f"{args.config}.py as it is", cfg, cfg.chunk_loop, False, cfg.num_envs)]
     out, learners = [], {}
     for name, base, loop, ref, n in plan:
