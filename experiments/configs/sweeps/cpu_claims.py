@@ -6,11 +6,12 @@ cosine decay, each compressed to the shorter run) at 1,500 steps (96,000 frames 
 seeds vmapped in one program per model, evaluated on the same 400 test-room episodes.
 
     python -m experiments.sweep --config experiments/configs/sweeps/cpu_claims.py \
-        --workdir runs/cpu_claims/sweep
-    python -m experiments.reproduce --results runs/cpu_claims --out experiments/results/cpu_claims
+        --workdir runs/cpu_claims2/sweep
+    python -m experiments.reproduce --results runs/cpu_claims2 --out experiments/results/cpu_claims
 
-31 minutes on the 2-core CPU (experiments/results/cpu_claims/README.md). A small-scale test of the direction of the claims, not of
-the paper's full-size numbers (sweeps/reproduce.py is the GPU version).
+31 minutes on the 2-core CPU (experiments/results/cpu_claims/README.md). A small-scale test of
+the direction of the claims, not of the paper's full-size numbers (sweeps/reproduce.py is the
+GPU version).
 """
 
 import ml_collections
