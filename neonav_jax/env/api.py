@@ -331,6 +331,18 @@ class NavEnv:
         return self.observe(state, params), state, reward, terminated, truncated, info
 
 
+def check_goal_views(env: NavEnv, goal_views, where: str) -> None:
+    """Raise ValueError unless `goal_views` is None or `env.goal_view_table(...)`'s shape."""
+    if goal_views is None:
+        return
+    want = (*env.bank.goal_valid.shape, env.image_size, env.image_size, 3)
+    if tuple(goal_views.shape) != want or goal_views.dtype != jnp.uint8:
+        raise ValueError(
+            f"{where} must be env.goal_view_table(params): uint8 of shape {want}, got "
+            f"{goal_views.dtype} {tuple(goal_views.shape)}"
+        )
+
+
 class AutoReset:
     """`env` whose `step` starts a new episode (drawn from `key`) when one ends, by select.
 
@@ -348,13 +360,7 @@ class AutoReset:
     def __init__(self, env: NavEnv, keep_final_obs: bool = False, goal_views=None):
         self.env = env
         self.keep_final_obs = keep_final_obs
-        if goal_views is not None:
-            want = (*env.bank.goal_valid.shape, env.image_size, env.image_size, 3)
-            if tuple(goal_views.shape) != want or goal_views.dtype != jnp.uint8:
-                raise ValueError(
-                    f"AutoReset(goal_views=...) must be env.goal_view_table(params): uint8 of "
-                    f"shape {want}, got {goal_views.dtype} {tuple(goal_views.shape)}"
-                )
+        check_goal_views(env, goal_views, "AutoReset(goal_views=...)")
         self.goal_views = goal_views
 
     def __getattr__(self, name):

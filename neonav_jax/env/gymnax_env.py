@@ -48,7 +48,7 @@ from flax import struct
 from gymnax.environments import environment, spaces
 
 from neonav_jax.env import core
-from neonav_jax.env.api import NavEnv
+from neonav_jax.env.api import NavEnv, check_goal_views
 from neonav_jax.env.core import EnvConfig, EnvParams, EnvState
 from neonav_jax.scenes import compile_bank, load_ithor
 
@@ -102,13 +102,7 @@ class GymnaxNavEnv(environment.Environment):
         super().__init__()
         if not isinstance(env, NavEnv):
             raise TypeError(f"GymnaxNavEnv wraps a NavEnv; got {type(env).__name__}")
-        if goal_views is not None:
-            want = (*env.bank.goal_valid.shape, env.image_size, env.image_size, 3)
-            if tuple(goal_views.shape) != want or goal_views.dtype != jnp.uint8:
-                raise ValueError(
-                    f"GymnaxNavEnv(goal_views=...) must be env.goal_view_table(params.nav): "
-                    f"uint8 of shape {want}, got {goal_views.dtype} {tuple(goal_views.shape)}"
-                )
+        check_goal_views(env, goal_views, "GymnaxNavEnv(goal_views=...)")
         self.nav = env
         self.goal_views = goal_views
 

@@ -219,3 +219,14 @@ def test_config_is_hashable_and_frozen():
     hash(cfg)
     with pytest.raises(dataclasses.FrozenInstanceError):
         cfg.image_size = 3
+
+
+def test_a_wrong_goal_view_table_is_refused_by_name(env):
+    from neonav_jax.env import AutoReset
+
+    bad = jnp.zeros((1, 2, 3, env.image_size, env.image_size, 3), jnp.uint8)
+    with pytest.raises(ValueError, match=r"AutoReset\(goal_views=...\) must be .*uint8 of shape"):
+        AutoReset(env, goal_views=bad)
+    with pytest.raises(ValueError, match="got float32"):
+        table = env.goal_view_table(env.default_params)
+        AutoReset(env, goal_views=table.astype(jnp.float32))
