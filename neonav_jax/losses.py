@@ -43,6 +43,7 @@ __all__ = [
     "action_accuracy",
     "action_cross_entropy",
     "gaussian_kl",
+    "generative_mask_of",
     "latent_sinkhorn",
     "make_loss_fn",
     "objective",
@@ -149,13 +150,19 @@ def latent_sinkhorn(
     epsilon: jax.Array | float,
     *,
     num_samples: int = 16,
-    common_noise: bool = False,
+    common_noise: bool = True,
     **sinkhorn_kwargs: Any,
 ) -> jax.Array:
     """Per-example Sinkhorn divergence ``[B]`` between K samples of q and K samples of p.
 
-    ``common_noise=True`` reuses the same standard-normal draws for q and p (lower variance,
-    exactly 0 when q == p); by default the two clouds are independent.
+    ``common_noise=True`` (default): both clouds push the SAME K standard-normal draws
+    through their reparameterisations, ``x_k = mu_q + s_q e_k``, ``y_k = mu_p + s_p e_k``,
+    so the estimate is ``S_eps(T_q # m_K, T_p # m_K)`` for one empirical measure ``m_K``:
+    exactly 0 (value and gradient) at q == p, positive otherwise, ``|mu_q - mu_p|^2`` for a
+    pure mean shift, and ``-> S_eps(q, p)`` of equation (11) as K grows. With independent
+    draws (``False``) two K-point clouds of the SAME Gaussian are far apart in 64-400
+    dimensions: the value grows with the sigmas, so descent shrinks both sigmas instead of
+    matching q to p (issue 23; tests/test_losses.py measures it).
     """
     kq, kp = jax.random.split(key)
     xs = sample_gaussian(kq, q_mean, q_sigma, num_samples)
@@ -192,6 +199,18 @@ def action_accuracy(logits: jax.Array, labels: jax.Array) -> jax.Array:
 
 
 # -- totals -----------------------------------------------------------------------------------
+def _masked_mean(values: jax.Array, mask: jax.Array) -> jax.Array:
+    """Mean of ``values [B]`` over ``mask [B] bool`` (0 where the mask is empty)."""
+    m = mask.astype(jnp.float32)
+    return jnp.sum(jnp.where(mask, values, 0.0)) / jnp.maximum(jnp.sum(m), 1.0)
+
+
+def generative_mask_of(labels: jax.Array, action: jax.Array) -> jax.Array:
+    """``[B] bool``: the taken ``action [B] int`` is among the optimal ``labels [B, 7] bool``."""
+    a = jnp.clip(action.astype(jnp.int32), 0, labels.shape[-1] - 1)
+    return jnp.take_along_axis(labels.astype(bool), a[:, None], axis=-1)[:, 0]
+
+
 def objective(
     outputs: Mapping[str, jax.Array],
     labels: jax.Array,
@@ -201,15 +220,21 @@ def objective(
     divergence: Divergence = "kl",
     ce: CEMode = "soft",
     num_samples: int = 16,
-    common_noise: bool = False,
+    common_noise: bool = True,
     sinkhorn_kwargs: Mapping[str, Any] | None = None,
     recon_mask: jax.Array | None = None,
+    generative_mask: jax.Array | None = None,
 ) -> tuple[jax.Array, dict[str, jax.Array]]:
     """J of equation (4) (``divergence="kl"``) or (11) (``"sinkhorn"``) from model outputs.
 
     ``divergence="none"`` (ablation A, a model without generative part): J = gamma * CE.
     ``recon_mask [B] bool``: examples whose next observation is known (False at an episode's
     last transition); the reconstruction term averages over those only.
+    ``generative_mask [B] bool``: examples whose taken action is one the expert would take
+    (`generative_mask_of`). The prior p(z|x,a) and the next observation come from the taken
+    action, so where the learner drove (DAgger) with a wrong move they describe that mistake;
+    NeoNav conditions both on the expert's action. Reconstruction and divergence average over
+    these examples only; the cross-entropy (expert labels) over all.
     Returns ``(J scalar, metrics)`` with batch means of every term.
     """
     w = LossWeights(*(jnp.asarray(v, jnp.float32) for v in weights))
@@ -220,30 +245,27 @@ def objective(
     if divergence == "none":
         metrics["loss"] = total
         return total, metrics
-    recon_b = reconstruction(outputs["x_hat"], outputs["target"])
-    if recon_mask is None:
-        recon = jnp.mean(recon_b)
-    else:
-        m = recon_mask.astype(jnp.float32)
-        recon = jnp.sum(recon_b * m) / jnp.maximum(jnp.sum(m), 1.0)
+    b = ce_b.shape[0]
+    gen = jnp.ones((b,), bool) if generative_mask is None else generative_mask.astype(bool)
+    rec = gen if recon_mask is None else jnp.logical_and(gen, recon_mask.astype(bool))
+    recon = _masked_mean(reconstruction(outputs["x_hat"], outputs["target"]), rec)
     q = (outputs["q_mean"], outputs["q_sigma"])
     p = (outputs["p_mean"], outputs["p_sigma"])
     if divergence == "kl":
-        div = jnp.mean(gaussian_kl(*q, *p))
+        div_b = gaussian_kl(*q, *p)
     elif divergence == "sinkhorn":
-        div = jnp.mean(
-            latent_sinkhorn(
-                key,
-                *q,
-                *p,
-                w.epsilon,
-                num_samples=num_samples,
-                common_noise=common_noise,
-                **dict(sinkhorn_kwargs or {}),
-            )
+        div_b = latent_sinkhorn(
+            key,
+            *q,
+            *p,
+            w.epsilon,
+            num_samples=num_samples,
+            common_noise=common_noise,
+            **dict(sinkhorn_kwargs or {}),
         )
     else:
         raise ValueError(f"divergence must be 'kl', 'sinkhorn' or 'none', got {divergence!r}")
+    div = _masked_mean(div_b, gen)
     total = w.alpha * recon + w.beta * div + total
     metrics.update(
         {
@@ -263,7 +285,7 @@ def make_loss_fn(
     divergence: Divergence = "kl",
     ce: CEMode = "soft",
     num_samples: int = 16,
-    common_noise: bool = False,
+    common_noise: bool = True,
     sample_latent: bool = True,
     sinkhorn_kwargs: Mapping[str, Any] | None = None,
 ) -> Callable[..., tuple[jax.Array, Aux]]:
@@ -305,6 +327,7 @@ def make_loss_fn(
             common_noise=common_noise,
             sinkhorn_kwargs=sinkhorn_kwargs,
             recon_mask=batch.get("next_valid"),
+            generative_mask=generative_mask_of(batch["labels"], batch["action"]),
         )
         return total, Aux(metrics, new_stats)
 

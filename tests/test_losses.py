@@ -221,3 +221,138 @@ def test_reconstruction_mask_averages_over_valid_examples_only(key):
     np.testing.assert_allclose(float(m["recon"]), per[[0, 2]].mean(), rtol=1e-6)
     _, m_all = losses.objective(outputs, labels, key, w)
     np.testing.assert_allclose(float(m_all["recon"]), per.mean(), rtol=1e-6)
+
+
+# -- issue 23: the estimators and masks at their fixed points ------------------------------
+def _latent_s(key, mq, sq, mp, sp, k=8, eps=10.0, **kw):
+    """The batch mean of the estimate, with the library's defaults unless `kw` says."""
+    return jnp.mean(losses.latent_sinkhorn(key, mq, sq, mp, sp, eps, num_samples=k, **kw))
+
+
+def test_latent_sinkhorn_is_a_divergence_between_q_and_p(key):
+    """At q = p the default estimate is 0 in value and in its gradient with respect to a
+    shared sigma, on the scale of a mismatched pair; independent clouds (the old default) give
+    a large value there that grows with sigma, which descent lowers by shrinking both sigmas."""
+    b, d = 32, 64
+    mean = jax.random.normal(key, (b, d))
+    ones = jnp.ones((b, d))
+    k_s = jax.random.fold_in(key, 1)
+    f = jax.jit(lambda s: _latent_s(k_s, mean, s * ones, mean, s * ones))
+    val, grad = jax.value_and_grad(f)(0.5)
+    far = float(_latent_s(k_s, mean + 1.0, 0.2 * ones, mean, ones))
+    assert far > 1.0, far
+    assert abs(float(val)) <= 1e-4 * far, (float(val), far)
+    assert abs(float(grad)) <= 1e-4 * far, (float(grad), far)
+
+
+def test_independent_clouds_are_biased_at_q_equals_p(key):
+    """What the old default measured: two independent 8-point clouds of the same N(0, 1) in
+    64-D are far apart, and a narrower q scores lower than q = p."""
+    b, d = 32, 64
+    zeros, ones = jnp.zeros((b, d)), jnp.ones((b, d))
+    same = float(_latent_s(key, zeros, ones, zeros, ones, common_noise=False))
+    narrow = float(_latent_s(key, zeros, 0.2 * ones, zeros, ones, common_noise=False))
+    assert same > 10.0 and narrow < same, (same, narrow)
+
+
+def test_latent_sinkhorn_falls_as_q_moves_towards_p(key):
+    """Along a path q_t from a mismatched q_0 to p (mean and sigma interpolated), the default
+    estimate decreases strictly and ends at 0; a pure mean shift is |mu_q - mu_p|^2."""
+    b, d = 8, 64
+    k_m, k_s = jax.random.split(key)
+    mp = jax.random.normal(k_m, (b, d))
+    sp = jnp.full((b, d), 0.7)
+    mq0, sq0 = mp + 1.5, jnp.full((b, d), 0.1)
+    f = jax.jit(lambda t: _latent_s(k_s, (1 - t) * mq0 + t * mp, (1 - t) * sq0 + t * sp, mp, sp))
+    vals = np.array([float(f(t)) for t in np.linspace(0.0, 1.0, 6)])
+    assert np.all(np.diff(vals) < 0), vals
+    assert abs(vals[-1]) <= 1e-5 * vals[0], vals
+    shift = float(_latent_s(k_s, mp + 0.3, sp, mp, sp))
+    np.testing.assert_allclose(shift, d * 0.3**2, rtol=1e-3)
+
+
+def _gaussian_outputs(key, b=4, s=8, latent=3):
+    ks = jax.random.split(key, 5)
+    return {
+        "logits": jax.random.normal(ks[0], (b, 7)),
+        "x_hat": jax.random.normal(ks[1], (b, s, s, 3)),
+        "target": jnp.zeros((b, s, s, 3)),
+        "q_mean": jax.random.normal(ks[2], (b, latent)),
+        "q_sigma": jnp.ones((b, latent)),
+        "p_mean": jax.random.normal(ks[3], (b, latent)),
+        "p_sigma": jnp.full((b, latent), 0.5),
+    }
+
+
+@pytest.mark.parametrize("divergence", ["kl", "sinkhorn"])
+def test_off_path_transition_adds_nothing_to_the_generative_terms(key, divergence):
+    """A transition whose taken action is not optimal (the learner drove, DAgger) changes
+    neither the reconstruction nor the divergence, whatever its next view and latents, while
+    its cross-entropy counts as before; on-path examples count in all three."""
+    b = 4
+    out = _gaussian_outputs(key, b)
+    labels = jnp.zeros((b, 7), bool).at[:, 3].set(True).at[1, 0].set(True)
+    action = jnp.array([3, 0, 3, 5])  # example 3 took a non-optimal move
+    gen = losses.generative_mask_of(labels, action)
+    np.testing.assert_array_equal(np.asarray(gen), [True, True, True, False])
+    w = losses.LossWeights.create(epsilon=1.0)
+    obj = lambda o: losses.objective(
+        o, labels, key, w, divergence=divergence, num_samples=4, generative_mask=gen
+    )[1]
+    m = obj(out)
+    # the masked terms are means over the on-path examples only
+    recon_b = np.asarray(losses.reconstruction(out["x_hat"], out["target"]))
+    np.testing.assert_allclose(float(m["recon"]), recon_b[:3].mean(), rtol=1e-6)
+    # perturb example 3's generative inputs: its terms do not move
+    bent = dict(out)
+    bent["x_hat"] = out["x_hat"].at[3].add(5.0)
+    bent["p_mean"] = out["p_mean"].at[3].add(3.0)
+    mb = obj(bent)
+    for term in ("recon", divergence, "ce"):
+        np.testing.assert_allclose(float(mb[term]), float(m[term]), rtol=1e-6, err_msg=term)
+    # the same perturbation of an on-path example moves both generative terms
+    bent0 = dict(out, x_hat=out["x_hat"].at[0].add(5.0), p_mean=out["p_mean"].at[0].add(3.0))
+    m0 = obj(bent0)
+    assert float(m0["recon"]) > float(m["recon"]) and float(m0[divergence]) > float(m[divergence])
+    # the cross-entropy is the unmasked mean over all four
+    ce_b = np.asarray(losses.action_cross_entropy(out["logits"], labels))
+    np.testing.assert_allclose(float(m["ce"]), ce_b.mean(), rtol=1e-6)
+    # and with no mask, example 3 counts in the generative terms too
+    m_all = losses.objective(out, labels, key, w, divergence=divergence, num_samples=4)[1]
+    np.testing.assert_allclose(float(m_all["recon"]), recon_b.mean(), rtol=1e-6)
+
+
+def test_loss_fn_masks_by_the_taken_action(key):
+    """`make_loss_fn` derives the mask from ``batch["labels"]`` and ``batch["action"]``: a
+    batch whose only off-path example gets another next view gives the same loss."""
+    model, loss_kwargs = build_variant(
+        "neonav",
+        backbone=_TinyBackbone(),
+        generator="pixel",
+        latent_dim=8,
+        hidden_dim=16,
+        classifier_dims=(16, 16, 8),
+        deconv_channels=(8, 8, 8, 8, 8),
+    )
+    k_init, k_batch, k_loss = jax.random.split(key, 3)
+    variables = init_variables(model, k_init, image_size=32)
+    loss_fn = losses.make_loss_fn(model, **loss_kwargs)
+    batch = _batch(k_batch)  # labels: row 0 {1, 3}, rows 1-2 {1}; actions 1, 3, 5
+    call = jit(
+        lambda bt: (
+            loss_fn(
+                variables["params"],
+                bt,
+                k_loss,
+                losses.LossWeights.create(),
+                variables["batch_stats"],
+                train=False,
+            )[1].metrics
+        )
+    )
+    m = call(batch)
+    other = dict(batch, next_obs=batch["next_obs"].at[1:].set(0))  # rows 1 and 2 took 3, 5
+    m_other = call(other)
+    np.testing.assert_allclose(float(m_other["recon"]), float(m["recon"]), rtol=1e-6)
+    m_first = call(dict(batch, next_obs=batch["next_obs"].at[0].set(0)))
+    assert abs(float(m_first["recon"]) - float(m["recon"])) > 1e-3

@@ -20,6 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from neonav_jax import losses
 from neonav_jax.env.core import NUM_ACTIONS
 from neonav_jax.train import build, evaluation, loop, parallel
 from neonav_jax.train.state import TrainState
@@ -170,6 +171,7 @@ def make_one_step(
         k_act, k_mix, k_env, k_reset, k_loss, k_drop = jax.random.split(key, 6)
         b = carry.prev_action.shape[0]
         action = expert_action(k_act, carry.labels)
+        follow = jnp.zeros((b,), bool)
         if dagger_prob > 0.0:
             ts = carry.train_state
             logits = act_fn(ts.params, ts.batch_stats, carry.obs, carry.prev_action)
@@ -206,13 +208,16 @@ def make_one_step(
             "next_valid": ~done,
         }
         train_state, metrics = train_step(carry.train_state, batch, k_loss, weights)
+        optimal_taken = losses.generative_mask_of(carry.labels, action)
         labels = jnp.where(done[:, None], optimal(env_state), info["optimal_actions"])
         prev_action = jnp.where(done, -1, action)
         metrics = {
             **metrics,
             "episodes_done": done.sum(),
             "success": jnp.sum(jnp.logical_and(done, info["success"])),
-            "dagger_follow": jnp.mean(action != expert_action(k_act, carry.labels)),
+            # the envs the learner drove, and those of them where its move was not optimal
+            "dagger_follow": jnp.mean(follow.astype(jnp.float32)),
+            "dagger_off_path": jnp.mean(follow & ~optimal_taken),
         }
         return Carry(train_state, env_state, obs, labels, prev_action), metrics
 

@@ -235,9 +235,9 @@ def make_update(rl_cfg, env, env_params, model) -> Callable:
 
             bootstrap, psi_boot = jax.lax.cond(jnp.any(cut), final_value, no_cut, None)
             bootstrap = jnp.where(cut, bootstrap, 0.0)
-        else:  # no final observation: bootstrap with V(s_t), the closest value at hand
-            bootstrap = jnp.where(cut, jax.lax.stop_gradient(value), 0.0)
-            psi_boot = psi_now
+        else:  # bootstrap_truncated=False: a time-limit cut ends the return as a Stop does
+            bootstrap = jnp.zeros((b,), jnp.float32)
+            psi_boot = jnp.zeros_like(psi_now) if use_sf else None
         sf = {}
         if use_sf:
             sf = {

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 from typing import Any
 
+import jax.numpy as jnp
 import optax
 from flax.training import train_state
 
-__all__ = ["TrainState", "make_optimizer"]
+__all__ = ["TrainState", "lr_multiplier", "make_optimizer"]
 
 
 class TrainState(train_state.TrainState):
@@ -16,11 +17,39 @@ class TrainState(train_state.TrainState):
     batch_stats: Any = None
 
 
+def lr_multiplier(cfg):
+    """The learning-rate schedule of the `optimizer` group as a multiplier of its learning rate,
+    ``step -> float``, or None when constant. Step t (0-based) is the t-th update:
+
+    - warm-up (``warmup_steps = W > 0``): ``min((t + 1) / W, 1)``, so the first update is
+      ``lr / W`` (not 0) and update W - 1 the first at the full rate;
+    - cosine decay (``decay_steps = D > 0``): from 1 at t = 0 to 0.05 at t = D, then 0.05.
+
+    Both together multiply."""
+    warm, decay = cfg.get("warmup_steps", 0), cfg.get("decay_steps", 0)
+    if not warm and not decay:
+        return None
+    cosine = optax.cosine_decay_schedule(1.0, decay, 0.05) if decay else None
+
+    def multiplier(step):
+        m = 1.0
+        if warm:
+            m = jnp.minimum((step + 1.0) / warm, 1.0)
+        if cosine is not None:
+            m = m * cosine(step)
+        return m
+
+    return multiplier
+
+
 def make_optimizer(cfg) -> optax.GradientTransformation:
     """`cfg`: the config's `optimizer` group (name, learning_rate, momentum, weight_decay,
-    grad_clip, warmup_steps, decay_steps). NeoNav's public code uses SGD with momentum 0.9."""
+    grad_clip, warmup_steps, decay_steps). NeoNav's public code uses SGD with momentum 0.9.
+
+    The schedule (`lr_multiplier`) scales the optimizer's *output*, as a scheduled learning
+    rate does: scaling the gradients before Adam would be mostly normalised away."""
     # inject_hyperparams keeps the learning rate in the optimizer state, so a sweep can vmap
-    # over train states that differ only in it.
+    # over train states that differ only in it; the schedule stays a separate multiplier.
     if cfg.name == "sgd":
         opt = optax.inject_hyperparams(optax.sgd)(
             learning_rate=cfg.learning_rate, momentum=cfg.momentum or None
@@ -31,17 +60,13 @@ def make_optimizer(cfg) -> optax.GradientTransformation:
         opt = optax.inject_hyperparams(optax.adamw)(
             learning_rate=cfg.learning_rate, weight_decay=cfg.weight_decay
         )
-    if cfg.get("decay_steps", 0):  # cosine decay of the learning rate to 5 % at decay_steps
-        opt = optax.chain(
-            optax.scale_by_schedule(optax.cosine_decay_schedule(1.0, cfg.decay_steps, 0.05)), opt
-        )
-    if cfg.get("warmup_steps", 0):
-        opt = optax.chain(
-            optax.scale_by_schedule(optax.linear_schedule(0.0, 1.0, cfg.warmup_steps)), opt
-        )
     parts = []
     if cfg.grad_clip:
         parts.append(optax.clip_by_global_norm(cfg.grad_clip))
     if cfg.name == "sgd" and cfg.weight_decay:
         parts.append(optax.add_decayed_weights(cfg.weight_decay))
-    return optax.chain(*parts, opt)
+    parts.append(opt)
+    multiplier = lr_multiplier(cfg)
+    if multiplier is not None:
+        parts.append(optax.scale_by_schedule(multiplier))
+    return optax.chain(*parts)

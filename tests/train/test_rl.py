@@ -411,9 +411,11 @@ class TimeoutAsTermination:
         return obs, state, r, te | tr, jnp.zeros_like(tr), info
 
 
-def _train_uniform_values(key, timeout_as_termination: bool = False, updates: int = 400):
+def _train_uniform_values(
+    key, timeout_as_termination: bool = False, updates: int = 400, keep_final: bool = True
+):
     model = Tabular(learn_policy=False)
-    env, params, carry = setup(model, key, max_steps=3, num_envs=64, lr=0.03)
+    env, params, carry = setup(model, key, max_steps=3, num_envs=64, lr=0.03, keep_final=keep_final)
     if timeout_as_termination:
         env = TimeoutAsTermination(env)
     cfg = rl_config(rollout_length=6, gamma=0.9, gae_lambda=0.9)
@@ -433,6 +435,10 @@ def test_a2c_learns_the_hand_computed_value_of_a_two_state_problem(key):
     np.testing.assert_allclose(v, truth, atol=tol)
     wrong, _ = _train_uniform_values(key, timeout_as_termination=True)
     assert np.abs(wrong - truth).max() > 2 * tol, (wrong, truth)
+    # bootstrap_truncated=False (no final observation kept) means what it says: a cut is
+    # not bootstrapped, so the critic learns what it learns when the cut is a termination
+    unbooted, _ = _train_uniform_values(key, keep_final=False)
+    np.testing.assert_allclose(unbooted, wrong, rtol=1e-4, atol=1e-5)
 
 
 def test_a2c_and_ppo_solve_the_corridor(key):

@@ -1,0 +1,101 @@
+"""The optimizer's learning-rate schedule acts on the applied update (issue 23): scaling the
+gradients before Adam, as the code once did, is mostly normalised away."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import ml_collections
+import numpy as np
+import optax
+import pytest
+
+from neonav_jax.train.state import make_optimizer
+
+LR = 1e-3
+
+
+def _cfg(name="adam", warmup=0, decay=0, clip=0.0):
+    return ml_collections.ConfigDict(
+        dict(
+            name=name,
+            learning_rate=LR,
+            momentum=0.9,
+            weight_decay=0.0,
+            grad_clip=clip,
+            warmup_steps=warmup,
+            decay_steps=decay,
+        )
+    )
+
+
+def _updates(tx, grads):
+    """The updates ``[T, P]`` that `tx` applies to the gradient stream ``grads [T, P]``."""
+
+    def step(opt_state, g):
+        u, opt_state = tx.update(g, opt_state, jnp.zeros_like(g))
+        return opt_state, u
+
+    return jax.lax.scan(step, tx.init(jnp.zeros(grads.shape[1])), grads)[1]
+
+
+def _intended(t, warmup=0, decay=0):
+    """The schedule as docs and configs state it, written out: linear warm-up whose first
+    update is lr / W, times a cosine from 1 to 0.05 at step D."""
+    m = min((t + 1) / warmup, 1.0) if warmup else 1.0
+    if decay:
+        m *= 0.05 + 0.95 * 0.5 * (1 + np.cos(np.pi * min(t, decay) / decay))
+    return m
+
+
+def _grads(steps, dim=16):
+    rng = np.random.default_rng(0)
+    # a drifting mean so Adam's moments move over the run
+    g = rng.normal(size=(steps, dim)) + np.linspace(1.0, -1.0, steps)[:, None]
+    return jnp.asarray(g, jnp.float32)
+
+
+@pytest.mark.parametrize(
+    "warmup, decay, checks",
+    [
+        (0, 3000, (0, 1500, 2500, 2999)),  # the numbers of issue 23: default.py's decay
+        (1000, 0, (0, 1, 499, 999, 1500)),  # warm-up: the first update is lr / 1000
+        (200, 3000, (0, 100, 1500, 2999)),
+    ],
+)
+def test_applied_update_follows_the_schedule(warmup, decay, checks):
+    steps = max(checks) + 1
+    grads = _grads(steps)
+    sched = np.asarray(_updates(make_optimizer(_cfg(warmup=warmup, decay=decay)), grads))
+    flat = np.asarray(_updates(make_optimizer(_cfg()), grads))
+    for t in checks:
+        ratio = np.linalg.norm(sched[t]) / np.linalg.norm(flat[t])
+        want = _intended(t, warmup, decay)
+        assert abs(ratio / want - 1) < 0.02, (t, ratio, want)
+
+
+@pytest.mark.parametrize("name", ["adam", "sgd"])
+def test_schedule_equals_optax_scheduled_learning_rate(name):
+    """The same updates as optax's own optimizer built with the schedule as learning rate."""
+    cfg = _cfg(name=name, warmup=10, decay=50, clip=1.0)
+    lr = lambda t: (
+        LR * jnp.minimum((t + 1.0) / 10, 1.0) * optax.cosine_decay_schedule(1.0, 50, 0.05)(t)
+    )
+    inner = optax.adam(lr) if name == "adam" else optax.sgd(lr, momentum=0.9)
+    ref = optax.chain(optax.clip_by_global_norm(1.0), inner)
+    grads = _grads(60)
+    np.testing.assert_allclose(
+        np.asarray(_updates(make_optimizer(cfg), grads)),
+        np.asarray(_updates(ref, grads)),
+        rtol=1e-5,
+        atol=1e-10,
+    )
+
+
+def test_no_schedule_is_the_plain_optimizer():
+    grads = _grads(5)
+    np.testing.assert_allclose(
+        np.asarray(_updates(make_optimizer(_cfg()), grads)),
+        np.asarray(_updates(optax.adam(LR), grads)),
+        rtol=1e-4,  # inject_hyperparams' float32 hyperparameters round differently
+    )
