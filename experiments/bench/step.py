@@ -3,21 +3,26 @@
     python -m experiments.benchmark step [--config default] [--steps 20] [--repeats 3]
         [--num-envs 64] [--no-components]
 
-``rows``: frames/s of the real training chunk (`trainer.make_chunk`: env stepping, rendering,
-DAgger forward and update) of one config, under settings that differ in one knob at a time,
-all in this one process, so each ``speedup`` is a ratio against the first row on the same
-machine:
+``rows``: frames/s of the real training chunk (`imitation.make_chunk`: env stepping, rendering
+or view lookup, DAgger forward and update) of one config, under settings that differ in one
+knob at a time, all in this one process, so each ratio is against a row of the same run:
 
-- ``reference``: the step as it was before the CPU work (issue 16): one ``lax.scan`` per
-  chunk, XLA's own grouped and transposed convolutions (`layers.reference_ops`), 16 envs. It
-  already renders one image per env step (the earlier code rendered two), so the ratios are
-  conservative.
-- ``host_loop``: the same, the chunk a Python loop over one jitted step.
-- ``dense_convs``: plus the split-attention grouped conv as dense convs per group and the
-  generator's transposed convs as sub-pixel convs (same numbers, tested).
-- ``dense_convs, num_envs=N``: plus the batch size N.
-- ``<config>.py as it is``: the config's own model and batch (`default.py`: a width-8
-  backbone, 64 envs); the rows above keep the earlier width-16 model (`PREVIOUS_MODEL`).
+- ``reference``: the step as it was before the CPU work of issue 16: one ``lax.scan`` per
+  chunk, XLA's own grouped and transposed convolutions (`layers.reference_ops`), 16 envs,
+  the earlier width-16 model (`PREVIOUS_MODEL`). ``speedup`` is against this row.
+- ``default_reference``: today's default model and batch (`default.py`: width 8, 64 envs)
+  as it trained before issue 24: a host loop over one jitted step, every observation ray
+  cast (``view_table=False``). ``speedup_same_model`` is against this row.
+- ``view_table``: the same, every observation looked up in the view table
+  (`neonav_jax.env.views`; built once before the timed calls, its size in ``view_table_mb``).
+- ``view_table, num_envs=N``: plus the batch size N (``--num-envs``).
+- ``<config>.py as it is``: the config's own settings.
+
+Every row carries its roofline (`_roofline`): FLOPs and bytes accessed per frame from XLA's
+cost analysis of the compiled step (divided by the frames it consumes), the achieved GFLOP/s
+at the measured time, and ``roofline_fraction`` / ``matmul_fraction`` against the two ceilings
+of this device measured in the same run (``ceilings``: float32 matmul rate, memory bandwidth).
+``backbone`` places the backbone's forward+backward on the 2B images of a step the same way.
 
 ``components`` (the config's model at the first batch size): milliseconds per jitted call of
 the renderer, the backbone forward and forward+backward on the 2B images of a step, the
@@ -34,7 +39,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from experiments.bench import common
+from experiments.bench import _roofline, common
 
 
 def add_args(parser: argparse.ArgumentParser) -> None:
@@ -56,38 +61,53 @@ def _config(name: str, quick: bool):
     return cfg
 
 
-def _time_chunk(cfg, world, learner, steps: int, repeats: int, reference: bool) -> dict:
+def _time_chunk(cfg, world, learner, steps: int, repeats: int, reference: bool, ceil) -> dict:
     from neonav_jax.models import layers
-    from neonav_jax.train import imitation, trainer
+    from neonav_jax.train import build, imitation
 
     env, params = world
     model, loss_fn, act_fn, weights = learner
     cfg.steps_per_chunk = steps
-    state = trainer.create_train_state(model, cfg, jax.random.PRNGKey(0))
+    state = build.create_train_state(model, cfg, jax.random.PRNGKey(0))
     carry = imitation.init_carry(env, params, state, jax.random.PRNGKey(1), cfg.num_envs)
+    key = jax.random.PRNGKey(2)
     with layers.reference_ops(reference):
-        chunk = trainer.make_chunk(cfg, env, params, loss_fn, act_fn)
+        chunk = imitation.make_chunk(cfg, env, params, loss_fn, act_fn)
+        # XLA's cost analysis of what one call compiles: the step (host loop) or the chunk
+        one = getattr(chunk, "step_fn", None)
+        start = jnp.asarray(0, jnp.int32)
+        if one is not None:
+            c = _roofline.cost(one.lower(carry, start, key, weights).compile())
+            per_frame = {k: v / cfg.num_envs for k, v in c.items()}
+        else:
+            c = _roofline.cost(chunk.lower(carry, key, start, weights).compile())
+            per_frame = {k: v / (cfg.num_envs * steps) for k, v in c.items()}
         t0 = time.perf_counter()
-        carry, m = chunk(carry, jax.random.PRNGKey(2), jnp.asarray(0, jnp.int32), weights)
+        carry, m = chunk(carry, key, start, weights)
         jax.block_until_ready(m)
         first_s = time.perf_counter() - t0
         times = []
         for i in range(repeats):
             t0 = time.perf_counter()
             start = jnp.asarray(steps * (i + 1), jnp.int32)
-            carry, m = chunk(carry, jax.random.PRNGKey(2), start, weights)
+            carry, m = chunk(carry, key, start, weights)
             jax.block_until_ready(m)
             times.append(time.perf_counter() - t0)
     med = float(np.median(times))
+    frames = cfg.num_envs * steps
     return {
         "num_envs": cfg.num_envs,
         "chunk_loop": cfg.chunk_loop,
         "reference_ops": reference,
+        "view_table": bool(cfg.get("view_table", False)),
         "steps": steps,
         "first_call_s": first_s,
         "median_chunk_s": med,
         "ms_per_step": 1e3 * med / steps,
-        "frames_per_s": cfg.num_envs * steps / med,
+        "frames_per_s": frames / med,
+        "flops_per_frame": per_frame["flops"],
+        "bytes_per_frame": per_frame["bytes"],
+        **_roofline.place(per_frame["flops"] * frames, per_frame["bytes"] * frames, med, ceil),
     }
 
 
@@ -96,8 +116,9 @@ def _time_chunk(cfg, world, learner, steps: int, repeats: int, reference: bool) 
 PREVIOUS_MODEL = ("model.backbone_kwargs.width=16", "model.backbone_kwargs.stem_width=16")
 
 
-def rows(args, cfg, world) -> list[dict[str, Any]]:
-    from neonav_jax.train import trainer
+def rows(args, cfg, world, ceil) -> list[dict[str, Any]]:
+    from neonav_jax.env.views import table_bytes
+    from neonav_jax.train import build
     from neonav_jax.train.config import apply_overrides
 
     # --quick (tests): the tiny config throughout, no earlier model.
@@ -107,32 +128,68 @@ def rows(args, cfg, world) -> list[dict[str, Any]]:
         else apply_overrides(cfg.copy_and_resolve_references(), list(PREVIOUS_MODEL))
     )
     sizes = [int(s) for s in args.num_envs.split(",") if s]
-    # --quick: the tiny config's own batch, so the last row repeats the dense_convs program
-    # (a compilation-cache hit) instead of compiling another.
     n0 = cfg.num_envs if args.quick else 16
+    n = cfg.num_envs
+    # (name, config, chunk loop, reference ops, num_envs, view table)
     plan = [
-        ("reference", previous, "scan", True, n0),
-        ("host_loop", previous, "host", True, n0),
-        ("dense_convs", previous, "host", False, n0),
+        ("reference", previous, "scan", True, n0, False),
+        ("default_reference", cfg, "host", False, n, False),
+        ("view_table", cfg, "host", False, n, True),
     ]
-    plan += [(f"dense_convs, num_envs={n}", previous, "host", False, n) for n in sizes if n != n0]
-    plan += [(f"{args.config}.py as it is", cfg, cfg.chunk_loop, False, cfg.num_envs)]
+    plan += [(f"view_table, num_envs={b}", cfg, "host", False, b, True) for b in sizes if b != n]
+    plan += [
+        (f"{args.config}.py as it is", cfg, cfg.chunk_loop, False, n, cfg.get("view_table", False))
+    ]
     out, learners = [], {}
-    for name, base, loop, ref, n in plan:
+    for name, base, loop, ref, b, table in plan:
         c = base.copy_and_resolve_references()
-        c.chunk_loop, c.num_envs = loop, n
+        c.chunk_loop, c.num_envs, c.view_table = loop, b, table
         if id(base) not in learners:
-            learners[id(base)] = trainer.build_learner(c)
-        row = _time_chunk(c, world, learners[id(base)], args.steps, args.repeats, ref)
+            learners[id(base)] = build.build_learner(c)
+        row = _time_chunk(c, world, learners[id(base)], args.steps, args.repeats, ref, ceil)
         row = {"name": name, "backbone_kwargs": c.model.backbone_kwargs.to_dict(), **row}
+        if table:
+            row["view_table_mb"] = table_bytes(world[0]) / 2**20
         out.append(row)
         print(
-            f"[step] {name}: {row['frames_per_s']:.0f} frames/s ({row['ms_per_step']:.1f} ms/step)"
+            f"[step] {name}: {row['frames_per_s']:.0f} frames/s ({row['ms_per_step']:.1f} "
+            f"ms/step), {row['achieved_gflops']:.1f} GFLOP/s, roofline "
+            f"{row['roofline_fraction']:.2f}, matmul {row['matmul_fraction']:.3f}"
         )
-    base_fps = out[0]["frames_per_s"]
     for r in out:
-        r["speedup"] = r["frames_per_s"] / base_fps
+        r["speedup"] = r["frames_per_s"] / out[0]["frames_per_s"]
+        r["speedup_same_model"] = r["frames_per_s"] / out[1]["frames_per_s"]
     return out
+
+
+def backbone_roofline(cfg, ceil) -> dict[str, Any]:
+    """The backbone's forward+backward (train mode) on the 2B images of one step, placed
+    under this device's roofline."""
+    from neonav_jax.train import build
+
+    model = build.build_learner(cfg)[0]
+    state = build.create_train_state(model, cfg, jax.random.PRNGKey(0))
+    b, s = cfg.num_envs, cfg.env.image_size
+    images = jnp.asarray(np.random.default_rng(0).random((2 * b, s, s, 3)), jnp.float32)
+    stats = state.batch_stats["backbone"]
+
+    def loss(p, x):
+        (f, _), _ = model.backbone.apply(
+            {"params": p, "batch_stats": stats}, x, train=True, mutable=["batch_stats"]
+        )
+        return jnp.sum(f)
+
+    fn = jax.jit(jax.grad(loss))
+    p = state.params["backbone"]
+    c = _roofline.cost(fn.lower(p, images).compile())
+    t = common.time_fn(lambda: jax.block_until_ready(fn(p, images)), warmup=1, repeats=5)
+    return {
+        "images": 2 * b,
+        "ms": 1e3 * t["median_s"],
+        "flops": c["flops"],
+        "bytes": c["bytes"],
+        **_roofline.place(c["flops"], c["bytes"], t["median_s"], ceil),
+    }
 
 
 def components(cfg, world) -> dict[str, float]:
@@ -140,11 +197,11 @@ def components(cfg, world) -> dict[str, float]:
     from neonav_jax import losses
     from neonav_jax.models import dummy_batch
     from neonav_jax.models.neonav import Generator
-    from neonav_jax.train import imitation, trainer
+    from neonav_jax.train import build, imitation
 
     env, params = world
-    model, loss_fn, act_fn, weights = trainer.build_learner(cfg)
-    state = trainer.create_train_state(model, cfg, jax.random.PRNGKey(0))
+    model, loss_fn, act_fn, weights = build.build_learner(cfg)
+    state = build.create_train_state(model, cfg, jax.random.PRNGKey(0))
     b, s = cfg.num_envs, cfg.env.image_size
     rng = np.random.default_rng(0)
     batch = dummy_batch(b, s)
@@ -199,14 +256,24 @@ def components(cfg, world) -> dict[str, float]:
 
 
 def run(args) -> dict[str, Any]:
-    from neonav_jax.train import trainer
+    from neonav_jax.train import build
 
     cfg = _config(args.config, args.quick)
     if args.quick:
         args.steps, args.repeats, args.num_envs = 2, 1, ""  # no extra batch-size row
-    env, _, params = trainer.build_world(cfg)
+    env, _, params = build.build_world(cfg)
     world = (env, params)
-    result = {"config": args.config if not args.quick else "tiny", "rows": rows(args, cfg, world)}
+    ceil = _roofline.ceilings(args.quick)
+    print(
+        f"[step] ceilings: matmul {ceil['matmul_gflops']:.1f} GFLOP/s, bandwidth "
+        f"{ceil['bandwidth_gbs']:.1f} GB/s"
+    )
+    result = {
+        "config": args.config if not args.quick else "tiny",
+        "ceilings": ceil,
+        "rows": rows(args, cfg, world, ceil),
+        "backbone": backbone_roofline(cfg, ceil),
+    }
     if not args.no_components:
         result["components_ms"] = components(cfg, world)
         result["components_num_envs"] = cfg.num_envs

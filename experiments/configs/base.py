@@ -80,6 +80,10 @@ def get_config() -> ml_collections.ConfigDict:
     # to `final` at step `steps`, then env_params' bounds (start = 0: off). Evaluation unchanged.
     c.curriculum = ml_collections.ConfigDict(dict(start=0, final=0, steps=0))
     c.precision = "float32"  # float32 | bfloat16 (compute; params stay float32)
+    # Every (room, free cell, heading) training view rendered once and looked up (the same
+    # pixels, no ray casting per step); an error names the size if over the limit (MiB).
+    c.view_table = True
+    c.view_table_max_mb = 4096.0
 
     c.log_every = 100
     c.eval_every = 5_000  # 0 = only at the end

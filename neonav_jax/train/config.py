@@ -166,6 +166,8 @@ RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "eval.episodes": _positive_int,
     "eval.max_steps": _positive_int,
     "precision": _one_of("float32", "bfloat16"),
+    "view_table": (lambda v: isinstance(v, bool), "true or false"),
+    "view_table_max_mb": _positive,
 }
 
 

@@ -22,6 +22,7 @@ from flax import struct
 
 from neonav_jax import losses
 from neonav_jax.env.core import NUM_ACTIONS
+from neonav_jax.env.views import build_view_table
 from neonav_jax.train import build, evaluation, loop, parallel
 from neonav_jax.train.state import TrainState
 
@@ -66,8 +67,9 @@ def init_carry(env, env_params, train_state: TrainState, key: jax.Array, num_env
         jax.random.split(key, num_envs), env_params
     )
     labels = jax.vmap(env.optimal_actions)(env_state)
-    # obs["goal_rgb"] may be env_state.goal_rgb itself: copy so the carry can be donated.
-    obs = jax.tree_util.tree_map(jnp.copy, obs)
+    # The learner sees RGB only; obs["goal_rgb"] may be env_state.goal_rgb itself: copy so
+    # the carry can be donated.
+    obs = {k: jnp.copy(obs[k]) for k in ("rgb", "goal_rgb")}
     return Carry(
         train_state=train_state,
         env_state=env_state,
@@ -134,6 +136,8 @@ def make_one_step(
     goal_table: bool = True,
     prev_action_dropout: float = 0.0,
     curriculum: tuple[int, int, int] | None = None,
+    view_table: bool = False,
+    view_table_max_mb: float | None = None,
 ) -> Callable:
     """Builds `one_step(carry, step, base_key, weights) -> (carry, metrics)`: the B envs act,
     the world steps, finished envs restart, and the transitions make one optimizer step.
@@ -152,6 +156,10 @@ def make_one_step(
         from the goal at step 0, a bound that grows linearly to `final` at step `steps`, after
         which `env_params`' own bound applies. None: `env_params` throughout. Only the
         training resets change; the world's rules and the evaluation do not.
+      view_table: look every observation up in a `views.ViewTable` of the training bank
+        (every (scene, free cell, heading) view rendered here, once; the same pixels)
+        instead of ray casting it; `view_table_max_mb` bounds its size (an error names the
+        size it would need).
 
     One image is rendered per env and step: the observation of the state the env is in after
     the step (a new episode's start where one ended). That image is the next-observation
@@ -160,11 +168,16 @@ def make_one_step(
     """
     train_step = make_train_step(loss_fn)
     step_state = jax.vmap(env.step_state, in_axes=(0, 0, 0, None))
-    observe = jax.vmap(env.observe, in_axes=(0, None))
     optimal = jax.vmap(env.optimal_actions)
     reset_state = jax.vmap(env.reset_state, in_axes=(0, None))
     goal_view = jax.vmap(env.goal_view, in_axes=(0, None))
     views = env.goal_view_table(env_params) if goal_table else None
+    if view_table:
+        limit = None if view_table_max_mb is None else int(view_table_max_mb * 2**20)
+        table = build_view_table(env, env_params, max_bytes=limit)
+        render_rgb = jax.vmap(lambda s: table.lookup(s.scene, s.pos, s.heading))
+    else:
+        render_rgb = jax.vmap(lambda s: env.render_pose(s.scene, s.pos, s.heading, env_params)[0])
 
     def one_step(carry: Carry, step: jax.Array, base_key: jax.Array, weights):
         key = jax.random.fold_in(base_key, step)
@@ -193,7 +206,7 @@ def make_one_step(
             else (goal_view(env_state, env_params))
         )
         env_state = env_state.replace(goal_rgb=pick(new_goal, stepped.goal_rgb))
-        obs = observe(env_state, env_params)
+        obs = {"rgb": render_rgb(env_state), "goal_rgb": env_state.goal_rgb}
         prev_in = carry.prev_action
         if prev_action_dropout > 0.0:
             drop = jax.random.bernoulli(k_drop, prev_action_dropout, (b,))
@@ -234,6 +247,8 @@ def make_train_chunk(
     goal_table: bool = True,
     prev_action_dropout: float = 0.0,
     curriculum: tuple[int, int, int] | None = None,
+    view_table: bool = False,
+    view_table_max_mb: float | None = None,
 ) -> Callable:
     """Builds `chunk(carry, base_key, start_step, weights) -> (carry, metrics)`: `num_steps`
     steps of `make_one_step` in one `lax.scan`. Every argument is an array, so
@@ -246,7 +261,16 @@ def make_train_chunk(
     main job uses.
     """
     one_step = make_one_step(
-        env, env_params, loss_fn, act_fn, dagger_prob, goal_table, prev_action_dropout, curriculum
+        env,
+        env_params,
+        loss_fn,
+        act_fn,
+        dagger_prob,
+        goal_table,
+        prev_action_dropout,
+        curriculum,
+        view_table,
+        view_table_max_mb,
     )
 
     def chunk(carry: Carry, base_key: jax.Array, start_step: jax.Array, weights):
@@ -272,6 +296,7 @@ def make_host_chunk(one_step: Callable, num_steps: int, stack_axis: int = 0) -> 
         stacked = jax.tree_util.tree_map(lambda *m: jnp.stack(m, stack_axis), *history)
         return carry, stacked
 
+    chunk.step_fn = step_fn  # the one compiled program (benchmarks lower it for its cost)
     return chunk
 
 
@@ -289,11 +314,13 @@ def make_chunk(config, env, env_params, loss_fn, act_fn):
 
 
 def step_kwargs(config) -> dict:
-    """The config's options of `make_one_step` (DAgger, dropout, curriculum)."""
+    """The config's options of `make_one_step` (DAgger, dropout, curriculum, view table)."""
     return dict(
         dagger_prob=config.dagger_prob,
         prev_action_dropout=config.get("prev_action_dropout", 0.0),
         curriculum=build.curriculum_of(config),
+        view_table=bool(config.get("view_table", False)),
+        view_table_max_mb=config.get("view_table_max_mb", None),
     )
 
 

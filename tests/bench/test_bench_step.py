@@ -1,9 +1,11 @@
-"""The step suite (experiments/bench/step.py) at --quick sizes: every row timed, ratios
-against the reference row (components skipped: they compile seven more programs)."""
+"""The step suite (experiments/bench/step.py) at --quick sizes: every row timed and placed
+under the roofline measured in the same run, ratios against the two reference rows
+(components skipped: they compile seven more programs)."""
 
 from __future__ import annotations
 
 import json
+import math
 
 from experiments import benchmark
 
@@ -13,11 +15,28 @@ def test_quick_step_suite_writes_rows(tmp_path):
     data = json.loads((tmp_path / "step-cpu.json").read_text())
     res = data["result"]
     names = [r["name"] for r in res["rows"]]
-    assert names[:3] == ["reference", "host_loop", "dense_convs"]
-    ref = res["rows"][0]
+    assert names[:3] == ["reference", "default_reference", "view_table"]
+    ref, same = res["rows"][0], res["rows"][1]
     assert ref["chunk_loop"] == "scan" and ref["reference_ops"] and ref["speedup"] == 1.0
-    for r in res["rows"]:
-        assert r["frames_per_s"] > 0
-        assert abs(r["speedup"] - r["frames_per_s"] / ref["frames_per_s"]) < 1e-9
+    assert not same["view_table"] and res["rows"][2]["view_table"]
+    assert res["rows"][2]["view_table_mb"] > 0
+    ceil = res["ceilings"]
+    assert ceil["matmul_gflops"] > 0 and ceil["bandwidth_gbs"] > 0
+    for r in res["rows"] + [res["backbone"]]:
+        if "frames_per_s" in r:
+            assert abs(r["speedup"] - r["frames_per_s"] / ref["frames_per_s"]) < 1e-9
+            assert abs(r["speedup_same_model"] - r["frames_per_s"] / same["frames_per_s"]) < 1e-9
+            flops = r["flops_per_frame"] * r["num_envs"] * r["steps"]
+            want = flops / r["median_chunk_s"] / 1e9
+            assert math.isclose(r["achieved_gflops"], want, rel_tol=1e-6)
+        # the fractions follow from the achieved rate and the two ceilings
+        bound = min(ceil["matmul_gflops"], ceil["bandwidth_gbs"] * r["flops_per_byte"])
+        assert math.isclose(r["roofline_fraction"], r["achieved_gflops"] / bound, rel_tol=1e-6)
+        assert math.isclose(
+            r["matmul_fraction"], r["achieved_gflops"] / ceil["matmul_gflops"], rel_tol=1e-6
+        )
+        assert r["achieved_gflops"] > 0
+    # the view table does the same training with fewer FLOPs (no ray casting)
+    assert res["rows"][2]["flops_per_frame"] < same["flops_per_frame"]
     assert not res["rows"][-1]["reference_ops"]
     assert "components_ms" not in res

@@ -1,0 +1,52 @@
+"""The view table (`neonav_jax.env.views`): looked-up views equal fresh renders bit for bit in
+real iTHOR rooms, and a table over its memory limit is refused with the size it needs."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from neonav_jax.env import EnvConfig, NavEnv
+from neonav_jax.env.views import ViewTableTooLarge, build_view_table, table_bytes
+
+
+@pytest.fixture(scope="module")
+def rooms_env():
+    from neonav_jax.scenes.compile import compile_bank
+    from neonav_jax.scenes.ithor import load_ithor
+
+    names = ("FloorPlan1", "FloorPlan212", "FloorPlan430")  # a kitchen, living room, bathroom
+    rooms = [r for r in load_ithor("all") if r.id in names]
+    assert len(rooms) == 3
+    return NavEnv(compile_bank(rooms), EnvConfig(image_size=16))
+
+
+def test_table_views_equal_fresh_renders_in_real_rooms(rooms_env):
+    env = rooms_env
+    params = env.default_params
+    table = build_view_table(env, params, verbose=False)
+    assert table.nbytes == table_bytes(env)
+    free = np.asarray(env.bank.free)
+    rng = np.random.default_rng(0)
+    cells = np.argwhere(free)  # (scene, row, col) of every free cell of the three rooms
+    pick = cells[rng.choice(len(cells), 96, replace=False)]
+    scene = jnp.asarray(pick[:, 0], jnp.int32)
+    pos = jnp.asarray(pick[:, 1:], jnp.int32)
+    heading = jnp.asarray(rng.integers(0, env.n_headings, 96), jnp.int32)
+    # rendered the way a training step renders: vmapped over envs inside one jit
+    fresh = jax.jit(jax.vmap(lambda s, p, h: env.render_pose(s, p, h, params)[0]))(
+        scene, pos, heading
+    )
+    looked = jax.jit(jax.vmap(table.lookup))(scene, pos, heading)
+    assert np.asarray(fresh).std() > 10  # real views, not blanks
+    np.testing.assert_array_equal(np.asarray(looked), np.asarray(fresh))
+    # each room's slots are its free cells, nothing else
+    slot = np.asarray(table.slot)
+    np.testing.assert_array_equal(slot >= 0, free)
+    assert sorted(slot[free].tolist()) == list(range(int(free.sum())))
+
+
+def test_table_over_its_limit_names_the_size(rooms_env):
+    need = table_bytes(rooms_env)
+    with pytest.raises(ViewTableTooLarge, match=r"would need .* MiB.*view_table_max_mb"):
+        build_view_table(rooms_env, rooms_env.default_params, max_bytes=need - 1)
