@@ -3,7 +3,8 @@
 The paper's structure (the NeoNav CVAE with a CSP-ResNeSt backbone, the pixel generator and
 the Sinkhorn term at the paper's weights) at the width a 2-core CPU trains in about ten
 minutes, the paper's split (80 training rooms, 40 held-out test rooms), 32x32 views (the GPU
-configs use 64x64). The training recipe (docs/learning.md has the experiments behind each
+configs use 64x64), every training view looked up in the view table (rendered once, 224 MiB).
+The training recipe (docs/learning.md has the experiments behind each
 choice): image-goal episodes (the goal is the displayed pose), 64 envs, DAgger, the previous
 action dropped half the time, a start-distance curriculum and a cosine learning-rate decay.
 """
@@ -27,7 +28,7 @@ def get_config():
     c.loss.kwargs.num_samples = 8
     c.optimizer.learning_rate = 1e-3
     c.num_envs = 64
-    c.total_steps = 3000  # 192,000 frames; about 9 min of training on 2 idle cores
+    c.total_steps = 3500  # 224,000 frames; about 7 min of training on 2 idle cores
     c.optimizer.decay_steps = c.total_steps
     # On-policy imitation (DAgger-style, as Enhanced-NeoNav): half the envs follow the learner,
     # so it sees, and gets expert labels for, the states its own mistakes lead to.
@@ -35,7 +36,7 @@ def get_config():
     c.prev_action_dropout = 0.5
     c.curriculum.start = 5
     c.curriculum.final = 30
-    c.curriculum.steps = 1500
+    c.curriculum.steps = 1750
     c.steps_per_chunk = 50
     c.checkpoint_every = 500
     c.eval_every = 1000
