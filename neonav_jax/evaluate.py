@@ -2,9 +2,8 @@
 
     python -m neonav_jax.evaluate --policy random --split test --episodes 1000
 
-Episodes and tables themselves are `neonav_jax.rollouts` (its names are re-exported here for
-code written against this module); a trained run folder is evaluated by
-`python -m experiments.evaluate --workdir W`.
+Episodes and tables themselves are `neonav_jax.rollouts`; a trained run folder is evaluated
+by `python -m experiments.evaluate --workdir W`.
 """
 
 from __future__ import annotations
@@ -16,30 +15,11 @@ import sys
 import jax
 
 from neonav_jax.env import EnvConfig, NavEnv
-from neonav_jax.rollouts import (
-    PolicyFn,
-    comparison_markdown,
-    episodes_fn,
-    make_random_policy,
-    random_policy,
-    records_to_json,
-    run_episodes,
-    summary_tables,
-)
+from neonav_jax.rollouts import make_random_policy, run_episodes, summary_tables
 from neonav_jax.scenes.compile import compile_bank
 from neonav_jax.scenes.ithor import load_ithor
 
-__all__ = [
-    "PolicyFn",
-    "comparison_markdown",
-    "episodes_fn",
-    "main",
-    "make_random_policy",
-    "random_policy",
-    "records_to_json",
-    "run_episodes",
-    "summary_tables",
-]
+__all__ = ["main"]
 
 
 def main(argv: list[str] | None = None) -> int:

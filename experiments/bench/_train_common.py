@@ -225,7 +225,7 @@ def _learner_key(cfg, args) -> tuple:
 def learner_for(cfg, args) -> tuple:
     """``(key, model, loss_fn, act_fn, weights, init)`` of a config, shared by every part that
     trains the same model (so its step compiles once per batch size)."""
-    from neonav_jax.train.trainer import build_learner, create_train_state
+    from neonav_jax.train.build import build_learner, create_train_state
 
     key = _learner_key(cfg, args)
     if key not in _LEARNERS:

@@ -31,7 +31,7 @@ IMAGES_PER_CHUNK_STEP = 2
 
 def _world(cfg):
     from neonav_jax.env import EnvConfig, EnvParams, NavEnv
-    from neonav_jax.train.trainer import build_bank
+    from neonav_jax.train.build import build_bank
 
     env = NavEnv(build_bank(cfg.data, cfg.data.train_split), EnvConfig(**cfg.env.to_dict()))
     return env, EnvParams(**cfg.env_params.to_dict())

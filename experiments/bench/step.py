@@ -79,9 +79,9 @@ def _time_chunk(cfg, world, learner, steps: int, repeats: int, reference: bool, 
         if one is not None:
             c = _roofline.cost(one.lower(carry, start, key, weights).compile())
             per_frame = {k: v / cfg.num_envs for k, v in c.items()}
-        else:
+        else:  # XLA's cost analysis counts a while loop's body once: one step's cost
             c = _roofline.cost(chunk.lower(carry, key, start, weights).compile())
-            per_frame = {k: v / (cfg.num_envs * steps) for k, v in c.items()}
+            per_frame = {k: v / cfg.num_envs for k, v in c.items()}
         t0 = time.perf_counter()
         carry, m = chunk(carry, key, start, weights)
         jax.block_until_ready(m)

@@ -54,7 +54,7 @@ def _block(tree):
 
 
 def measure(model: str, args) -> dict[str, Any]:
-    from neonav_jax.train import sweep, trainer
+    from neonav_jax.train import build, sweep
 
     cfg = _config(model, args)
     n = args.runs
@@ -62,8 +62,8 @@ def measure(model: str, args) -> dict[str, Any]:
         dict(base=cfg, axes=dict(seed=list(range(n))), combine="product", groups=dict(main=()))
     )
     runs = sweep.expand_runs(sweep_cfg, "main")
-    train_env, _, env_params = trainer.build_world(cfg)
-    model_, loss_fn, act_fn, _ = trainer.build_learner(cfg)
+    train_env, _, env_params = build.build_world(cfg)
+    model_, loss_fn, act_fn, _ = build.build_learner(cfg)
     carry, keys, weights = sweep.init_group(runs, train_env, env_params, model_)
     singles = [sweep.unstack(carry, i) for i in range(n)]
     single_w = [sweep.unstack(weights, i) for i in range(n)]

@@ -13,7 +13,7 @@ Parts (docs/performance.md says more):
   arithmetic), so each figure below can be stated as a fraction of what this card does.
 - ``flops`` (not in the default parts): XLA cost-analysis FLOPs per sample of the training
   step from the lowered HLO, no compile (full-size figures on a CPU in seconds).
-- ``step``: samples/s of one jitted training step (``trainer.build_learner``'s loss,
+- ``step``: samples/s of one jitted training step (``build.build_learner``'s loss,
   ``imitation.make_train_step``: value_and_grad, the config's optax chain, state donated) per
   backbone x dtype at ``--batch``, and the same model in PyTorch (`torch_neonav`: timm backbone,
   same heads and loss, channels_last, bf16 autocast for bfloat16, Adam + the same clipping)

@@ -2,8 +2,9 @@
 
 `train_and_evaluate(config, workdir)` is what `python -m experiments.train` calls for an
 imitation config; `imitation.algorithm` builds the world, the learner and the jitted chunk,
-`loop.run` trains, checkpoints and evaluates. The names below are re-exported so that code
-written against this module (benchmarks, notebooks) keeps working.
+`loop.run` trains, checkpoints and evaluates. The world and learner builders live in
+`train/build.py`, the chunk and checkpoint items in `train/imitation.py`, the workdir rules in
+`train/loop.py`.
 """
 
 from __future__ import annotations
@@ -11,32 +12,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from neonav_jax.train import imitation, loop
-from neonav_jax.train.build import (
-    build_bank,
-    build_learner,
-    build_world,
-    create_train_state,
-    curriculum_of,
-)
-from neonav_jax.train.imitation import carry_from_items, checkpoint_items, make_chunk, summarise
-from neonav_jax.train.loop import Interrupt, NonFiniteError, WorkdirError, prepare_workdir
 
-__all__ = [
-    "train_and_evaluate",
-    "WorkdirError",
-    "NonFiniteError",
-    "Interrupt",
-    "prepare_workdir",
-    "build_bank",
-    "build_world",
-    "build_learner",
-    "create_train_state",
-    "checkpoint_items",
-    "carry_from_items",
-    "summarise",
-    "make_chunk",
-    "curriculum_of",
-]
+__all__ = ["train_and_evaluate"]
 
 
 def train_and_evaluate(config, workdir: str | Path, force: bool = False, *, world=None) -> dict:

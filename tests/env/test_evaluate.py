@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from neonav_jax import evaluate
+from neonav_jax import rollouts
 from neonav_jax.env import EnvConfig, NavEnv, core
 
 
@@ -24,7 +24,7 @@ def expert_policy(env):
 
 
 def test_random_walk_records(env, key):
-    rec = evaluate.run_episodes(env, env.default_params, evaluate.random_policy, key, 64, 30)
+    rec = rollouts.run_episodes(env, env.default_params, rollouts.random_policy, key, 64, 30)
     assert rec["steps"].shape == (64,)
     assert (rec["steps"] >= 1).all() and (rec["steps"] <= 30).all()
     assert (rec["collisions"] <= rec["steps"]).all()
@@ -32,12 +32,12 @@ def test_random_walk_records(env, key):
     assert (rec["shortest"] == rec["geodesic"] + 1).all()
     # a Stop ends the episode: unfinished episodes ran the whole budget
     assert (rec["steps"][~rec["finished"]] == 30).all()
-    tables = evaluate.summary_tables(rec, env.bank)
+    tables = rollouts.summary_tables(rec, env.bank)
     assert tables["overall"]["episodes"] == 64
     assert "| room type |" in tables["markdown"]
     assert sum(m["episodes"] for m in tables["by_target"].values()) == 64
-    assert "| random |" in evaluate.comparison_markdown({"random": tables})
-    assert len(evaluate.records_to_json(rec, env.bank)) == 64
+    assert "| random |" in rollouts.comparison_markdown({"random": tables})
+    assert len(rollouts.records_to_json(rec, env.bank)) == 64
 
 
 def test_scripted_stop_policy(env, key):
@@ -46,7 +46,7 @@ def test_scripted_stop_policy(env, key):
     def stop(ps, obs, prev, k):
         return jnp.full(prev.shape, core.STOP, jnp.int32), ps
 
-    rec = evaluate.run_episodes(env, env.default_params, stop, key, 16, 20)
+    rec = rollouts.run_episodes(env, env.default_params, stop, key, 16, 20)
     assert (rec["steps"] == 1).all() and not rec["success"].any()
     assert rec["finished"].all()
 
@@ -70,14 +70,14 @@ def test_stateful_expert_policy_is_perfect(env, key):
         )
         return action, new
 
-    rec = evaluate.run_episodes(env, params, policy, key, n, 100, policy_state=states)
+    rec = rollouts.run_episodes(env, params, policy, key, n, 100, policy_state=states)
     assert rec["success"].all()
     np.testing.assert_array_equal(rec["steps"], rec["shortest"])
     np.testing.assert_array_equal(rec["optimal"], rec["steps"])
-    t = evaluate.summary_tables(rec, env.bank)["overall"]
+    t = rollouts.summary_tables(rec, env.bank)["overall"]
     assert t["sr"] == 1.0 and t["spl"] == 1.0 and t["action_accuracy"] == 1.0
 
 
 def test_bad_arguments(env, key):
     with pytest.raises(ValueError, match="num_episodes"):
-        evaluate.run_episodes(env, env.default_params, evaluate.random_policy, key, 0)
+        rollouts.run_episodes(env, env.default_params, rollouts.random_policy, key, 0)
