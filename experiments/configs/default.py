@@ -28,7 +28,7 @@ def get_config():
     c.loss.kwargs.num_samples = 8
     c.optimizer.learning_rate = 1e-3
     c.num_envs = 64
-    c.total_steps = 3500  # 224,000 frames; about 7 min of training on 2 idle cores
+    c.total_steps = 3000  # 192,000 frames; about 6 min of training on 2 idle cores
     c.optimizer.decay_steps = c.total_steps
     # On-policy imitation (DAgger-style, as Enhanced-NeoNav): half the envs follow the learner,
     # so it sees, and gets expert labels for, the states its own mistakes lead to.
@@ -36,7 +36,7 @@ def get_config():
     c.prev_action_dropout = 0.5
     c.curriculum.start = 5
     c.curriculum.final = 30
-    c.curriculum.steps = 1750
+    c.curriculum.steps = 1500
     c.steps_per_chunk = 50
     c.checkpoint_every = 500
     c.eval_every = 1000

@@ -1,16 +1,27 @@
 """Orbax checkpoints of the whole training carry (train state, env state, step).
 
 Orbax writes each step to a temporary folder and renames it when complete, so a run killed
-mid-write leaves the previous checkpoint as the latest one; resuming restores it exactly.
+mid-write leaves the previous checkpoint as the latest one; resuming restores it exactly, and
+`Checkpointer.incomplete` names the folders such a kill left behind.
+
+Test hook: ``NEONAV_JAX_TEST_SAVE_DELAY="STEP:SECONDS"`` holds the save of checkpoint STEP
+for SECONDS after its data are written and before orbax's rename commits it (announced on
+stderr), so a test can SIGKILL a run inside that window deterministically.
 """
 
 from __future__ import annotations
 
+import asyncio
+import os
+import sys
 from pathlib import Path
 from typing import Any
 
 import jax
 import orbax.checkpoint as ocp
+from orbax.checkpoint._src.path import atomicity
+
+TEST_SAVE_DELAY = "NEONAV_JAX_TEST_SAVE_DELAY"
 
 __all__ = ["CheckpointError", "Checkpointer"]
 
@@ -28,12 +39,17 @@ class Checkpointer:
     """
 
     def __init__(self, directory: str | Path, keep: int = 3):
+        _install_test_save_delay()
         self.directory = Path(directory).absolute()
         self.directory.mkdir(parents=True, exist_ok=True)
         self._manager = ocp.CheckpointManager(
             self.directory,
             options=ocp.CheckpointManagerOptions(max_to_keep=keep, create=True),
         )
+
+    def incomplete(self) -> list[Path]:
+        """Temporary folders of saves that never finished (ignored by `latest_step`)."""
+        return sorted(p for p in self.directory.iterdir() if ".orbax-checkpoint-tmp" in p.name)
 
     def latest_step(self) -> int | None:
         return self._manager.latest_step()
@@ -81,3 +97,24 @@ class Checkpointer:
     def close(self) -> None:
         self._manager.wait_until_finished()
         self._manager.close()
+
+
+def _install_test_save_delay() -> None:
+    """`TEST_SAVE_DELAY` (tests only): wrap orbax's atomic rename so that the save of one step
+    waits before it commits. A no-op when the variable is unset."""
+    spec = os.environ.get(TEST_SAVE_DELAY)
+    cls = atomicity.AtomicRenameTemporaryPath
+    if not spec or getattr(cls.finalize, "_neonav_delay", False):
+        return
+    step, seconds = spec.split(":")
+    finalize = cls.finalize
+
+    async def delayed(self, *args, **kwargs):
+        if self.get_final().name == step:
+            print(f"test save delay: holding checkpoint {step} for {seconds} s", file=sys.stderr)
+            sys.stderr.flush()
+            await asyncio.sleep(float(seconds))
+        return await finalize(self, *args, **kwargs)
+
+    delayed._neonav_delay = True
+    cls.finalize = delayed

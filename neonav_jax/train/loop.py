@@ -35,6 +35,7 @@ from neonav_jax.train.writer import (
     NonFiniteError,
     first_non_finite,
     plot_curves,
+    plot_eval_curve,
     read_jsonl,
 )
 
@@ -168,6 +169,9 @@ def write_eval(writer: MetricWriter, step: int, overall: dict, prefix: str = "ev
 def _restore_or_wipe(ckpt: Checkpointer, algo: Algorithm, resume: bool, keep: int, say):
     """``(checkpointer, start step, carry)``: the latest checkpoint when resuming, else a
     fresh carry and no checkpoints left from an earlier config."""
+    for tmp in ckpt.incomplete():
+        say(f"ignoring incomplete checkpoint {tmp} (a save that never finished); removed")
+        shutil.rmtree(tmp, ignore_errors=True)
     if resume and ckpt.latest_step() is not None:
         start, items = ckpt.restore(algo.to_items(algo.carry))
         say(f"resumed from {ckpt.directory / str(start)}")
@@ -266,10 +270,15 @@ def run(algo: Algorithm, config, paths: Paths, resume: bool, verbose: bool = Tru
         keys = [k for k in records[-1] if k.startswith("train/")] if records else None
         plot_curves(records, Path(d) / "learning_curves.png", keys=keys)
     try:
-        return algo.finish(carry, step, writers, summaries)
+        result = algo.finish(carry, step, writers, summaries)
     finally:
         for w in {id(w): w for w in (*writers, timing)}.values():
             w.close()
+    for d in paths.runs:  # after finish, so the final evaluation is on the curve
+        plot_eval_curve(
+            read_jsonl(Path(d) / "metrics.jsonl"), Path(d) / "eval_curve.png", algo.frames_per_step
+        )
+    return result
 
 
 def _split_runs(metrics: dict, n: int) -> list[dict]:

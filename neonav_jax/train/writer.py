@@ -14,7 +14,14 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["MetricWriter", "NonFiniteError", "first_non_finite", "read_jsonl", "plot_curves"]
+__all__ = [
+    "MetricWriter",
+    "NonFiniteError",
+    "first_non_finite",
+    "plot_curves",
+    "plot_eval_curve",
+    "read_jsonl",
+]
 
 
 class NonFiniteError(FloatingPointError):
@@ -110,6 +117,42 @@ def plot_curves(records: list[dict[str, Any]], out: str | Path, keys=None) -> Pa
         ax.set_xlabel("step", fontsize=7)
     for ax in axes.ravel()[len(keys) :]:
         ax.axis("off")
+    fig.tight_layout()
+    out = Path(out)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def plot_eval_curve(
+    records: list[dict[str, Any]], out: str | Path, frames_per_step: int
+) -> Path | None:
+    """Held-out SR and SPL (%) of the evaluations in `records` against training frames
+    (``step * frames_per_step``), saved as PNG; None when no record holds ``eval/sr``."""
+    pts = [
+        (r["step"] * frames_per_step, r["eval/sr"], r.get("eval/spl"))
+        for r in records
+        if isinstance(r.get("eval/sr"), int | float)
+    ]
+    if not pts:
+        return None
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    frames, sr, spl = zip(*pts, strict=True)
+    fig, ax = plt.subplots(figsize=(4.8, 3.2))
+    ax.plot(frames, [100 * v for v in sr], "o-", lw=1.4, label="SR")
+    if all(v is not None for v in spl):
+        ax.plot(frames, [100 * v for v in spl], "s--", lw=1.2, label="SPL")
+    ax.xaxis.set_major_formatter(plt.FuncFormatter(lambda v, _: f"{v / 1e3:,.0f}k"))
+    ax.set_xlabel("training frames")
+    ax.set_ylabel("% of held-out episodes")
+    ax.set_title("held-out rooms during training (means over episodes)", fontsize=9)
+    ax.set_ylim(bottom=0)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
     fig.tight_layout()
     out = Path(out)
     fig.savefig(out, dpi=110)

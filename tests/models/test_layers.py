@@ -177,3 +177,35 @@ def test_reference_ops_give_the_same_numbers_as_the_fast_forms():
             ref = jax.jit(mod.apply)(v, x)
         assert not layers.using_reference_ops()
         np.testing.assert_allclose(np.asarray(fast), np.asarray(ref), atol=1e-5)
+
+
+# -- the backbone's pooling fast paths (backbones.common) -------------------------------------
+@pytest.mark.parametrize("shape", [(3, 16, 16, 5), (2, 9, 7, 3)])
+def test_max_pool_slices_equals_xla_max_pool_in_value_and_gradient(shape):
+    """Including ties (ReLU zeros, repeated values): each output's gradient goes to the first
+    maximal input of its window, as XLA's select_and_scatter does."""
+    from neonav_jax.models.backbones import common
+
+    rng = np.random.default_rng(0)
+    x = jnp.asarray(np.maximum(rng.integers(-3, 3, shape), 0), jnp.float32)  # many ties
+    w = jnp.asarray(rng.normal(size=(shape[0], (shape[1] + 1) // 2, (shape[2] + 1) // 2, shape[3])))
+    ref = lambda x: nn.max_pool(x, (3, 3), (2, 2), padding=((1, 1), (1, 1)))
+    fast = lambda x: common._max_pool_slices(x, 3, 2, 1)
+    np.testing.assert_array_equal(np.asarray(fast(x)), np.asarray(ref(x)))
+    g_ref = jax.grad(lambda x: jnp.sum(ref(x) * w))(x)
+    g_fast = jax.grad(lambda x: jnp.sum(fast(x) * w))(x)
+    np.testing.assert_allclose(np.asarray(g_fast), np.asarray(g_ref), rtol=1e-6, atol=1e-6)
+    assert float(jnp.abs(g_ref).sum()) > 0
+    # and the public function takes the fast path on CPU
+    np.testing.assert_array_equal(np.asarray(common.max_pool_torch(x)), np.asarray(ref(x)))
+
+
+def test_avg_pool_ceil_reshape_path_equals_reduce_window():
+    from neonav_jax.models.backbones import common
+
+    x = jnp.asarray(np.random.default_rng(1).normal(size=(2, 8, 6, 4)), jnp.float32)
+    ref = lambda x: nn.avg_pool(x, (2, 2), (2, 2), padding=((0, 0), (0, 0)))
+    np.testing.assert_allclose(np.asarray(common.avg_pool_ceil(x)), np.asarray(ref(x)), rtol=1e-6)
+    w = jnp.asarray(np.random.default_rng(2).normal(size=(2, 4, 3, 4)), jnp.float32)
+    g = lambda f: jax.grad(lambda x: jnp.sum(f(x) * w))(x)
+    np.testing.assert_allclose(np.asarray(g(common.avg_pool_ceil)), np.asarray(g(ref)), rtol=1e-6)

@@ -80,6 +80,7 @@ def test_imitation_matches_golden_and_resumes_exactly(tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
     trainer.train_and_evaluate(c, a)
     assert_matches_golden(a / "metrics.jsonl", GOLDEN / "imitation.metrics.jsonl")
+    assert (a / "eval_curve.png").stat().st_size > 0  # held-out SR against frames
     _drop_last_checkpoint(a, b)
     trainer.train_and_evaluate(c, b)
     assert (a / "metrics.jsonl").read_text() == (b / "metrics.jsonl").read_text()

@@ -107,24 +107,41 @@ def reference(tmp_path_factory, env_vars):
     return workdir
 
 
+def _wait_for_held_save(proc: subprocess.Popen, step: int, timeout=600) -> None:
+    """Read the run's stderr until the test save delay holds checkpoint `step`."""
+    t0 = time.time()
+    want = f"test save delay: holding checkpoint {step}"
+    for line in proc.stderr:
+        if want in line:
+            return
+        if time.time() - t0 > timeout:
+            break
+    proc.kill()
+    raise AssertionError(f"the save of checkpoint {step} was never held")
+
+
 def test_kill_and_interrupt_then_resume_matches_uninterrupted(reference, tmp_path, env_vars):
+    from neonav_jax.train.checkpoint import TEST_SAVE_DELAY
+
     workdir = tmp_path / "run"
-    # 1) SIGKILL once checkpoint 10 is on disk.
-    proc = _start(workdir, env_vars)
-    _wait_for_checkpoint(proc, workdir, 10)
+    ckpts = workdir / "checkpoints"
+    # 1) SIGKILL while checkpoint 10 is being written: its data are on disk in orbax's
+    # temporary folder, held there (test hook) before the rename that commits it.
+    proc = _start(workdir, dict(env_vars, **{TEST_SAVE_DELAY: "10:300"}))
+    _wait_for_held_save(proc, 10)
+    tmp = [p for p in ckpts.iterdir() if p.name.startswith("10.orbax-checkpoint-tmp")]
+    assert len(tmp) == 1 and any(tmp[0].rglob("*")) and not (ckpts / "10").exists()
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=60)
-    # A checkpoint write cut short leaves orbax's temporary folder behind: it must be ignored.
-    junk = workdir / "checkpoints" / "15.orbax-checkpoint-tmp-1"
-    junk.mkdir(exist_ok=True)
-    (junk / "garbage").write_bytes(b"\x00" * 64)
-    # 2) Resume, then Ctrl-C: saves and exits cleanly.
+    # 2) Resume: the incomplete checkpoint is named and ignored, the last complete one (5)
+    # restored; then Ctrl-C: saves and exits cleanly.
     proc = _start(workdir, env_vars)
     _wait_for_checkpoint(proc, workdir, 15)
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=300)
     assert proc.returncode == 0, err[-3000:]
-    assert "resumed from" in out
+    assert f"ignoring incomplete checkpoint {tmp[0]}" in out, out[-2000:]
+    assert f"resumed from {ckpts / '5'}" in out, out[-2000:]
     # 3) Resume to the end.
     proc = _run(workdir, env_vars)
     assert proc.returncode == 0, proc.stderr[-3000:]

@@ -10,6 +10,7 @@ are always float32 (``param_dtype``; Flax's BatchNorm keeps its statistics in fl
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any
 
@@ -162,9 +163,67 @@ def batch_norm(
 
 
 def max_pool_torch(x: jax.Array, window: int = 3, stride: int = 2, padding: int = 1) -> jax.Array:
-    """``nn.MaxPool2d(window, stride, padding)`` on ``[B, H, W, C]`` (padding acts as -inf)."""
+    """``nn.MaxPool2d(window, stride, padding)`` on ``[B, H, W, C]`` (padding acts as -inf).
+
+    On XLA's CPU backend as `_max_pool_slices` (the same values and gradients; XLA's
+    ``select_and_scatter`` backward is slow there); elsewhere, or under
+    `layers.reference_ops`, ``nn.max_pool``."""
+    if jax.default_backend() == "cpu" and not using_reference_ops():
+        return _max_pool_slices(x, window, stride, padding)
     p = ((padding, padding), (padding, padding))
     return nn.max_pool(x, (window, window), (stride, stride), padding=p)
+
+
+def _window_views(xp: jax.Array, window: int, stride: int, out_hw: tuple[int, int]):
+    """The ``window**2`` strided views ``[B, Ho, Wo, C]`` of padded ``xp``, row-major taps."""
+    ho, wo = out_hw
+    return [
+        xp[:, i : i + stride * (ho - 1) + 1 : stride, j : j + stride * (wo - 1) + 1 : stride]
+        for i in range(window)
+        for j in range(window)
+    ]
+
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(1, 2, 3))
+def _max_pool_slices(x: jax.Array, window: int, stride: int, padding: int) -> jax.Array:
+    """Max pooling as a maximum over the window's strided views, with the backward pass of
+    XLA's ``select_and_scatter`` (each output's gradient goes to the FIRST maximal input of
+    its window in row-major order) written as padded adds."""
+    return _max_pool_fwd(x, window, stride, padding)[0]
+
+
+def _max_pool_fwd(x, window, stride, padding):
+    b, h, w, c = x.shape
+    ho = (h + 2 * padding - window) // stride + 1
+    wo = (w + 2 * padding - window) // stride + 1
+    pad = ((0, 0), (padding, padding), (padding, padding), (0, 0))
+    xp = jnp.pad(x, pad, constant_values=-jnp.inf)
+    views = jnp.stack(_window_views(xp, window, stride, (ho, wo)))  # [k*k, B, Ho, Wo, C]
+    first = jnp.argmax(views, axis=0).astype(jnp.int8)  # argmax takes the first maximum
+    return jnp.max(views, axis=0), (first, x.shape)
+
+
+def _max_pool_bwd(window, stride, padding, res, g):
+    first, (b, h, w, c) = res
+    ho, wo = g.shape[1:3]
+    hp, wp = h + 2 * padding, w + 2 * padding
+    zero = jnp.zeros((), g.dtype)
+    dx = jnp.zeros((b, hp, wp, c), g.dtype)
+    for t in range(window * window):
+        i, j = divmod(t, window)
+        part = jnp.where(first == t, g, zero)
+        # tap (i, j) of output (r, q) is input (i + stride r, j + stride q) of the padded grid
+        cfg = (
+            (0, 0, 0),
+            (i, hp - i - stride * (ho - 1) - 1, stride - 1),
+            (j, wp - j - stride * (wo - 1) - 1, stride - 1),
+            (0, 0, 0),
+        )
+        dx = dx + jax.lax.pad(part, zero, cfg)
+    return (dx[:, padding : padding + h, padding : padding + w],)
+
+
+_max_pool_slices.defvjp(_max_pool_fwd, _max_pool_bwd)
 
 
 def avg_pool_torch(x: jax.Array, window: int = 3, stride: int = 2, padding: int = 1) -> jax.Array:
@@ -189,6 +248,11 @@ def avg_pool_ceil(x: jax.Array, window: int = 2, stride: int = 2) -> jax.Array:
     """
     ph = _ceil_extra(x.shape[1], window, stride)
     pw = _ceil_extra(x.shape[2], window, stride)
+    b, h, w, c = x.shape
+    if window == stride and not ph and not pw and not using_reference_ops():
+        # non-overlapping windows that tile the input: a reshape and a mean (the same numbers;
+        # reduce_window's backward is slow on XLA CPU, a broadcast is not)
+        return jnp.mean(x.reshape(b, h // window, window, w // window, window, c), axis=(2, 4))
     return nn.avg_pool(
         x, (window, window), (stride, stride), padding=((0, ph), (0, pw)), count_include_pad=False
     )
