@@ -3,7 +3,7 @@
 #
 #   bash scripts/device_run.sh STAGE [STAGE ...]
 #
-# Stages: smoke | env | loss | train_bench | fit | baselines | pack. Each stage runs under its
+# Stages: smoke | env | loss | step_bench | train_bench | fit | baselines | pack. Each stage runs under its
 # own `timeout` and a failure does not stop the next. Everything lands under $OUT (default
 # ./out): log.txt, the benchmark JSON, and results.tgz with the run folders' small files
 # (configs, metrics, evaluation tables, PNGs; no checkpoints). Knobs, as environment:
@@ -28,6 +28,12 @@ flax.__version__, optax.__version__, ott.__version__, mujoco.__version__)"
 stage_env() {
   timeout 150 python3 -m experiments.benchmark env --out "$OUT/bench" \
     --modes step,auto_reset,auto_reset_table --batch-sizes 4096,16384 --mjx-batch-sizes 1024 --repeats 3
+}
+# The step bench with its roofline rows (default_reference, view_table, bigger batches) and
+# the components, on the card.
+stage_step_bench() {
+  timeout "${STEP_S:-200}" python3 -m experiments.benchmark step --out "$OUT/bench" \
+    --steps 20 --repeats 3 --num-envs 256,1024
 }
 stage_loss() { timeout 60 python3 -m experiments.benchmark loss --out "$OUT/bench"; }
 stage_train_bench() {
