@@ -50,3 +50,14 @@ def test_table_over_its_limit_names_the_size(rooms_env):
     need = table_bytes(rooms_env)
     with pytest.raises(ViewTableTooLarge, match=r"would need .* MiB.*view_table_max_mb"):
         build_view_table(rooms_env, rooms_env.default_params, max_bytes=need - 1)
+
+
+def test_training_step_turns_an_oversized_table_into_a_config_error(rooms_env):
+    """The run refuses before training, naming the size and the two config keys."""
+    from neonav_jax.train import imitation
+    from neonav_jax.train.config import ConfigError
+
+    with pytest.raises(ConfigError, match=r"config.view_table: .*would need .*view_table_max_mb"):
+        imitation.make_one_step(
+            rooms_env, rooms_env.default_params, None, None, view_table=True, view_table_max_mb=0.01
+        )
