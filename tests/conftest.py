@@ -10,6 +10,14 @@ os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
 # kernels and both xdist workers inherit the variable): the tiny configs' programs compile once
 # per fresh clone, not once per test. Under the ignored .cache/, so a fresh clone starts cold.
 os.environ.setdefault("NEONAV_JAX_CACHE", str(Path(__file__).resolve().parents[1] / ".cache/xla"))
+# Tests run tiny programs once or twice: compiling them dominates, and LLVM's optimisation
+# passes are most of that. Level 0 compiles ~25 % faster (a tiny baseline run's test: 93 s ->
+# 69 s) and runs slower, which no test here notices. Subprocesses inherit it; tests that add
+# flags (host device counts) append theirs to it.
+FAST_COMPILE = "--xla_backend_optimization_level=0"
+_flags = os.environ.get("XLA_FLAGS", "")
+if "xla_backend_optimization_level" not in _flags:  # a level set by hand wins
+    os.environ["XLA_FLAGS"] = f"{_flags} {FAST_COMPILE}".strip()
 
 import random  # noqa: E402
 

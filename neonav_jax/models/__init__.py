@@ -153,16 +153,24 @@ def dummy_batch(batch_size: int = 2, image_size: int = 64) -> dict[str, jax.Arra
 def init_variables(
     model: nn.Module, key: jax.Array, image_size: int = 64, batch_size: int = 2
 ) -> dict[str, Any]:
-    """``{"params": ..., "batch_stats": ...}`` (batch_stats only if the backbone has any)."""
-    b = dummy_batch(batch_size, image_size)
-    kp, kl = jax.random.split(key)
-    variables = model.init(
-        {"params": kp, "latent": kl},
-        b["obs"],
-        b["goal"],
-        b["prev_action"],
-        b["action"],
-        b["next_obs"],
-        train=False,
-    )
-    return dict(variables)
+    """``{"params": ..., "batch_stats": ...}`` (batch_stats only if the backbone has any).
+
+    Jitted: run eagerly, init dispatches every initializer and layer as its own tiny program
+    (about 300 compilations for the tiny config, too small for the persistent cache), which
+    cost every process ~20 s; one program is compiled once and cached."""
+
+    @jax.jit
+    def init(key):
+        b = dummy_batch(batch_size, image_size)
+        kp, kl = jax.random.split(key)
+        return model.init(
+            {"params": kp, "latent": kl},
+            b["obs"],
+            b["goal"],
+            b["prev_action"],
+            b["action"],
+            b["next_obs"],
+            train=False,
+        )
+
+    return dict(init(key))

@@ -102,13 +102,19 @@ def build_learner(config):
 
 
 def create_train_state(model, config, key) -> TrainState:
-    variables = init_variables(model, key, image_size=config.env.image_size)
-    return TrainState.create(
-        apply_fn=model.apply,
-        params=variables["params"],
-        batch_stats=variables.get("batch_stats", {}),
-        tx=make_optimizer(config.optimizer),
-    )
+    tx = make_optimizer(config.optimizer)
+
+    @jax.jit  # one program for init and the optimizer state, not hundreds of eager ones
+    def create(key):
+        variables = init_variables(model, key, image_size=config.env.image_size)
+        return TrainState.create(
+            apply_fn=model.apply,
+            params=variables["params"],
+            batch_stats=variables.get("batch_stats", {}),
+            tx=tx,
+        )
+
+    return create(key)
 
 
 def curriculum_of(config) -> tuple[int, int, int] | None:

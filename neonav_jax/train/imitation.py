@@ -64,13 +64,15 @@ class Carry:
 
 
 def init_carry(env, env_params, train_state: TrainState, key: jax.Array, num_envs: int) -> Carry:
-    obs, env_state = jax.vmap(env.reset, in_axes=(0, None))(
-        jax.random.split(key, num_envs), env_params
-    )
-    labels = jax.vmap(env.optimal_actions)(env_state)
-    # The learner sees RGB only; obs["goal_rgb"] may be env_state.goal_rgb itself: copy so
-    # the carry can be donated.
-    obs = {k: jnp.copy(obs[k]) for k in ("rgb", "goal_rgb")}
+    # Jitted: eager resets dispatch a few hundred tiny programs (~10 s a process).
+    @jax.jit
+    def reset(keys, env_params):
+        obs, env_state = jax.vmap(env.reset, in_axes=(0, None))(keys, env_params)
+        labels = jax.vmap(env.optimal_actions)(env_state)
+        # The learner sees RGB only (the goal view is also in env_state).
+        return {k: obs[k] for k in ("rgb", "goal_rgb")}, env_state, labels
+
+    obs, env_state, labels = reset(jax.random.split(key, num_envs), env_params)
     return Carry(
         train_state=train_state,
         env_state=env_state,

@@ -147,16 +147,23 @@ def _num_heads(model) -> int:
 def create_train_state(model, optimizer_cfg, key: jax.Array, sample_obs: dict) -> TrainState:
     """Params from a T = 1 call on ``sample_obs`` (dict of ``[B, ...]``)."""
     b = sample_obs["rgb"].shape[0]
-    inputs = obs_to_inputs(
-        sample_obs, jnp.full((b,), -1, jnp.int32), jnp.ones((b,), bool), _num_heads(model)
-    )
-    variables = model.init(key, model.initialize_carry(b), inputs, train=False)
-    return TrainState.create(
-        apply_fn=model.apply,
-        params=variables["params"],
-        batch_stats=variables.get("batch_stats", {}),
-        tx=make_optimizer(optimizer_cfg),
-    )
+
+    tx = make_optimizer(optimizer_cfg)
+
+    @jax.jit  # eager init compiles every layer and optimizer leaf as its own small program
+    def create(key, sample_obs):
+        inputs = obs_to_inputs(
+            sample_obs, jnp.full((b,), -1, jnp.int32), jnp.ones((b,), bool), _num_heads(model)
+        )
+        variables = model.init(key, model.initialize_carry(b), inputs, train=False)
+        return TrainState.create(
+            apply_fn=model.apply,
+            params=variables["params"],
+            batch_stats=variables.get("batch_stats", {}),
+            tx=tx,
+        )
+
+    return create(key, sample_obs)
 
 
 def variables_of(state: TrainState, params=None) -> dict:
@@ -169,11 +176,10 @@ def variables_of(state: TrainState, params=None) -> dict:
 def init_carry(
     env, env_params, model, train_state: TrainState, key: jax.Array, num_envs: int
 ) -> RLCarry:
-    obs, env_state = jax.vmap(env.reset, in_axes=(0, None))(
-        jax.random.split(key, num_envs), env_params
-    )
-    # obs["goal_rgb"] is env_state.goal_rgb's buffer; copies, so that the carry can be donated
-    obs = jax.tree_util.tree_map(jnp.copy, obs)
+    # Jitted, as eager resets dispatch a few hundred tiny programs; its outputs are distinct
+    # buffers (obs["goal_rgb"] equals env_state.goal_rgb), so the carry can be donated.
+    reset = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))
+    obs, env_state = reset(jax.random.split(key, num_envs), env_params)
     return RLCarry(
         train_state=train_state,
         env_state=env_state,

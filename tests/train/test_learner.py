@@ -102,16 +102,22 @@ def test_one_step_renders_one_image_and_masks_the_last_transition():
     step = imitation.make_one_step(env, params, recording_loss, act_fn, prev_action_dropout=0.0)
     carry = imitation.init_carry(env, params, state, jax.random.PRNGKey(1), config.num_envs)
     key = jax.random.PRNGKey(3)
+
+    @jax.jit  # one compiled step (eagerly, every op compiles on its own: a minute)
+    def recorded_step(carry, i):
+        seen.clear()
+        carry, _ = step(carry, i, key, weights)
+        return carry, seen[0]  # the batch the loss saw, as this program's output
+
     batches, carries = [], [carry]
     for i in range(3):
-        seen.clear()
-        carry, _ = step(carry, jnp.asarray(i, jnp.int32), key, weights)
-        batches.append(seen[0])
+        carry, batch = recorded_step(carry, jnp.asarray(i, jnp.int32))
+        batches.append(batch)
         carries.append(carry)
     # Episodes last at most 2 steps: step index 1 ends every episode not ended at step 0.
     valid = np.stack([np.asarray(b["next_valid"]) for b in batches])
     assert not valid[1].any()
-    env_step = jax.vmap(env.step, in_axes=(0, 0, 0, None))
+    env_step = jax.jit(jax.vmap(env.step, in_axes=(0, 0, 0, None)))
     for b, before, after in zip(batches, carries[:-1], carries[1:], strict=True):
         v = np.asarray(b["next_valid"])
         np.testing.assert_array_equal(np.asarray(b["next_obs"]), np.asarray(after.obs["rgb"]))

@@ -44,7 +44,7 @@ SCRIPT = textwrap.dedent(
 
 def test_over_runs_on_two_host_devices_equals_each_run_alone():
     flags = "--xla_force_host_platform_device_count=2"
-    env = dict(os.environ, JAX_PLATFORMS="cpu", XLA_FLAGS=flags)
+    env = dict(os.environ, JAX_PLATFORMS="cpu", XLA_FLAGS=os.environ["XLA_FLAGS"] + " " + flags)
     cmd = [sys.executable, "-c", SCRIPT]
     proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]

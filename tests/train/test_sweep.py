@@ -179,7 +179,7 @@ def test_run_axis_sharded_over_two_host_devices_matches_one_device(swept, sweep_
     env = dict(
         os.environ,
         JAX_PLATFORMS="cpu",
-        XLA_FLAGS="--xla_force_host_platform_device_count=2",
+        XLA_FLAGS=os.environ["XLA_FLAGS"] + " " + "--xla_force_host_platform_device_count=2",
     )
     out = tmp_path / "sharded"
     cmd = [sys.executable, "-m", "experiments.sweep", "--config", str(TINY_SWEEP)]
