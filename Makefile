@@ -27,7 +27,7 @@ evaluate: $(VENV)/.base
 	$(PY) -m experiments.evaluate --workdir $(WORKDIR)
 
 test: $(VENV)/.dev
-	$(PY) -m pytest -n 2 --durations=15 tests
+	$(PY) -m pytest -n 2 --dist loadgroup --durations=15 tests
 
 lint: $(VENV)/.dev
 	$(VENV)/bin/ruff check . && $(VENV)/bin/ruff format --check .

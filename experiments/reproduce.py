@@ -2,6 +2,7 @@
 claim-by-claim verdict.
 
     python -m experiments.reproduce --results RESULTS [--out OUT] [--fig11-baseline neonav]
+    python -m experiments.reproduce run --cpu --workdir W   # train every run, then this
 
 RESULTS is any folder holding run workdirs at any depth: single runs (`experiments.train`),
 baseline runs (the same layout), sweeps (`experiments.sweep`, whose runs are single-run
@@ -102,6 +103,11 @@ def reproduce(
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["run"]:  # train everything, then the tables (reproduce_run imports us)
+        from experiments.reproduce_run import main as run_main
+
+        return run_main(argv[1:])
     p = argparse.ArgumentParser(
         prog="python -m experiments.reproduce",
         description=__doc__,

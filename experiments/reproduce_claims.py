@@ -1,40 +1,44 @@
-"""The paper's claims, each checked on our means from `build_tables`: "held", "did not hold"
-or "not measured" (an input is missing)."""
+"""The paper's claims, each checked on our runs: "held" where the 95 % interval of every
+difference it states lies on the paper's side of zero, "did not hold" where one lies on the
+other side, "inconclusive" otherwise (`reproduce_intervals`: Welch t intervals over seeds),
+and "not measured" where a run is missing."""
 
 from __future__ import annotations
 
 from experiments import paper_numbers as paper
+from experiments.reproduce_intervals import INCONCLUSIVE, difference, fmt_difference, verdict
 from experiments.reproduce_tables import NM, fmt_stat, markdown_table
 
-__all__ = ["claims", "claims_markdown"]
+__all__ = ["claims", "claims_markdown", "VERDICTS"]
+
+VERDICTS = ("held", "did not hold", INCONCLUSIVE, NM)
 
 
-def _mean(s):
-    return None if s is None else s["mean"]
+def _point(value: float) -> dict:
+    """A fixed number (a threshold) as a stat: one value, no spread."""
+    return {"mean": float(value), "std": 0.0, "n": 1}
 
 
-def _verdict(ok: bool | None) -> str:
-    return NM if ok is None else ("held" if ok else "did not hold")
-
-
-def _all_greater(pairs) -> bool | None:
-    """True if every (a, b) has a > b; None if any side is missing."""
+def _compare(pairs, digits: int = 1) -> tuple[str, str]:
+    """``(differences_text, verdict)`` of "a > b for every (a, b)" (stats; None = missing)."""
     pairs = list(pairs)
     if not pairs or any(a is None or b is None for a, b in pairs):
-        return None
-    return all(a > b for a, b in pairs)
+        return "", NM
+    diffs = [difference(a, b) for a, b in pairs]
+    text = "; ".join(fmt_difference(d, digits) for d in diffs)
+    return text, verdict(diffs)
 
 
 def _improved_over_neonav(data: dict, keys, metric: str, *, named: bool = True):
-    """``(ours_text, ok)`` of "the improved model's `metric` is above NeoNav's at every key" in
-    one table's data (``data[method]["ours"][key][metric]``); the text names each key unless
-    ``named`` is False."""
+    """``(ours_text, diffs_text, verdict)`` of "the improved model's `metric` is above NeoNav's
+    at every key" in one table's data (``data[method]["ours"][key][metric]``); the text names
+    each key unless ``named`` is False."""
     pairs = [(data["Improved"]["ours"][k][metric], data["NeoNav"]["ours"][k][metric]) for k in keys]
     text = "; ".join(
         (f"{k} " if named else "") + f"{fmt_stat(a)} vs {fmt_stat(b)}"
         for k, (a, b) in zip(keys, pairs, strict=True)
     )
-    return text, _all_greater((_mean(a), _mean(b)) for a, b in pairs)
+    return (text, *_compare(pairs))
 
 
 def claims(tables: dict) -> list[dict]:
@@ -47,18 +51,24 @@ def claims(tables: dict) -> list[dict]:
     f11, f12 = tables["fig11"]["data"], tables["fig12"]["data"]
     out = []
 
-    def add(claim, paper_text, ours_text, ok):
+    def add(claim, paper_text, ours_text, diffs_text, result):
         out.append(
-            {"claim": claim, "paper": paper_text, "ours": ours_text, "verdict": _verdict(ok)}
+            {
+                "claim": claim,
+                "paper": paper_text,
+                "ours": ours_text,
+                "difference": diffs_text,
+                "verdict": result,
+            }
         )
 
-    acc = {m: _mean(v["ours"]["average"]) for m, v in t1.items()}
+    acc = {m: v["ours"]["average"] for m, v in t1.items()}
     others = [m for m in acc if m != "Improved"]
     add(
         "Table 1: the improved model has the highest average navigation accuracy",
         "92.3 vs 78.6-84.2",
         ", ".join(f"{m} {fmt_stat(t1[m]['ours']['average'])}" for m in acc),
-        _all_greater((acc["Improved"], acc[m]) for m in others),
+        *_compare((acc["Improved"], acc[m]) for m in others),
     )
     add(
         "Table 1: NeoNav's average navigation accuracy is above RW, TD-A3C and GLA3C",
@@ -66,7 +76,7 @@ def claims(tables: dict) -> list[dict]:
         ", ".join(
             f"{m} {fmt_stat(t1[m]['ours']['average'])}" for m in ("NeoNav", "RW", "TD-A3C", "GLA3C")
         ),
-        _all_greater((acc["NeoNav"], acc[m]) for m in ("RW", "TD-A3C", "GLA3C")),
+        *_compare((acc["NeoNav"], acc[m]) for m in ("RW", "TD-A3C", "GLA3C")),
     )
     add(
         "Table 2: the improved model's average SR is above NeoNav's",
@@ -105,10 +115,10 @@ def claims(tables: dict) -> list[dict]:
         "Figure 8(b): AUC rises from A (plain) to B (NeoNav) to D (the full model)",
         "64.8 < 78.3 < 92.1",
         " < ".join(f"{m} {fmt_stat(f8[m]['ours'])}" for m in ("A", "B", "D")),
-        _all_greater(
+        *_compare(
             [
-                (_mean(f8["B"]["ours"]), _mean(f8["A"]["ours"])),
-                (_mean(f8["D"]["ours"]), _mean(f8["B"]["ours"])),
+                (f8["B"]["ours"], f8["A"]["ours"]),
+                (f8["D"]["ours"], f8["B"]["ours"]),
             ]
         ),
     )
@@ -116,9 +126,8 @@ def claims(tables: dict) -> list[dict]:
         "Figure 8(a): the improved model's AUC is above RW, TD-A3C, GLA3C and NeoNav",
         "+27.3, +13.9, +10.4, +9.5 points",
         ", ".join(f"{m} {fmt_stat(v['ours'])}" for m, v in f8a.items()),
-        _all_greater(
-            (_mean(f8a["Improved"]["ours"]), _mean(f8a[m]["ours"]))
-            for m in ("RW", "TD-A3C", "GLA3C", "NeoNav")
+        *_compare(
+            (f8a["Improved"]["ours"], f8a[m]["ours"]) for m in ("RW", "TD-A3C", "GLA3C", "NeoNav")
         ),
     )
     add(
@@ -126,13 +135,13 @@ def claims(tables: dict) -> list[dict]:
         "differ: Sinkhorn vs KL term)",
         "0.1 vs 0.3",
         f"{fmt_stat(f9['Improved']['final'], 3)} vs {fmt_stat(f9['NeoNav']['final'], 3)}",
-        _all_greater([(_mean(f9["NeoNav"]["final"]), _mean(f9["Improved"]["final"]))]),
+        *_compare([(f9["NeoNav"]["final"], f9["Improved"]["final"])], 3),
     )
     add(
         "Figure 10: the improved model's average trajectory length ends shorter than NeoNav's",
         "about 10 steps, about 50% shorter",
         f"{fmt_stat(f10['Improved']['final'], 2)} vs {fmt_stat(f10['NeoNav']['final'], 2)}",
-        _all_greater([(_mean(f10["NeoNav"]["final"]), _mean(f10["Improved"]["final"]))]),
+        *_compare([(f10["NeoNav"]["final"], f10["Improved"]["final"])], 2),
     )
     for label in ("Baseline", "LSTM-Nav", "HAUSR"):
         a = f11["Improved"]["path_length"]["average"]
@@ -142,14 +151,14 @@ def claims(tables: dict) -> list[dict]:
             f"{label}'s ({f11[label]['method']})",
             f"{100 * paper.FIG11['length_gain'][label]:g}% better",
             f"{fmt_stat(a, 2)} vs {fmt_stat(b, 2)}",
-            _all_greater([(_mean(b), _mean(a))]),
+            *_compare([(b, a)], 2),
         )
         ra, rb = f11["Improved"]["reward"]["average"], f11[label]["reward"]["average"]
         add(
             f"Figure 11(b): the improved model's average reward is above {label}'s",
             "leads all three",
             f"{fmt_stat(ra, 2)} vs {fmt_stat(rb, 2)}",
-            _all_greater([(_mean(ra), _mean(rb))]),
+            *_compare([(ra, rb)], 2),
         )
     rooms = paper.ROOM_TYPES
     add(
@@ -160,35 +169,51 @@ def claims(tables: dict) -> list[dict]:
             f"{rt}: " + ", ".join(f"{m} {fmt_stat(f12[m]['collision_rate'][rt], 3)}" for m in f12)
             for rt in rooms
         ),
-        _all_greater(
-            (_mean(f12[m]["collision_rate"][rt]), _mean(f12["Improved"]["collision_rate"][rt]))
-            for rt in rooms
-            for m in ("HAUSR", "GLA3C", "NeoNav")
+        *_compare(
+            (
+                (f12[m]["collision_rate"][rt], f12["Improved"]["collision_rate"][rt])
+                for rt in rooms
+                for m in ("HAUSR", "GLA3C", "NeoNav")
+            ),
+            3,
         ),
     )
-    worst = [_mean(f12["Improved"]["collision_rate"][rt]) for rt in rooms]
+
     add(
         "Figure 12: the improved model's collision rate is at most 0.16 in every room type",
         "0.01-0.16",
         ", ".join(f"{rt} {fmt_stat(f12['Improved']['collision_rate'][rt], 3)}" for rt in rooms),
-        None if any(w is None for w in worst) else max(worst) <= 0.16,
+        *_compare(((_point(0.16), f12["Improved"]["collision_rate"][rt]) for rt in rooms), 3),
     )
     add(
         "Figure 12: the improved model takes the least time per episode of the four",
         "8-17 s, below the others",
         ", ".join(f"{m} {fmt_stat(f12[m]['time_s']['average'], 4)}" for m in f12),
-        _all_greater(
-            (_mean(f12[m]["time_s"]["average"]), _mean(f12["Improved"]["time_s"]["average"]))
-            for m in ("HAUSR", "GLA3C", "NeoNav")
+        *_compare(
+            (
+                (f12[m]["time_s"]["average"], f12["Improved"]["time_s"]["average"])
+                for m in ("HAUSR", "GLA3C", "NeoNav")
+            ),
+            4,
         ),
     )
     return out
 
 
 def claims_markdown(rows: list[dict]) -> str:
-    counts = {v: sum(r["verdict"] == v for r in rows) for v in ("held", "did not hold", NM)}
+    """The claims as a Markdown table and the count of each verdict."""
+    counts = {v: sum(r["verdict"] == v for r in rows) for v in VERDICTS}
     md = markdown_table(
-        ["claim", "paper", "ours (mean ± sd over runs)", "verdict"],
-        [[r["claim"], r["paper"], r["ours"], f"**{r['verdict']}**"] for r in rows],
+        [
+            "claim",
+            "paper",
+            "ours (mean ± sd over seeds, n)",
+            "difference in the paper's direction [95 % t interval]",
+            "verdict",
+        ],
+        [
+            [r["claim"], r["paper"], r["ours"], r["difference"] or "-", f"**{r['verdict']}**"]
+            for r in rows
+        ],
     )
     return md + "\n\n" + ", ".join(f"{n} {v}" for v, n in counts.items()) + "."

@@ -3,7 +3,7 @@
 #
 #   bash scripts/device_run.sh STAGE [STAGE ...]
 #
-# Stages: smoke | env | loss | step_bench | train_bench | fit | baselines | pack. Each stage runs under its
+# Stages: smoke | env | loss | step_bench | train_bench | fit | baselines | repro | pack. Each stage runs under its
 # own `timeout` and a failure does not stop the next. Everything lands under $OUT (default
 # ./out): log.txt, the benchmark JSON, and results.tgz with the run folders' small files
 # (configs, metrics, evaluation tables, PNGs; no checkpoints). Knobs, as environment:
@@ -74,6 +74,13 @@ stage_baselines() {
   done
   for p in "${pids[@]}"; do wait "$p"; done
   for c in "${names[@]}"; do echo "--- $c"; tail -n 15 "runs_$c.log"; done
+}
+# The one-command reproduction at CPU sizes (issue 25): REPRO_STAGES (default the baselines
+# and the random walk, the shorter part; "" = everything). SIGINT at REPRO_S saves what runs;
+# the same command resumes it.
+stage_repro() {
+  timeout -s INT -k 30 "${REPRO_S:-480}" python3 -m experiments.reproduce run --cpu \
+    --workdir runs/cpu_claims --stages "${REPRO_STAGES-td_a3c,gla3c,lstm_nav,hausr,random_walk}"
 }
 stage_pack() {
   mkdir -p runs

@@ -1,12 +1,15 @@
 """An outside trainer (rejax's PPO, unmodified) learns on the world through the gymnax adapter:
-on one small bathroom with near starts, its policy beats the random walk on the same episodes."""
+on one small bathroom with near starts, its policy beats the random walk on the same episodes;
+the peer command trains ours beside it on the same task and frames."""
+
+import json
 
 import pytest
 
 pytest.importorskip("gymnax")
 pytest.importorskip("rejax")
 
-from experiments import gymnax_ppo  # noqa: E402
+from experiments import gymnax_ppo, peer_ppo  # noqa: E402
 
 TINY = [
     "--room-types=bathroom",
@@ -34,3 +37,22 @@ def test_rejax_ppo_beats_the_random_walk(capsys):
     assert r["timesteps"] >= 24576 and r["rooms"] == ["FloorPlan401"]
     assert sr["ppo (rejax)"] > sr["random walk"] + 0.2, sr
     assert r["spl"]["ppo (rejax)"] > r["spl"]["random walk"], r["spl"]
+
+
+def test_peer_command_trains_both_on_one_task_and_episodes(tmp_path):
+    """The peer command's machinery on a budget too small to learn (learning is the run's
+    business, docs/gymnax.md; rejax's is tested above): ours trains at least rejax's frames
+    in whole updates, all three policies run the same episodes, the table and JSON are
+    written."""
+    tiny = TINY[:5] + ["--timesteps=512", "--eval-freq=512", "--num-envs=16", "--num-steps=16"]
+    tiny += ["--epochs=1", "--minibatches=1", "--hidden=16", "--episodes=16"]
+    out = tmp_path / "peer.json"
+    assert peer_ppo.main(tiny + [f"--workdir={tmp_path / 'ours'}", f"--out={out}"]) == 0
+    r = json.loads(out.read_text())
+    p = r["policies"]
+    ours, rejax = p["ppo (ours, TD-A3C net)"], p["ppo (rejax)"]
+    assert set(p) == {"ppo (rejax)", "ppo (ours, TD-A3C net)", "random walk"}
+    assert ours["frames"] >= rejax["frames"] >= 512 and ours["frames"] % (16 * 16) == 0
+    assert r["task"]["rooms"] == ["FloorPlan401"] and r["task"]["episodes"] == 16
+    assert ours["train_seconds"] > 0 and ours["frames_per_s"] > 0
+    assert "| ppo (ours, TD-A3C net) |" in peer_ppo.markdown(r)

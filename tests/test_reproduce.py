@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from experiments import paper_numbers, reproduce
+from experiments.reproduce_claims import VERDICTS
 
 ROOMS = ("kitchen", "living_room", "bedroom", "bathroom")
 
@@ -87,28 +88,29 @@ def results(tmp_path):
     root = tmp_path / "results"
     _workdir(root, "sweep/neonav/seed0", "neonav", 0.2, curve=[(5, 15.0), (10, 12.0)])
     _workdir(root, "sweep/neonav/seed1", "neonav", 0.4, curve=[(5, 14.0), (10, 11.0)])
+    _workdir(root, "sweep/neonav/seed2", "neonav", 0.3)
     # The improved model: better everywhere but its bedroom SPL.
     low = {"bedroom": {"spl": 0.01}}
-    _workdir(root, "sweep/improved/seed0", "improved", 0.5, room_over=low, budgets=(1000,))
-    _workdir(root, "sweep/improved/seed1", "improved", 0.7, room_over=low, budgets=(1000,))
+    for seed, v in enumerate((0.5, 0.7, 0.6)):
+        _workdir(root, f"sweep/improved/seed{seed}", "improved", v, room_over=low, budgets=(1000,))
     return root
 
 
 def test_tables_hold_our_mean_and_spread_beside_the_paper(results):
     runs = reproduce.load_results(results)
-    assert sorted(r.method for r in runs) == ["Improved", "Improved", "NeoNav", "NeoNav"]
+    assert sorted(r.method for r in runs) == ["Improved"] * 3 + ["NeoNav"] * 3
     tables = reproduce.build_tables(runs)
     t1 = tables["table1"]["data"]
     acc = t1["Improved"]["ours"]["kitchen"]
-    assert acc["mean"] == pytest.approx(60.0) and acc["n"] == 2
-    assert acc["std"] == pytest.approx(np.std([50.0, 70.0], ddof=1))
+    assert acc["mean"] == pytest.approx(60.0) and acc["n"] == 3
+    assert acc["std"] == pytest.approx(np.std([50.0, 70.0, 60.0], ddof=1))
     assert t1["Improved"]["paper"]["average"] == paper_numbers.TABLE1_ACCURACY["Improved"][4]
     assert t1["RW"]["ours"]["kitchen"] is None
     md = tables["table1"]["markdown"]
-    assert "60.0 ± 14.1 (n=2) \\| 92.9" in md and "not measured \\| 76.1" in md
+    assert "60.0 ± 10.0 (n=3) \\| 92.9" in md and "not measured \\| 76.1" in md
     # Per target: Refrigerator -> Fridge; Exit has no counterpart; 1000 steps only for improved.
     t3 = tables["table3"]["data"]
-    assert t3["NeoNav"]["ours"]["Refrigerator"]["sr"]["mean"] == pytest.approx(30.0)
+    assert t3["NeoNav"]["ours"]["Refrigerator"]["sr"]["mean"] == pytest.approx(30.0)  # 20, 40, 30
     assert t3["NeoNav"]["ours"]["Exit"]["sr"] is None
     t4 = tables["table4"]["data"]
     assert t4["Improved"]["ours"]["Couch"]["sr"]["mean"] == pytest.approx(61.0)
@@ -120,6 +122,8 @@ def test_tables_hold_our_mean_and_spread_beside_the_paper(results):
 
 
 def test_claims_follow_our_numbers(results):
+    """Three seeds a method: differences of 30 points with sd 10 hold (t interval over seeds
+    excludes zero); the bedroom SPL's -14 [-26.4, -1.6] does not."""
     rows = reproduce.claims(reproduce.build_tables(reproduce.load_results(results)))
     assert _claim(rows, "Table 2: the improved model's average SR")["verdict"] == "held"
     assert _claim(rows, "Table 2: the improved model's SPL")["verdict"] == "did not hold"
@@ -128,16 +132,59 @@ def test_claims_follow_our_numbers(results):
     assert _claim(rows, "Figure 10")["verdict"] == "held"
     assert _claim(rows, "Figure 9")["verdict"] == "held"
     assert _claim(rows, "Figure 8(b)")["verdict"] == "not measured"  # no ablation A
-    assert {r["verdict"] for r in rows} <= {"held", "did not hold", "not measured"}
+    sr = _claim(rows, "Table 2: the improved model's average SR")
+    assert sr["difference"] == "+30.0 [+7.3, +52.7]"  # 30 ± t(0.975, 4) * sqrt(2 * 100 / 3)
+    assert {r["verdict"] for r in rows} <= set(VERDICTS)
+
+
+def _seeds(root: Path, method: str, values) -> None:
+    for i, v in enumerate(values):
+        _workdir(root, f"{method}{i}", method, v)
 
 
 def test_a_worse_improved_model_does_not_hold(tmp_path):
     root = tmp_path / "r"
-    _workdir(root, "n", "neonav", 0.6)
-    _workdir(root, "i", "improved", 0.3)
+    _seeds(root, "neonav", (0.6, 0.65, 0.7))
+    _seeds(root, "improved", (0.3, 0.35, 0.4))
     rows = reproduce.claims(reproduce.build_tables(reproduce.load_results(root)))
     assert _claim(rows, "Table 2: the improved model's average SR")["verdict"] == "did not hold"
     assert _claim(rows, "Figure 10")["verdict"] == "did not hold"
+
+
+def test_overlapping_seeds_or_one_seed_are_inconclusive(tmp_path):
+    """A mean difference that the seed spread covers is neither held nor refuted, and one run
+    a side has no interval at all."""
+    root = tmp_path / "r"
+    _seeds(root, "neonav", (0.3, 0.5, 0.7))
+    _seeds(root, "improved", (0.35, 0.55, 0.75))
+    rows = reproduce.claims(reproduce.build_tables(reproduce.load_results(root)))
+    assert _claim(rows, "Table 2: the improved model's average SR")["verdict"] == "inconclusive"
+    one = tmp_path / "one"
+    _seeds(one, "neonav", (0.3,))
+    _seeds(one, "improved", (0.9,))
+    row = _claim(
+        reproduce.claims(reproduce.build_tables(reproduce.load_results(one))),
+        "Table 2: the improved model's average SR",
+    )
+    assert row["verdict"] == "inconclusive" and "no interval" in row["difference"]
+
+
+def test_welch_interval_equals_scipy():
+    """`difference` is Welch's t interval: the same bounds as scipy's two-sample test."""
+    from scipy import stats as st
+
+    from experiments.reproduce_intervals import difference
+
+    a, b = np.array([3.1, 4.0, 5.2, 4.4]), np.array([2.0, 2.9, 2.2])
+    s = lambda x: {"mean": x.mean(), "std": x.std(ddof=1), "n": len(x)}  # noqa: E731
+    got = difference(s(a), s(b))
+    want = st.ttest_ind(a, b, equal_var=False).confidence_interval(0.95)
+    assert got["diff"] == pytest.approx(a.mean() - b.mean())
+    assert (got["low"], got["high"]) == pytest.approx((want.low, want.high), rel=1e-9)
+    # a fixed number (the random walk's one evaluation, a threshold) adds no variance
+    fixed = difference(s(a), {"mean": 1.0, "std": 0.0, "n": 1})
+    one = st.ttest_1samp(a, 1.0).confidence_interval(0.95)
+    assert (fixed["low"], fixed["high"]) == pytest.approx((one.low - 1.0, one.high - 1.0))
 
 
 def test_empty_results_are_not_measured_and_files_are_written(tmp_path):

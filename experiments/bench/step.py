@@ -140,14 +140,20 @@ def rows(args, cfg, world, ceil) -> list[dict[str, Any]]:
     plan += [
         (f"{args.config}.py as it is", cfg, cfg.chunk_loop, False, n, cfg.get("view_table", False))
     ]
-    out, learners = [], {}
+    out, learners, timed = [], {}, {}
     for name, base, loop, ref, b, table in plan:
         c = base.copy_and_resolve_references()
         c.chunk_loop, c.num_envs, c.view_table = loop, b, table
         if id(base) not in learners:
             learners[id(base)] = build.build_learner(c)
+        same = (id(base), loop, ref, b, table)
+        if same in timed:  # the config as it is may be an earlier row: its numbers, not a rerun
+            out.append(dict(timed[same], name=name, same_as=timed[same]["name"]))
+            print(f"[step] {name}: the same program as {timed[same]['name']!r}")
+            continue
         row = _time_chunk(c, world, learners[id(base)], args.steps, args.repeats, ref, ceil)
         row = {"name": name, "backbone_kwargs": c.model.backbone_kwargs.to_dict(), **row}
+        timed[same] = row
         if table:
             row["view_table_mb"] = table_bytes(world[0]) / 2**20
         out.append(row)

@@ -130,7 +130,10 @@ def _field(free: jax.Array, region: jax.Array, n_headings: int) -> jax.Array:
 _STATIC = ("n_headings", "success_distance", "heading_tolerance_deg", "dtype", "goal_mode")
 
 
-@partial(jax.jit, static_argnames=_STATIC)
+# Compiled optimised whatever XLA_FLAGS ask for: a long loop over every room's grid, run once
+# per env and seconds long (the test suite compiles its tiny programs at level 0, where these
+# loops run 6x slower).
+@partial(jax.jit, static_argnames=_STATIC, compiler_options={"xla_backend_optimization_level": 3})
 def distance_fields(
     bank: SceneBank,
     n_headings: int = 4,

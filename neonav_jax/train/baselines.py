@@ -172,12 +172,13 @@ def algorithm(config, world=None) -> loop.Algorithm:
     state = rl.create_train_state(model, config.optimizer, k_init, rl.sample_obs(config))
     carry = rl.init_carry(env, env_params, model, state, k_env, config.num_envs)
     n = config.steps_per_chunk
+    cur = build.curriculum_of(config)  # short episodes first, as the imitation learner's
     if config.get("chunk_loop", "host") == "scan":  # one lax.scan of updates
         chunk_fn = jax.jit(
-            rl.make_train_chunk(config.rl, env, env_params, model, n), donate_argnums=(0,)
+            rl.make_train_chunk(config.rl, env, env_params, model, n, cur), donate_argnums=(0,)
         )
     else:  # a host loop over one jitted update: same draws, faster on XLA CPU
-        chunk_fn = rl.make_host_chunk(config.rl, env, env_params, model, n)
+        chunk_fn = rl.make_host_chunk(config.rl, env, env_params, model, n, cur)
 
     def policy_of(c: rl.RLCarry) -> rl.BaselinePolicy:
         return rl.make_policy(model, rl.variables_of(c.train_state))

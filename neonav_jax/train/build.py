@@ -20,7 +20,14 @@ from neonav_jax.scenes import ROOM_TYPES, compile_bank, concat_banks, load_ithor
 from neonav_jax.scenes.procedural import sample_rooms
 from neonav_jax.train.state import TrainState, make_optimizer
 
-__all__ = ["build_bank", "build_world", "build_learner", "create_train_state", "curriculum_of"]
+__all__ = [
+    "build_bank",
+    "build_world",
+    "build_learner",
+    "create_train_state",
+    "curriculum_of",
+    "curriculum_params",
+]
 
 
 # ----------------------------------------------------------------------------- world
@@ -123,3 +130,16 @@ def curriculum_of(config) -> tuple[int, int, int] | None:
     if cur is None or not cur.get("start", 0):
         return None
     return int(cur.start), int(cur.final), int(cur.steps)
+
+
+def curriculum_params(env_params, curriculum: tuple[int, int, int] | None, step: jax.Array):
+    """`env_params` for the resets of training step `step`: with ``curriculum = (start,
+    final, steps)`` the start-distance bound grows linearly from `start` at step 0 to `final`
+    at step `steps`, after which `env_params`' own ``max_start_distance`` applies."""
+    if curriculum is None:
+        return env_params
+    start, final, steps = curriculum
+    frac = jnp.minimum(jnp.asarray(step, jnp.float32) / max(steps, 1), 1.0)
+    bound = jnp.round(start + (final - start) * frac).astype(jnp.int32)
+    bound = jnp.where(step >= steps, env_params.max_start_distance, bound)
+    return env_params.replace(max_start_distance=bound)

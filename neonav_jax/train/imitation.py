@@ -29,7 +29,6 @@ from neonav_jax.train.state import TrainState
 
 __all__ = [
     "algorithm",
-    "curriculum_params",
     "checkpoint_items",
     "carry_from_items",
     "make_chunk",
@@ -117,19 +116,6 @@ def _global_norm(tree) -> jax.Array:
     )
 
 
-def curriculum_params(env_params, curriculum: tuple[int, int, int] | None, step: jax.Array):
-    """`env_params` for the resets of training step `step`: with ``curriculum = (start,
-    final, steps)`` the start-distance bound grows linearly from `start` at step 0 to `final`
-    at step `steps`, after which `env_params`' own ``max_start_distance`` applies."""
-    if curriculum is None:
-        return env_params
-    start, final, steps = curriculum
-    frac = jnp.minimum(jnp.asarray(step, jnp.float32) / max(steps, 1), 1.0)
-    bound = jnp.round(start + (final - start) * frac).astype(jnp.int32)
-    bound = jnp.where(step >= steps, env_params.max_start_distance, bound)
-    return env_params.replace(max_start_distance=bound)
-
-
 def make_one_step(
     env,
     env_params,
@@ -202,7 +188,7 @@ def make_one_step(
         )
         # Auto-reset by select on the states, then render only the selected state.
         done = jnp.logical_or(terminated, truncated)
-        reset_params = curriculum_params(env_params, curriculum, step)
+        reset_params = build.curriculum_params(env_params, curriculum, step)
         fresh = reset_state(jax.random.split(k_reset, b), reset_params)
         pick = lambda r, s: jnp.where(done.reshape(done.shape + (1,) * (r.ndim - 1)), r, s)
         env_state = jax.tree_util.tree_map(pick, fresh, stepped)

@@ -29,6 +29,7 @@ from flax import struct
 
 from neonav_jax import rollouts
 from neonav_jax.models.baselines import ACInputs, build_baseline, head_index
+from neonav_jax.train import build
 from neonav_jax.train.actor_critic import (
     Transition,
     actor_critic_loss,
@@ -191,7 +192,7 @@ def init_carry(
 
 
 # ----------------------------------------------------------------------------- update
-def make_update(rl_cfg, env, env_params, model) -> Callable:
+def make_update(rl_cfg, env, env_params, model, curriculum=None) -> Callable:
     """Builds ``update(carry, key) -> (carry, metrics)``: one rollout and its gradient steps.
 
     Args:
@@ -200,6 +201,9 @@ def make_update(rl_cfg, env, env_params, model) -> Callable:
       env: an auto-resetting env (`AutoReset`, with ``keep_final_obs=True`` for truncation
         bootstrapping); env_params its params.
       model: a baseline network (see `neonav_jax.models.baselines`).
+      curriculum: ``(start, final, steps)`` or None (`build.curriculum_of`): the episodes that
+        the auto-reset draws during update ``i`` start at most `build.curriculum_params`'
+        bound of step ``i`` from their goal, as the imitation learner's do.
     Returns:
       the update function (pure; jit or scan it). Metrics are scalars.
     """
@@ -215,7 +219,7 @@ def make_update(rl_cfg, env, env_params, model) -> Callable:
     def apply(state, params, rnn, inputs):
         return model.apply(variables_of(state, params), rnn, inputs, train=False)
 
-    def env_step(carry: RLCarry, key: jax.Array):
+    def env_step(carry: RLCarry, key: jax.Array, env_params):
         k_act, k_env = jax.random.split(key)
         state = carry.train_state
         b = carry.prev_action.shape[0]
@@ -301,7 +305,16 @@ def make_update(rl_cfg, env, env_params, model) -> Callable:
     def update(carry: RLCarry, key: jax.Array):
         k_roll, k_perm = jax.random.split(key)
         rnn0 = carry.rnn
-        carry, traj = jax.lax.scan(env_step, carry, jax.random.split(k_roll, rl_cfg.rollout_length))
+        # Update i's resets (auto-reset inside env.step) under the curriculum's bound of step
+        # i; the update index is the gradient-step count over the steps per update.
+        params = build.curriculum_params(
+            env_params, curriculum, carry.train_state.step // (epochs * minibatches)
+        )
+        carry, traj = jax.lax.scan(
+            lambda c, k: env_step(c, k, params),
+            carry,
+            jax.random.split(k_roll, rl_cfg.rollout_length),
+        )
         state = carry.train_state
         last = obs_to_inputs(carry.obs, carry.prev_action, carry.reset, num_heads)
         last_out = apply(state, state.params, carry.rnn, last)[1]
@@ -376,10 +389,10 @@ def _global_norm(tree) -> jax.Array:
     )
 
 
-def make_train_chunk(rl_cfg, env, env_params, model, num_updates: int) -> Callable:
+def make_train_chunk(rl_cfg, env, env_params, model, num_updates: int, curriculum=None) -> Callable:
     """``chunk(carry, base_key, start) -> (carry, metrics [num_updates])``: a scan of updates,
     update i drawing ``fold_in(base_key, start + i)``."""
-    update = make_update(rl_cfg, env, env_params, model)
+    update = make_update(rl_cfg, env, env_params, model, curriculum)
 
     def chunk(carry: RLCarry, base_key: jax.Array, start: jax.Array):
         def body(c, i):
@@ -390,11 +403,11 @@ def make_train_chunk(rl_cfg, env, env_params, model, num_updates: int) -> Callab
     return chunk
 
 
-def make_host_chunk(rl_cfg, env, env_params, model, num_updates: int) -> Callable:
+def make_host_chunk(rl_cfg, env, env_params, model, num_updates: int, curriculum=None) -> Callable:
     """`make_train_chunk` as a Python loop over ONE jitted update (carry donated): the same
     keys and updates without a device while loop, around which XLA on CPU computes the
     convolution gradients several times slower (docs/performance.md)."""
-    update = jax.jit(make_update(rl_cfg, env, env_params, model), donate_argnums=(0,))
+    update = jax.jit(make_update(rl_cfg, env, env_params, model, curriculum), donate_argnums=(0,))
 
     def chunk(carry: RLCarry, base_key: jax.Array, start: jax.Array):
         history = []

@@ -39,4 +39,7 @@ def test_quick_step_suite_writes_rows(tmp_path):
     # the view table does the same training with fewer FLOPs (no ray casting)
     assert res["rows"][2]["flops_per_frame"] < same["flops_per_frame"]
     assert not res["rows"][-1]["reference_ops"]
+    # tiny.py as it is (host loop, view table) is the view_table row's program: not timed twice
+    assert res["rows"][-1]["same_as"] == "view_table"
+    assert res["rows"][-1]["frames_per_s"] == res["rows"][2]["frames_per_s"]
     assert "components_ms" not in res

@@ -8,7 +8,9 @@ import pytest
 from neonav_jax.env import EnvConfig, NavEnv, core, render
 from neonav_jax.scenes.bank import CELL_SIZE
 
-pytestmark = pytest.mark.slow
+# One worker runs this module (`make test`: --dist loadgroup), so its module fixtures are
+# built once, not once per xdist worker.
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("ithor")]
 
 
 @pytest.fixture(scope="module")

@@ -136,14 +136,14 @@ def test_curriculum_bounds_the_start_distance_then_lets_go():
     env, _, params = build.build_world(config)
     cur = (2, 10, 100)
     bounds = [
-        int(imitation.curriculum_params(params, cur, jnp.int32(s)).max_start_distance)
+        int(build.curriculum_params(params, cur, jnp.int32(s)).max_start_distance)
         for s in (0, 50, 99, 100, 5000)
     ]
     assert bounds == [2, 6, 10, params.max_start_distance, params.max_start_distance]
-    assert imitation.curriculum_params(params, None, jnp.int32(0)) is params
+    assert build.curriculum_params(params, None, jnp.int32(0)) is params
     reset = jax.jit(jax.vmap(env.reset_state, in_axes=(0, None)))
     keys = jax.random.split(jax.random.PRNGKey(3), 256)
-    early = reset(keys, imitation.curriculum_params(params, cur, jnp.int32(0)))
-    late = reset(keys, imitation.curriculum_params(params, cur, jnp.int32(100)))
+    early = reset(keys, build.curriculum_params(params, cur, jnp.int32(0)))
+    late = reset(keys, build.curriculum_params(params, cur, jnp.int32(100)))
     assert int(early.shortest.max()) <= 2 and int(early.shortest.min()) >= 1
     assert int(late.shortest.max()) > 2  # the bound really constrained the early resets

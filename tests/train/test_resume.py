@@ -19,6 +19,10 @@ import jax
 import numpy as np
 import pytest
 
+# One worker runs this module (`make test`: --dist loadgroup), so its module fixtures are
+# built once, not once per xdist worker.
+pytestmark = pytest.mark.xdist_group("resume")
+
 ROOT = Path(__file__).resolve().parents[2]
 TINY = ROOT / "experiments" / "configs" / "tiny.py"
 ARGS = [

@@ -39,11 +39,15 @@ class CorridorState:
     time: jax.Array
     ret: jax.Array
     goal_rgb: jax.Array
+    start: jax.Array  # the episode's first cell
 
 
 @struct.dataclass
 class CorridorParams:
     max_steps: int = 100
+    # An episode starts this many cells before the goal (at cell 0 if farther), as NavEnv's
+    # bound of the same name; the curriculum lowers it.
+    max_start_distance: int = 1000
     reward_success: float = 10.0
     reward_step: float = -0.01
     reward_collision: float = -0.1
@@ -75,13 +79,15 @@ class Corridor:
     def reset_state(self, key, params):
         scene = jax.random.randint(key, (), 0, self.num_scenes)
         i32 = lambda v: jnp.asarray(v, jnp.int32)
+        start = jnp.maximum(self.length - 1 - params.max_start_distance, 0)
         return CorridorState(
             scene=i32(scene),
-            pos=i32(0),
+            pos=i32(start),
             goal=i32(self.length - 1),
             time=i32(0),
             ret=jnp.float32(0),
             goal_rgb=jnp.zeros((S, S, 3), jnp.uint8),
+            start=i32(start),
         )
 
     def goal_view(self, state, params):
@@ -530,6 +536,27 @@ def test_host_loop_chunk_equals_the_scan_chunk(key):
         scan.train_state.params,
     )
     np.testing.assert_array_equal(host.env_state.pos, scan.env_state.pos)
+
+
+def test_curriculum_bounds_the_starts_of_each_update_then_lets_go(key):
+    """Update i's auto-resets start at most the curriculum's bound of step i from the goal
+    (i counted in updates, not in PPO's gradient steps), then the env params' own bound."""
+    model = Tabular(num_cells=6)
+    env, params, carry = setup(model, key, length=6, max_steps=2, num_envs=8)
+    cfg = rl_config(algorithm="ppo", rollout_length=4)  # 2 epochs x 2 minibatches an update
+    update = jax.jit(rl.make_update(cfg, env, params, model, curriculum=(1, 5, 4)))
+    starts = []
+    for i in range(6):
+        carry, _ = update(carry, jax.random.fold_in(key, i))
+        # episodes last <= 2 steps and an update is 4: every env reset during update i
+        starts.append(np.asarray(carry.env_state.goal - carry.env_state.start))
+    bounds = [1, 2, 3, 4, 5, 5]  # round(1 + 4 i / 4), then min(1000, 5): the corridor's end
+    for i, (d, b) in enumerate(zip(starts, bounds, strict=True)):
+        np.testing.assert_array_equal(d, b, err_msg=f"update {i}")
+    # without a curriculum every start is the env params' own
+    _, _, plain = setup(model, key, length=6, max_steps=2, num_envs=8)
+    plain, _ = jax.jit(rl.make_update(cfg, env, params, model))(plain, key)
+    np.testing.assert_array_equal(np.asarray(plain.env_state.goal - plain.env_state.start), 5)
 
 
 # ----------------------------------------------------------------------------- end to end

@@ -15,6 +15,10 @@ import pytest
 from neonav_jax.train import sweep, trainer
 from neonav_jax.train.config import ConfigError, apply_overrides, load_config
 
+# One worker runs this module (`make test`: --dist loadgroup), so its module fixtures are
+# built once, not once per xdist worker.
+pytestmark = pytest.mark.xdist_group("sweep")
+
 ROOT = Path(__file__).resolve().parents[2]
 TINY_SWEEP = ROOT / "experiments" / "configs" / "sweeps" / "tiny.py"
 

@@ -64,14 +64,23 @@ CPU = (
     "eval.episodes=400",
     "eval.train_episodes=400",
     "eval.max_steps=100",
+    # The imitation learner's start-distance curriculum (default.py): episodes start within 3
+    # actions of the goal, where a random policy still finds it, and the bound grows to 30
+    # over the first half of the updates (`cpu` sets the steps), then the full task.
+    "curriculum.start=3",
+    "curriculum.final=30",
 )
 
 
 def cpu(config: ml_collections.ConfigDict) -> list[str]:
-    """The `CPU` overrides whose keys `config` has, and total_steps for `CPU_FRAMES` frames."""
+    """The `CPU` overrides whose keys `config` has; for a learned baseline also total_steps
+    for `CPU_FRAMES` frames and the curriculum over the first half of them."""
+    over = [o for o in CPU if _has(config, o)]
+    if "rl" not in config:  # the random walk: no training
+        return [o for o in over if not o.startswith("curriculum.")]
     steps = CPU_FRAMES // (16 * config.rl.rollout_length)
     steps -= steps % 10  # a multiple of steps_per_chunk
-    return [o for o in CPU if _has(config, o)] + [f"total_steps={steps}"]
+    return over + [f"total_steps={steps}", f"curriculum.steps={steps // 2}"]
 
 
 def _has(config: ml_collections.ConfigDict, override: str) -> bool:

@@ -2,16 +2,15 @@
 = ablation B) and the improved model (CSP-ResNeSt + Sinkhorn, = ablation D), each from
 `default.py` (what `make train` runs: scaled-down backbones and heads, 32x32 views, 64 envs,
 image-goal episodes, DAgger 0.5, previous-action dropout, the start-distance curriculum and the
-cosine decay, each compressed to the shorter run) at 1,500 steps (96,000 frames a run), two
-seeds vmapped in one program per model, evaluated on the same 400 test-room episodes.
+cosine decay, each compressed to the shorter run) at 1,500 steps (96,000 frames a run), three
+seeds vmapped in one program per model, evaluated on the same 400 test-room episodes within
+100 steps and within 1000 (Table 4).
 
-    python -m experiments.sweep --config experiments/configs/sweeps/cpu_claims.py \
-        --workdir runs/cpu_claims2/sweep
-    python -m experiments.reproduce --results runs/cpu_claims2 --out experiments/results/cpu_claims
+    python -m experiments.reproduce run --cpu --workdir runs/cpu_claims   # with the baselines
 
-31 minutes on the 2-core CPU (experiments/results/cpu_claims/README.md). A small-scale test of
-the direction of the claims, not of the paper's full-size numbers (sweeps/reproduce.py is the
-GPU version).
+or alone: ``python -m experiments.sweep --config experiments/configs/sweeps/cpu_claims.py
+--workdir runs/cpu_claims/sweep``. A small-scale test of the direction of the claims, not of
+the paper's full-size numbers (sweeps/reproduce.py is the GPU version).
 """
 
 import ml_collections
@@ -26,7 +25,7 @@ def get_config() -> ml_collections.ConfigDict:
     c.base.optimizer.decay_steps = c.base.total_steps
     c.base.curriculum.steps = c.base.total_steps // 2  # as default.py: half the run
     c.base.eval_every = 0
-    c.axes = ml_collections.ConfigDict(dict(seed=[0, 1]))
+    c.axes = ml_collections.ConfigDict(dict(seed=[0, 1, 2]))
     c.combine = "product"
     c.groups = ml_collections.ConfigDict(
         dict(
@@ -35,5 +34,5 @@ def get_config() -> ml_collections.ConfigDict:
             improved=("model.variant=improved",),
         )
     )
-    c.extra_eval_max_steps = ()
+    c.extra_eval_max_steps = (1000,)  # Table 4: the same episodes within 1000 steps
     return c

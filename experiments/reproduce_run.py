@@ -1,0 +1,151 @@
+"""The whole reproduction as one resumable command: the imitation sweep (ablation A, NeoNav,
+the improved model; three seeds each, vmapped), the four learned baselines, the random walk,
+then every table, the claims and the figures (`reproduce.reproduce`).
+
+    python -m experiments.reproduce run --cpu --workdir runs/cpu_claims [--stages ...]
+
+Stages run one after another, each in its own folder under the workdir (``sweep/``,
+``baselines/<name>/``); a stage whose evaluation is written is skipped, and one cut short
+resumes from its checkpoints (the drivers' own resume), so rerunning the command after an
+interruption finishes the job. ``stages.json`` records each stage's wall time and device;
+``reproduction/`` gets the tables (``claims.md``, ``reproduction.md``, ``results.json``,
+``fig8.png`` .. ``fig12.png``).
+
+--cpu: the CPU sizes (experiments/configs/sweeps/cpu_claims.py and the baselines with
+`common.cpu`: 32x32 views, small backbones, 96,000 frames a run); without it the paper's sizes
+(sweeps/reproduce.py and the baseline configs as they are), for a GPU.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import jax
+
+from experiments.configs.baselines import common
+from experiments.reproduce import reproduce
+from neonav_jax.train import baselines, sweep
+from neonav_jax.train.config import apply_overrides, load_config
+
+__all__ = ["BASELINES", "Stage", "plan", "run", "main"]
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIGS = ROOT / "experiments" / "configs"
+#: The learned baselines, then the random walk (one evaluation, no training).
+BASELINES = ("td_a3c", "gla3c", "lstm_nav", "hausr", "random_walk")
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One unit of the reproduction: `start()` trains and evaluates into `workdir` (resuming
+    what is there); `finished` is the file that says it is done."""
+
+    name: str
+    workdir: Path
+    finished: Path
+    start: Callable[[], Any]
+
+
+def _sweep_stage(workdir: Path, cpu: bool) -> Stage:
+    cfg = load_config(CONFIGS / "sweeps" / ("cpu_claims.py" if cpu else "reproduce.py"))
+    for g in sweep.group_names(cfg):
+        sweep.expand_runs(cfg, g)  # validates every run's config
+    out = workdir / "sweep"
+    return Stage("sweep", out, out / "summary.json", lambda: sweep.run_sweep(cfg, out))
+
+
+def _baseline_stage(workdir: Path, name: str, cpu: bool) -> Stage:
+    cfg = load_config(CONFIGS / "baselines" / f"{name}.py")
+    if cpu:
+        cfg = apply_overrides(cfg, common.cpu(cfg))
+    baselines.check(cfg)
+    out = workdir / "baselines" / name
+    return Stage(
+        name, out, out / "eval" / "tables.json", lambda: baselines.train_and_evaluate_rl(cfg, out)
+    )
+
+
+def plan(workdir: str | Path, cpu: bool = True) -> list[Stage]:
+    """Every stage of the reproduction, in order (configs loaded and checked here, so a bad
+    one fails before any training)."""
+    workdir = Path(workdir)
+    return [_sweep_stage(workdir, cpu)] + [_baseline_stage(workdir, b, cpu) for b in BASELINES]
+
+
+def run(
+    workdir: str | Path,
+    cpu: bool = True,
+    only: tuple[str, ...] | None = None,
+    stages: list[Stage] | None = None,
+) -> dict:
+    """Run the stages not yet finished (those in `only`, if given), then the tables.
+
+    Returns ``{"stages": {name: {"seconds", "skipped"}}, "wall_s", "claims"}``; writes
+    ``stages.json`` and ``reproduction/``. An interrupted stage (Ctrl-C) stops the command
+    with its progress saved; the next run resumes it."""
+    workdir = Path(workdir)
+    workdir.mkdir(parents=True, exist_ok=True)
+    stages = stages if stages is not None else plan(workdir, cpu)
+    if only:
+        unknown = set(only) - {s.name for s in stages}
+        if unknown:
+            names = ", ".join(s.name for s in stages)
+            raise ValueError(f"unknown stage(s) {sorted(unknown)}: the stages are {names}")
+        stages = [s for s in stages if s.name in only]
+    log_path = workdir / "stages.json"
+    log = json.loads(log_path.read_text()) if log_path.exists() else {}
+    t0 = time.perf_counter()
+    device = jax.devices()[0].device_kind
+    for i, s in enumerate(stages, 1):
+        if s.finished.exists():
+            print(f"[{i}/{len(stages)}] {s.name}: done before ({s.finished}), skipped")
+            continue
+        print(f"[{i}/{len(stages)}] {s.name} -> {s.workdir}", flush=True)
+        t = time.perf_counter()
+        out = s.start()
+        seconds = time.perf_counter() - t
+        prev = log.get(s.name, {}).get("seconds", 0.0)  # a resumed stage adds its time
+        log[s.name] = {"seconds": prev + seconds, "device": device}
+        log_path.write_text(json.dumps(log, indent=1))
+        if isinstance(out, dict) and "interrupted_at" in out:
+            print(f"{s.name} interrupted; rerun the same command to resume it")
+            return {"stages": log, "wall_s": time.perf_counter() - t0, "interrupted": s.name}
+    res = reproduce(workdir, workdir / "reproduction")
+    wall = time.perf_counter() - t0
+    total = sum(v["seconds"] for v in log.values())
+    print(
+        f"\nreproduction: {len(stages)} stages; this command {wall / 60:.1f} min, all stages "
+        f"{total / 60:.1f} min ({device}); tables in {workdir / 'reproduction'}"
+    )
+    return {"stages": log, "wall_s": wall, "claims": res["claims"]}
+
+
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+
+    p = argparse.ArgumentParser(
+        prog="python -m experiments.reproduce run",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--workdir", required=True, help="where the runs and the tables go")
+    p.add_argument("--cpu", action="store_true", help="the CPU sizes (see above)")
+    p.add_argument(
+        "--stages",
+        default="",
+        help="comma-separated subset of: sweep," + ",".join(BASELINES) + " (default: all)",
+    )
+    a = p.parse_args(argv)
+    only = tuple(x for x in a.stages.split(",") if x) or None
+    try:
+        out = run(a.workdir, cpu=a.cpu, only=only)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    return 130 if "interrupted" in out else 0

@@ -1,0 +1,66 @@
+"""The one-command reproduction's orchestration: every stage's config loads and validates, the
+stages run in order, a finished stage is skipped on a rerun, an interrupted one stops the
+command and is resumed by the next, and the tables are written at the end. (What each stage
+runs, the sweep and the baseline drivers, is tested in tests/train.)"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from experiments import reproduce, reproduce_run
+from experiments.reproduce_run import Stage
+
+
+def test_plan_loads_every_stage_at_cpu_size(tmp_path):
+    stages = reproduce_run.plan(tmp_path, cpu=True)
+    assert [s.name for s in stages] == ["sweep", *reproduce_run.BASELINES]
+    assert stages[0].finished == tmp_path / "sweep" / "summary.json"
+    assert stages[1].workdir == tmp_path / "baselines" / "td_a3c"
+
+
+def _fake_stage(root: Path, name: str, calls: list, interrupt_once: set) -> Stage:
+    wd = root / name
+
+    def start():
+        calls.append(name)
+        if name in interrupt_once:
+            interrupt_once.discard(name)
+            return {"interrupted_at": 3}
+        (wd / "eval").mkdir(parents=True, exist_ok=True)
+        (wd / "eval" / "tables.json").write_text("{}")
+        return {}
+
+    return Stage(name, wd, wd / "eval" / "tables.json", start)
+
+
+def test_stages_run_in_order_skip_when_done_and_resume(tmp_path, monkeypatch):
+    calls, interrupt = [], {"b"}
+    written = []
+    monkeypatch.setattr(
+        reproduce_run, "reproduce", lambda w, out: written.append(out) or {"claims": []}
+    )
+
+    def stages():
+        return [_fake_stage(tmp_path, n, calls, interrupt) for n in ("a", "b", "c")]
+
+    out = reproduce_run.run(tmp_path, stages=stages())
+    assert calls == ["a", "b"] and out["interrupted"] == "b" and not written
+    out = reproduce_run.run(tmp_path, stages=stages())  # the rerun: a skipped, b resumed
+    assert calls == ["a", "b", "b", "c"] and "interrupted" not in out
+    assert written == [tmp_path / "reproduction"]
+    log = json.loads((tmp_path / "stages.json").read_text())
+    assert set(log) == {"a", "b", "c"} and all(v["seconds"] >= 0 for v in log.values())
+    reproduce_run.run(tmp_path, stages=stages())  # all done: only the tables again
+    assert calls == ["a", "b", "b", "c"] and len(written) == 2
+    with pytest.raises(ValueError, match="unknown stage"):
+        reproduce_run.run(tmp_path, only=("nope",), stages=stages())
+
+
+def test_cli_dispatches_run_and_refuses_unknown_stages(tmp_path, capsys):
+    code = reproduce.main(["run", "--cpu", "--workdir", str(tmp_path), "--stages", "nope"])
+    assert code == 2 and "unknown stage" in capsys.readouterr().err
+    shutil.rmtree(tmp_path)
