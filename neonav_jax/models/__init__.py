@@ -156,8 +156,8 @@ def init_variables(
     """``{"params": ..., "batch_stats": ...}`` (batch_stats only if the backbone has any).
 
     Jitted: run eagerly, init dispatches every initializer and layer as its own tiny program
-    (about 300 compilations for the tiny config, too small for the persistent cache), which
-    cost every process ~20 s; one program is compiled once and cached."""
+    (hundreds of compilations, each too small for the persistent cache), which cost every
+    process many seconds; one program is compiled once and cached."""
 
     @jax.jit
     def init(key):
