@@ -12,8 +12,10 @@ os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
 os.environ.setdefault("NEONAV_JAX_CACHE", str(Path(__file__).resolve().parents[1] / ".cache/xla"))
 # Tests run tiny programs once or twice: compiling them dominates, and LLVM's optimisation
 # passes are most of that. Level 0 compiles ~25 % faster (a tiny baseline run's test: 93 s ->
-# 69 s) and runs slower, which no test here notices. Subprocesses inherit it; tests that add
-# flags (host device counts) append theirs to it.
+# 69 s) but runs loops and convolutions several times slower: long computations stay optimised
+# where they are made (`expert.distance_fields`), and tests keep their training budgets tiny
+# (a 24,576-frame PPO run took 17 min here). Subprocesses inherit it; tests that add flags
+# (host device counts) append theirs to it.
 FAST_COMPILE = "--xla_backend_optimization_level=0"
 _flags = os.environ.get("XLA_FLAGS", "")
 if "xla_backend_optimization_level" not in _flags:  # a level set by hand wins
