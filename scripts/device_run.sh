@@ -3,7 +3,7 @@
 #
 #   bash scripts/device_run.sh STAGE [STAGE ...]
 #
-# Stages: smoke | env | loss | step_bench | train_bench | fit | baselines | repro | pack. Each stage runs under its
+# Stages: smoke | env | loss | step_bench | train_bench | fit | baselines | repro | rlgrid | pack. Each stage runs under its
 # own `timeout` and a failure does not stop the next. Everything lands under $OUT (default
 # ./out): log.txt, the benchmark JSON, and results.tgz with the run folders' small files
 # (configs, metrics, evaluation tables, PNGs; no checkpoints). Knobs, as environment:
@@ -81,6 +81,24 @@ stage_baselines() {
 stage_repro() {
   timeout -s INT -k 30 "${REPRO_S:-480}" python3 -m experiments.reproduce run --cpu \
     --workdir runs/cpu_claims --stages "${REPRO_STAGES-td_a3c,gla3c,lstm_nav,hausr,random_walk}"
+}
+# Variants of one baseline at the CPU sizes, side by side on the card: GRID holds one
+# "label|flags" per line (flags on top of `common.py --cpu`), GRID_BASELINE the baseline.
+stage_rlgrid() {
+  local name=${GRID_BASELINE:-td_a3c} pids=() labels=()
+  local cpu; cpu=$(python3 -m experiments.configs.baselines.common "$name" --cpu)
+  local n; n=$(printf '%s\n' "${GRID:?GRID is empty}" | grep -c .)
+  local frac; frac=$(python3 -c "print(round(0.9 / $n, 2))")
+  while IFS='|' read -r label flags; do
+    [ -n "$label" ] || continue
+    labels+=("$label")
+    XLA_PYTHON_CLIENT_MEM_FRACTION=$frac timeout -s INT -k 30 "${RL_S:-480}" \
+      python3 -m experiments.train --config "experiments/configs/baselines/$name.py" \
+      --workdir "runs/grid_$label" $cpu $flags > "runs_grid_$label.log" 2>&1 &
+    pids+=($!)
+  done <<< "$GRID"
+  for p in "${pids[@]}"; do wait "$p"; done
+  for l in "${labels[@]}"; do echo "--- $l"; grep -E "SR|success" "runs_grid_$l.log" | tail -n 12; done
 }
 stage_pack() {
   mkdir -p runs

@@ -350,7 +350,9 @@ class AutoReset:
     only the selected state is rendered, so a step renders two images (observation and goal
     view) whatever happens. ``info["optimal_actions"]`` and ``info["geodesic_distance"]`` refer
     to the returned state (a new episode's start when one ended); the ``episode_*`` entries
-    and ``success`` / ``collided`` to the step that was taken. With ``keep_final_obs=True``
+    and ``success`` / ``collided`` to the step that was taken, as does
+    ``info["stepped_geodesic_distance"]`` (the distance where the step landed, before any
+    reset: a reward shaped by progress needs it). With ``keep_final_obs=True``
     the observation of the pose where the episode ended is rendered too and returned as
     ``info["final_obs"]`` (for bootstrapping, or the last next-observation of an episode).
     With ``goal_views=env.goal_view_table(params)`` the goal view is looked up instead of
@@ -387,6 +389,7 @@ class AutoReset:
         # The expert's view refers to the returned state (the new episode's start when done).
         info = dict(
             info,
+            stepped_geodesic_distance=info["geodesic_distance"],
             optimal_actions=jnp.where(done, env.optimal_actions(new), info["optimal_actions"]),
             geodesic_distance=jnp.where(
                 done, env.geodesic_distance(new), info["geodesic_distance"]

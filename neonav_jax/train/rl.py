@@ -28,6 +28,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from neonav_jax import rollouts
+from neonav_jax.env import core
 from neonav_jax.models.baselines import ACInputs, build_baseline, head_index
 from neonav_jax.train import build
 from neonav_jax.train.actor_critic import (
@@ -197,7 +198,14 @@ def make_update(rl_cfg, env, env_params, model, curriculum=None) -> Callable:
 
     Args:
       rl_cfg: the config's ``rl`` group (algorithm, rollout_length, gamma, gae_lambda,
-        ent_coef, vf_coef, clip_eps, num_epochs, num_minibatches).
+        ent_coef, vf_coef, clip_eps, num_epochs, num_minibatches, failed_stop_penalty).
+        Two terms change the learner's reward, never the env's (returns are reported as the
+        env gives them): ``failed_stop_penalty`` (default 0) is subtracted when a Stop ends an
+        episode away from the goal (under the env's reward alone a failed Stop costs one step,
+        so a policy that rarely finds the goal learns to stop at once), and
+        ``progress_reward`` (default 0) times the step's fall in geodesic distance to the goal
+        (in actions, so -1, 0 or +1) is added, a potential-based shaping (Ng et al. 1999, as
+        Habitat's PointNav reward) that leaves the best policy unchanged up to discounting.
       env: an auto-resetting env (`AutoReset`, with ``keep_final_obs=True`` for truncation
         bootstrapping); env_params its params.
       model: a baseline network (see `neonav_jax.models.baselines`).
@@ -215,6 +223,8 @@ def make_update(rl_cfg, env, env_params, model, curriculum=None) -> Callable:
     sf_coef = float(rl_cfg.get("sf_coef", 0.0))
     reward_coef = float(rl_cfg.get("reward_coef", 0.0))
     use_sf = sf_coef > 0.0 or reward_coef > 0.0
+    failed_stop_penalty = float(rl_cfg.get("failed_stop_penalty", 0.0))
+    progress_reward = float(rl_cfg.get("progress_reward", 0.0))
 
     def apply(state, params, rnn, inputs):
         return model.apply(variables_of(state, params), rnn, inputs, train=False)
@@ -232,6 +242,15 @@ def make_update(rl_cfg, env, env_params, model, curriculum=None) -> Callable:
         obs, env_state, reward, terminated, truncated, info = step_env(
             jax.random.split(k_env, b), carry.env_state, action, env_params
         )
+        failed_stop = (action == core.STOP) & ~info["success"]
+        reward = reward - failed_stop_penalty * failed_stop.astype(jnp.float32)
+        done = terminated | truncated
+        if progress_reward:
+            # Where the step landed, before AutoReset's reset (a Stop does not move).
+            d_before = jax.vmap(env.geodesic_distance)(carry.env_state).astype(jnp.float32)
+            d_after = info["stepped_geodesic_distance"].astype(jnp.float32)
+            progress = jnp.clip(d_before - d_after, -1.0, 1.0)
+            reward = reward + progress_reward * progress
         cut = truncated & ~terminated
         if "final_obs" in info:
 
@@ -255,7 +274,6 @@ def make_update(rl_cfg, env, env_params, model, curriculum=None) -> Callable:
                 "psi": psi_now,
                 "psi_boot": jnp.where(cut[:, None], psi_boot, 0.0),
             }
-        done = terminated | truncated
         tr = Transition(
             inputs=jax.tree_util.tree_map(lambda x: x[0], inputs),
             action=action,

@@ -138,23 +138,26 @@ class Corridor:
         return self.observe(state, params), state, r, te, tr, info
 
 
-def uniform_values(gamma: float, params: CorridorParams) -> np.ndarray:
+def uniform_values(
+    gamma: float, params: CorridorParams, penalty: float = 0.0, progress: float = 0.0
+) -> np.ndarray:
     """V of the uniform policy on the two-cell corridor, from its Bellman equations by hand.
 
     p = 1/7 per action; r = step reward, c = collision penalty, R = success bonus.
-      V0 = p(r + g V1)             MoveAhead -> cell 1
+      V0 = p(r + G + g V1)         MoveAhead -> cell 1 (G = rl.progress_reward: 1 action closer)
          + p(r + c + g V0)         MoveBack: blocked
-         + p r                     Stop: ends (failure)
+         + p (r - P)               Stop: ends (failure; P = rl.failed_stop_penalty)
          + 4p(r + g V0)            MoveLeft/Right, RotateLeft/Right: wait
       V1 = p(r + c + g V1)         MoveAhead: blocked
-         + p(r + g V0)             MoveBack -> cell 0
+         + p(r - G + g V0)         MoveBack -> cell 0 (1 action farther)
          + p(r + R)                Stop: success
          + 4p(r + g V1)
     i.e. A [V0, V1] = b with the matrix below.
     """
     p, r, c, big = 1 / 7, params.reward_step, params.reward_collision, params.reward_success
     a = np.array([[1 - 5 * p * gamma, -p * gamma], [-p * gamma, 1 - 5 * p * gamma]])
-    b = np.array([r + p * c, r + p * c + p * big])
+    g = progress
+    b = np.array([r + p * c - p * penalty + p * g, r + p * c + p * big - p * g])
     return np.linalg.solve(a, b)
 
 
@@ -418,13 +421,17 @@ class TimeoutAsTermination:
 
 
 def _train_uniform_values(
-    key, timeout_as_termination: bool = False, updates: int = 400, keep_final: bool = True
+    key,
+    timeout_as_termination: bool = False,
+    updates: int = 400,
+    keep_final: bool = True,
+    **rl_over,
 ):
     model = Tabular(learn_policy=False)
     env, params, carry = setup(model, key, max_steps=3, num_envs=64, lr=0.03, keep_final=keep_final)
     if timeout_as_termination:
         env = TimeoutAsTermination(env)
-    cfg = rl_config(rollout_length=6, gamma=0.9, gae_lambda=0.9)
+    cfg = rl_config(rollout_length=6, gamma=0.9, gae_lambda=0.9, **rl_over)
     chunk = jax.jit(rl.make_train_chunk(cfg, env, params, model, updates))
     carry, metrics = chunk(carry, key, jnp.int32(0))
     return np.asarray(carry.train_state.params["v"]), metrics
@@ -445,6 +452,32 @@ def test_a2c_learns_the_hand_computed_value_of_a_two_state_problem(key):
     # not bootstrapped, so the critic learns what it learns when the cut is a termination
     unbooted, _ = _train_uniform_values(key, keep_final=False)
     np.testing.assert_allclose(unbooted, wrong, rtol=1e-4, atol=1e-5)
+
+
+def test_failed_stop_penalty_lowers_the_learned_value_by_its_bellman_share(key):
+    """rl.failed_stop_penalty P costs a Stop away from the goal P: the critic of the uniform
+    policy converges to the Bellman solution with Stop's reward r - P in cell 0 only (a Stop
+    at the goal is not penalised), not to the unpenalised one."""
+    penalty = 5.0
+    truth = uniform_values(0.9, CorridorParams(), penalty=penalty)
+    plain = uniform_values(0.9, CorridorParams())
+    tol = 0.08 * np.abs(truth).max()
+    assert np.abs(truth - plain).max() > 2 * tol  # the check can fail
+    v, _ = _train_uniform_values(key, failed_stop_penalty=penalty)
+    np.testing.assert_allclose(v, truth, atol=tol)
+
+
+def test_progress_reward_is_the_geodesic_shaping_at_every_step(key):
+    """rl.progress_reward G adds G per action of progress toward the goal (-G per action
+    away), on cut steps too (the distance is read where the step landed, before the reset):
+    the uniform policy's critic converges to the Bellman solution with those rewards."""
+    g = 3.0
+    truth = uniform_values(0.9, CorridorParams(), progress=g)
+    plain = uniform_values(0.9, CorridorParams())
+    tol = 0.08 * np.abs(truth).max()
+    assert np.abs(truth - plain).max() > 2 * tol  # the check can fail
+    v, _ = _train_uniform_values(key, progress_reward=g)
+    np.testing.assert_allclose(v, truth, atol=tol)
 
 
 def test_a2c_and_ppo_solve_the_corridor(key):

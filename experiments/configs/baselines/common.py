@@ -69,6 +69,9 @@ CPU = (
     # over the first half of the updates (`cpu` sets the steps), then the full task.
     "curriculum.start=3",
     "curriculum.final=30",
+    # The paper's reward: rl.failed_stop_penalty and rl.progress_reward stay 0. Tried at this
+    # size (docs/baselines.md): a failed-Stop penalty of 1 or 10 and geodesic shaping 0.1 with
+    # penalties 1 and 3; each TD-A3C run still stopped at once or never stopped.
 )
 
 
@@ -141,6 +144,13 @@ def get_config(variant: str, rollout_length: int = 20, **model_kwargs):
     c.rl.num_epochs = 4  # PPO only
     c.rl.num_minibatches = 4  # PPO only (splits the env axis)
     c.rl.bootstrap_truncated = True  # episode-limit cuts bootstrap from V(final obs)
+    # Subtracted from the learner's reward for a Stop away from the goal (the env's reward and
+    # the reported returns keep theirs). 0: the paper's reward, where a failed Stop costs one
+    # step and a policy that rarely finds the goal learns to stop at once.
+    c.rl.failed_stop_penalty = 0.0
+    # Added to the learner's reward per action of progress along the geodesic to the goal
+    # (potential-based shaping: the best policy stays the same). 0: the paper's reward.
+    c.rl.progress_reward = 0.0
     # HAUSR only (0 elsewhere): successor-feature TD loss on psi and reward regression
     # r = phi . w, beside the value loss on V = psi . w.
     c.rl.sf_coef = 0.0
