@@ -454,29 +454,21 @@ def test_a2c_learns_the_hand_computed_value_of_a_two_state_problem(key):
     np.testing.assert_allclose(unbooted, wrong, rtol=1e-4, atol=1e-5)
 
 
-def test_failed_stop_penalty_lowers_the_learned_value_by_its_bellman_share(key):
-    """rl.failed_stop_penalty P costs a Stop away from the goal P: the critic of the uniform
-    policy converges to the Bellman solution with Stop's reward r - P in cell 0 only (a Stop
-    at the goal is not penalised), not to the unpenalised one."""
-    penalty = 5.0
-    truth = uniform_values(0.9, CorridorParams(), penalty=penalty)
+@pytest.mark.parametrize(
+    "knob, value, term",
+    [("failed_stop_penalty", 5.0, "penalty"), ("progress_reward", 3.0, "progress")],
+)
+def test_reward_knobs_move_the_learned_value_to_their_bellman_solution(key, knob, value, term):
+    """The learner's reward terms, at the critic's fixed point: rl.failed_stop_penalty P makes
+    Stop's reward r - P in cell 0 only (a Stop at the goal is not penalised);
+    rl.progress_reward G adds G per action toward the goal and -G per action away, on cut
+    steps too (the distance is read where the step landed, before the reset). The uniform
+    policy's critic converges to the Bellman solution with that reward, not the plain one."""
+    truth = uniform_values(0.9, CorridorParams(), **{term: value})
     plain = uniform_values(0.9, CorridorParams())
     tol = 0.08 * np.abs(truth).max()
     assert np.abs(truth - plain).max() > 2 * tol  # the check can fail
-    v, _ = _train_uniform_values(key, failed_stop_penalty=penalty)
-    np.testing.assert_allclose(v, truth, atol=tol)
-
-
-def test_progress_reward_is_the_geodesic_shaping_at_every_step(key):
-    """rl.progress_reward G adds G per action of progress toward the goal (-G per action
-    away), on cut steps too (the distance is read where the step landed, before the reset):
-    the uniform policy's critic converges to the Bellman solution with those rewards."""
-    g = 3.0
-    truth = uniform_values(0.9, CorridorParams(), progress=g)
-    plain = uniform_values(0.9, CorridorParams())
-    tol = 0.08 * np.abs(truth).max()
-    assert np.abs(truth - plain).max() > 2 * tol  # the check can fail
-    v, _ = _train_uniform_values(key, progress_reward=g)
+    v, _ = _train_uniform_values(key, **{knob: value})
     np.testing.assert_allclose(v, truth, atol=tol)
 
 
