@@ -198,7 +198,8 @@ def make_update(rl_cfg, env, env_params, model, curriculum=None) -> Callable:
 
     Args:
       rl_cfg: the config's ``rl`` group (algorithm, rollout_length, gamma, gae_lambda,
-        ent_coef, vf_coef, clip_eps, num_epochs, num_minibatches, failed_stop_penalty).
+        ent_coef, vf_coef, clip_eps, num_epochs, num_minibatches, failed_stop_penalty,
+        progress_reward).
         Two terms change the learner's reward, never the env's (returns are reported as the
         env gives them): ``failed_stop_penalty`` (default 0) is subtracted when a Stop ends an
         episode away from the goal (under the env's reward alone a failed Stop costs one step,
