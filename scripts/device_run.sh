@@ -82,15 +82,18 @@ stage_repro() {
   timeout -s INT -k 30 "${REPRO_S:-480}" python3 -m experiments.reproduce run --cpu \
     --workdir runs/cpu_claims --stages "${REPRO_STAGES-td_a3c,gla3c,lstm_nav,hausr,random_walk}"
 }
-# Variants of one baseline at the CPU sizes, side by side on the card: GRID holds one
-# "label|flags" per line (flags on top of `common.py --cpu`), GRID_BASELINE the baseline.
+# Variants of baselines at the CPU sizes, side by side on the card: GRID holds one
+# "label|flags" or "label|baseline|flags" per line (flags on top of `common.py --cpu`);
+# GRID_BASELINE is the baseline of two-field lines.
 stage_rlgrid() {
-  local name=${GRID_BASELINE:-td_a3c} pids=() labels=()
-  local cpu; cpu=$(python3 -m experiments.configs.baselines.common "$name" --cpu)
+  local pids=() labels=()
   local n; n=$(printf '%s\n' "${GRID:?GRID is empty}" | grep -c .)
   local frac; frac=$(python3 -c "print(round(0.9 / $n, 2))")
-  while IFS='|' read -r label flags; do
+  while IFS='|' read -r label f2 f3; do
     [ -n "$label" ] || continue
+    local name=${GRID_BASELINE:-td_a3c} flags=$f2
+    if [ -n "$f3" ]; then name=$f2; flags=$f3; fi
+    local cpu; cpu=$(python3 -m experiments.configs.baselines.common "$name" --cpu)
     labels+=("$label")
     XLA_PYTHON_CLIENT_MEM_FRACTION=$frac timeout -s INT -k 30 "${RL_S:-480}" \
       python3 -m experiments.train --config "experiments/configs/baselines/$name.py" \
