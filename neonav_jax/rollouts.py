@@ -7,8 +7,8 @@ A policy is ``policy_fn(policy_state, obs, prev_action, key) -> (action, policy_
 batch of E environments: obs a dict of ``[E, ...]`` arrays, prev_action ``[E] int32`` (-1 at an
 episode's start: a recurrent policy zeroes its carry there), action ``[E] int32``.
 `policy_state` is whatever the policy carries (None for a stateless one). All E episodes run
-in one jitted `lax.scan` over vmapped envs, each from its own reset, with no auto-reset: a
-finished env is frozen while the others go on.
+in one jitted loop over vmapped envs, each from its own reset, with no auto-reset: a
+finished env is frozen while the others go on, and the loop stops once all are done.
 
 The random-walk row of the paper's tables from the command line: `neonav_jax.evaluate`.
 """
@@ -106,9 +106,14 @@ def episodes_fn(env, policy_fn: PolicyFn, num_episodes: int, max_steps: int):
             done = done | (live & (term | trunc))
             return (obs, state, prev, pstate, done, rec), None
 
+        # Step t draws keys[t]; the loop ends when every episode is done (a step then changes
+        # nothing), so a 1000-step limit costs only the steps the longest episode takes.
+        keys = jax.random.split(k_run, max_steps)
         init = (obs, state, prev, policy_state, done, rec)
-        (_, final, _, _, done, rec), _ = jax.lax.scan(
-            body, init, jax.random.split(k_run, max_steps)
+        _, (_, final, _, _, done, rec) = jax.lax.while_loop(
+            lambda c: (c[0] < max_steps) & ~jnp.all(c[1][4]),
+            lambda c: (c[0] + 1, body(c[1], keys[c[0]])[0]),
+            (jnp.int32(0), init),
         )
         first = state  # the reset states: where each episode began
         bank = env.bank
@@ -139,8 +144,9 @@ def run_episodes(
     policy_state: Any = None,
 ) -> dict[str, Any]:
     """Run `num_episodes` episodes of `policy_fn` in `env` (a `NavEnv` or a wrapper with its
-    reset/step), one per environment, all in one jitted scan of `max_steps` steps (default:
-    ``params.max_steps``; the env also truncates at ``params.max_steps``).
+    reset/step), one per environment, all in one jitted loop of at most `max_steps` steps
+    (default: ``params.max_steps``; the env also truncates at ``params.max_steps``) that ends
+    when every episode has.
 
     Returns:
       Per-episode records (numpy, ``[E]`` unless noted): ``scene``, ``target`` (slot),

@@ -9,7 +9,9 @@ gather. Only free cells get a slot (the agent never stands anywhere else), so th
 4 headings, 1.2 GB at 64x64 (`table_bytes` says before anything is rendered).
 
 The views are `NavEnv.render_pose`'s RGB, bit for bit (tests/env/test_views.py checks sampled
-states of real rooms against fresh renders).
+states of real rooms against fresh renders). `ViewTableEnv` wraps an env so that its `reset`,
+`step` and `observe` look the view up: evaluation's episodes (a 1000-step Table 4 run renders
+400 x 1000 views per policy) and the actor-critic baselines' training steps then gather too.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-__all__ = ["ViewTable", "ViewTableTooLarge", "build_view_table", "table_bytes"]
+__all__ = ["ViewTable", "ViewTableEnv", "ViewTableTooLarge", "build_view_table", "table_bytes"]
 
 
 class ViewTableTooLarge(ValueError):
@@ -60,14 +62,9 @@ def table_bytes(env) -> int:
     return int(free.sum()) * env.n_headings * s * s * 3 + free.size * 4
 
 
-def build_view_table(
-    env, params, *, max_bytes: int | None = None, batch_size: int = 512, verbose: bool = True
-) -> ViewTable:
-    """Render every (scene, free cell, heading) view of `env` with `params`' camera.
-
-    Raises `ViewTableTooLarge` naming the size it would need when that exceeds `max_bytes`
-    (None: no limit). Prints the table's size and render time when `verbose`.
-    """
+def check_table_size(env, max_bytes: int | None) -> None:
+    """Raise `ViewTableTooLarge`, naming the size it would need, when `env`'s table exceeds
+    `max_bytes` (None: no limit)."""
     need = table_bytes(env)
     if max_bytes is not None and need > max_bytes:
         raise ViewTableTooLarge(
@@ -77,6 +74,18 @@ def build_view_table(
             f"{max_bytes / 2**20:,.0f}: raise view_table_max_mb or set view_table=False "
             f"(render every step instead)"
         )
+
+
+def build_view_table(
+    env, params, *, max_bytes: int | None = None, batch_size: int = 512, verbose: bool = True
+) -> ViewTable:
+    """Render every (scene, free cell, heading) view of `env` with `params`' camera.
+
+    Raises `ViewTableTooLarge` naming the size it would need when that exceeds `max_bytes`
+    (None: no limit). Prints the table's size and render time when `verbose`.
+    """
+    check_table_size(env, max_bytes)
+    need = table_bytes(env)
     free = _free_cells(env)
     scene, row, col = (a.astype(np.int32) for a in np.nonzero(free))
     slot = np.full(free.shape, -1, np.int32)
@@ -101,3 +110,52 @@ def build_view_table(
             flush=True,
         )
     return ViewTable(slot=jnp.asarray(slot), rgb=rgb)
+
+
+class ViewTableEnv:
+    """`env` (a `NavEnv`) whose observations are looked up in a `ViewTable` of its bank.
+
+    `reset`, `step` and `observe` return ``{"rgb", "goal_rgb"}`` (no depth or semantic
+    image: no learner reads them) with the RGB of `env.observe`, bit for bit; everything else
+    (dynamics, expert, bank, goal views) is `env`'s. The table is rendered with `params`'
+    camera (``camera_height``, ``fov_deg``) the first time it is needed, also when that is
+    inside a jit trace (it is computed eagerly then and becomes a constant of the program),
+    so wrapping costs nothing until an episode runs; the camera fields of the params later
+    passed to `reset` / `step` are not read for the observation. The size is checked here:
+    `ViewTableTooLarge` when it exceeds `max_bytes`.
+    """
+
+    def __init__(
+        self, env, params, *, max_bytes: int | None = None, table: ViewTable | None = None
+    ):
+        check_table_size(env, max_bytes)
+        self.env = env
+        self.table_params = params
+        self._table = table
+
+    def __getattr__(self, name):
+        if name in ("env", "_table", "table_params"):
+            raise AttributeError(name)
+        return getattr(self.env, name)
+
+    @property
+    def table(self) -> ViewTable:
+        """The `ViewTable` (rendered on first use)."""
+        if self._table is None:
+            with jax.ensure_compile_time_eval():  # a constant, also when first used in a trace
+                self._table = build_view_table(self.env, self.table_params)
+        return self._table
+
+    def observe(self, state, params) -> dict:
+        del params  # the table's camera
+        rgb = self.table.lookup(state.scene, state.pos, state.heading)
+        return {"rgb": rgb, "goal_rgb": state.goal_rgb}
+
+    def reset(self, key: jax.Array, params):
+        state = self.env.reset_state(key, params)
+        state = state.replace(goal_rgb=self.env.goal_view(state, params))
+        return self.observe(state, params), state
+
+    def step(self, key: jax.Array, state, action: jax.Array, params):
+        state, reward, terminated, truncated, info = self.env.step_state(key, state, action, params)
+        return self.observe(state, params), state, reward, terminated, truncated, info

@@ -15,14 +15,17 @@ import jax.numpy as jnp
 
 from neonav_jax import losses
 from neonav_jax.env import EnvConfig, EnvParams, NavEnv
+from neonav_jax.env.views import ViewTableEnv, ViewTableTooLarge
 from neonav_jax.models import build_variant, init_variables
 from neonav_jax.scenes import ROOM_TYPES, compile_bank, concat_banks, load_ithor
 from neonav_jax.scenes.procedural import sample_rooms
+from neonav_jax.train.config import ConfigError
 from neonav_jax.train.state import TrainState, make_optimizer
 
 __all__ = [
     "build_bank",
     "build_world",
+    "with_view_table",
     "build_learner",
     "create_train_state",
     "curriculum_of",
@@ -59,9 +62,24 @@ def _per_type_prefix(rooms, n):
     return keep
 
 
-def build_env(config, split: str) -> NavEnv:
-    """One split's `NavEnv` (``config.env`` holds its `EnvConfig` fields)."""
-    return NavEnv(build_bank(config.data, split, config.seed), EnvConfig(**config.env.to_dict()))
+def with_view_table(env: NavEnv, config, params: EnvParams):
+    """`env` looking its observations up in a view table (`views.ViewTableEnv`, rendered on
+    first use with `params`' camera) when ``config.view_table``, else `env` itself. A table
+    over ``config.view_table_max_mb`` is a `ConfigError` that names the size it needs."""
+    if not config.get("view_table", False):
+        return env
+    mb = config.get("view_table_max_mb", None)
+    try:
+        return ViewTableEnv(env, params, max_bytes=None if mb is None else int(mb * 2**20))
+    except ViewTableTooLarge as e:  # a config choice: exit 2 with the message, no traceback
+        raise ConfigError(f"config.view_table: {e}") from e
+
+
+def build_env(config, split: str):
+    """One split's `NavEnv` (``config.env`` holds its `EnvConfig` fields), its views looked
+    up in a table when ``config.view_table`` (`with_view_table`)."""
+    env = NavEnv(build_bank(config.data, split, config.seed), EnvConfig(**config.env.to_dict()))
+    return with_view_table(env, config, EnvParams(**config.env_params.to_dict()))
 
 
 def build_world(config):
@@ -69,12 +87,18 @@ def build_world(config):
 
     `config.env` holds `EnvConfig` fields (static: renderer, image size, headings, success
     radius); `config.env_params` holds `EnvParams` fields (numeric: episode limit, rewards).
+    With ``config.view_table`` both look their views up in a table (`with_view_table`),
+    each rendered the first time an episode runs in it.
     """
     env_cfg = EnvConfig(**config.env.to_dict())
     train_env = NavEnv(build_bank(config.data, config.data.train_split, config.seed), env_cfg)
     test_env = NavEnv(build_bank(config.data, config.data.test_split), env_cfg)
     params = EnvParams(**config.env_params.to_dict())
-    return train_env, test_env, params
+    return (
+        with_view_table(train_env, config, params),
+        with_view_table(test_env, config, params),
+        params,
+    )
 
 
 # ----------------------------------------------------------------------------- learner

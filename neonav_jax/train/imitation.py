@@ -22,7 +22,7 @@ from flax import struct
 
 from neonav_jax import losses
 from neonav_jax.env.core import NUM_ACTIONS
-from neonav_jax.env.views import ViewTableTooLarge, build_view_table
+from neonav_jax.env.views import ViewTableEnv, ViewTableTooLarge, build_view_table
 from neonav_jax.train import build, evaluation, loop, parallel
 from neonav_jax.train.config import ConfigError
 from neonav_jax.train.state import TrainState
@@ -163,8 +163,11 @@ def make_one_step(
     views = env.goal_view_table(env_params) if goal_table else None
     if view_table:
         limit = None if view_table_max_mb is None else int(view_table_max_mb * 2**20)
-        try:
-            table = build_view_table(env, env_params, max_bytes=limit)
+        try:  # the world's own table when it has one (`build.with_view_table`)
+            if isinstance(env, ViewTableEnv):
+                table = env.table
+            else:
+                table = build_view_table(env, env_params, max_bytes=limit)
         except ViewTableTooLarge as e:  # a config choice: exit 2 with the message, no traceback
             raise ConfigError(f"config.view_table: {e}") from e
         render_rgb = jax.vmap(lambda s: table.lookup(s.scene, s.pos, s.heading))

@@ -221,7 +221,7 @@ def make_group_eval(env, act_fn, episodes: int, max_steps: int, greedy: bool = T
     """Evaluation of R learners on the same episodes in one program.
 
     Returns `fn(params, key, train_states) -> records` with ``[R, E]`` arrays: the jitted
-    episode scan of `rollouts.run_episodes`, vmapped over the stacked train states, which ride
+    episode loop of `rollouts.run_episodes`, vmapped over the stacked train states, which ride
     in the policy state (`evaluation.make_policy`, greedy or sampling as `config.eval.greedy`).
     """
 

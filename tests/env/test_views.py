@@ -61,3 +61,36 @@ def test_training_step_turns_an_oversized_table_into_a_config_error(rooms_env):
         imitation.make_one_step(
             rooms_env, rooms_env.default_params, None, None, view_table=True, view_table_max_mb=0.01
         )
+
+
+def test_wrapped_env_runs_the_same_episodes_and_auto_resets(rooms_env):
+    """`ViewTableEnv`: a policy that acts on what it sees has the same episodes as in the
+    rendering env, and an `AutoReset` over it returns the rendered observation after a step
+    and after a reset; a table over its limit is refused at wrap time."""
+    from neonav_jax import rollouts
+    from neonav_jax.env.api import AutoReset
+    from neonav_jax.env.core import STOP
+    from neonav_jax.env.views import ViewTableEnv
+
+    def sighted(pstate, obs, prev, key):  # the action is a hash of the pixels
+        h = jnp.sum(obs["rgb"].astype(jnp.int32) * jnp.arange(3), axis=(1, 2, 3))
+        return (h % 7).astype(jnp.int32), pstate
+
+    env, params = rooms_env, rooms_env.default_params.replace(max_steps=60)
+    wrapped = ViewTableEnv(env, params)
+    key = jax.random.PRNGKey(3)
+    plain = rollouts.run_episodes(env, params, sighted, key, 16)
+    looked = rollouts.run_episodes(wrapped, params, sighted, key, 16)
+    assert plain["steps"].min() < plain["steps"].max()  # episodes of different lengths
+    for k in ("steps", "success", "collisions", "optimal", "start", "finished"):
+        np.testing.assert_array_equal(looked[k], plain[k], err_msg=k)
+
+    auto = AutoReset(wrapped)
+    obs, state = auto.reset(key, params)
+    # a move, then Stop: it ends the episode and the observation is the next one's start
+    for action in (jnp.int32(0), jnp.int32(STOP)):
+        obs, state, *_ = jax.jit(auto.step)(key, state, action, params)
+        fresh = env.render_pose(state.scene, state.pos, state.heading, params)[0]
+        np.testing.assert_array_equal(np.asarray(obs["rgb"]), np.asarray(fresh))
+    with pytest.raises(ViewTableTooLarge, match="would need"):
+        ViewTableEnv(env, params, max_bytes=table_bytes(env) - 1)
