@@ -186,7 +186,9 @@ def _restore_or_wipe(ckpt: Checkpointer, algo: Algorithm, resume: bool, keep: in
 # ----------------------------------------------------------------------------- the loop
 def run(algo: Algorithm, config, paths: Paths, resume: bool, verbose: bool = True) -> Any:
     """Train `algo` to ``config.total_steps`` (resuming if `resume` and a checkpoint exists),
-    then `algo.finish`. Returns its result, or ``{"interrupted_at": step}`` after Ctrl-C.
+    then `algo.finish`. Returns its result, or ``{"interrupted_at": step}`` after Ctrl-C
+    (in training: saved at the chunk's end; in the final evaluation: the last checkpoint is
+    the final step's, so a rerun only evaluates).
 
     Raises `NonFiniteError` (a single run) when a metric stops being finite; the last good
     checkpoint is kept."""
@@ -271,6 +273,12 @@ def run(algo: Algorithm, config, paths: Paths, resume: bool, verbose: bool = Tru
         plot_curves(records, Path(d) / "learning_curves.png", keys=keys)
     try:
         result = algo.finish(carry, step, writers, summaries)
+    except KeyboardInterrupt:  # Ctrl-C lands between the evaluation's compiled calls
+        say(
+            f"\ninterrupted during the final evaluation at step {step}: the checkpoint "
+            f"{paths.checkpoints / str(step)} is saved; rerun the same command to evaluate it"
+        )
+        return {"interrupted_at": step}
     finally:
         for w in {id(w): w for w in (*writers, timing)}.values():
             w.close()
