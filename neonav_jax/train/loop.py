@@ -201,9 +201,10 @@ def run(algo: Algorithm, config, paths: Paths, resume: bool, verbose: bool = Tru
     writers = [MetricWriter(d, tensorboard=config.tensorboard) for d in paths.runs]
     timing = writers[0] if Path(paths.timing) == Path(paths.runs[0]) else None
     timing = timing or MetricWriter(paths.timing, tensorboard=False)
+    final = start >= config.total_steps  # only the final evaluation is left to run
     for w in {id(w): w for w in (*writers, timing)}.values():
-        w.truncate_after(start)
-        w.truncate_after(start, "timing.jsonl")
+        w.truncate_after(start, final=final)
+        w.truncate_after(start, "timing.jsonl", final=final)
 
     def close():
         for w in {id(w): w for w in (*writers, timing)}.values():

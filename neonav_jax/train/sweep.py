@@ -330,10 +330,12 @@ def algorithm(sweep, runs: Sequence[Run], world, learner, mesh, status: dict, sa
         for i, run in enumerate(runs):
             # Each run's final learner and world as a single-run checkpoint (experiments.evaluate).
             rc = Checkpointer(gdir / run.name / "checkpoints", keep=1)
-            rc.save(step, imitation.checkpoint_items(unstack(c, i)))
+            if step not in rc.all_steps():  # saved already when an evaluation was cut short
+                rc.save(step, imitation.checkpoint_items(unstack(c, i)))
             rc.close()
             records = read_jsonl(gdir / run.name / "metrics.jsonl")
-            results.append({"run": run, "train": records[-1] if records else {}})
+            trained = [r for r in records if any(k.startswith("train/") for k in r)]
+            results.append({"run": run, "train": trained[-1] if trained else {}})
         if cfg0.eval.at_end:
             budgets = [int(m) for m in sweep.get("extra_eval_max_steps", ())]
             final_evaluation(
@@ -464,7 +466,8 @@ def _run_record(group: str, res: dict, status: dict) -> dict:
 
 def run_sweep(sweep, workdir: str | Path, force: bool = False, *, verbose: bool = True) -> dict:
     """Every group of the sweep, one after another (each one compiled program), then the
-    summary table; a rerun of the same sweep resumes each group from its checkpoints."""
+    summary table; a rerun of the same sweep skips the groups that finished (their records
+    in ``<group>/records.json``) and resumes the others from their checkpoints."""
     workdir = Path(workdir)
     names = group_names(sweep)
     for g in names:  # expand (and validate) everything before any work
@@ -473,9 +476,16 @@ def run_sweep(sweep, workdir: str | Path, force: bool = False, *, verbose: bool 
     records = []
     t0 = time.perf_counter()
     for g in names:
+        done = _group_dir(workdir, g) / "records.json"
+        if resume and done.exists():  # trained and evaluated by an earlier call
+            if verbose:
+                print(f"[sweep {g}] finished earlier: {done}")
+            records.extend(json.loads(done.read_text()))
+            continue
         out = run_group(sweep, g, workdir, resume, verbose=verbose)
         if out and "interrupted_at" in out[0]:
             return {"interrupted_at": out[0]["interrupted_at"], "group": g}
+        done.write_text(json.dumps(out, indent=2, default=float))
         records.extend(out)
     (workdir / "runs.json").write_text(json.dumps(records, indent=2, default=float))
     table = summarise_sweep(records, seed_axis="seed")

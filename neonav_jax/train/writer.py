@@ -63,12 +63,21 @@ class MetricWriter:
 
             self._tb = SummaryWriter(str(self.workdir / "tensorboard"))
 
-    def truncate_after(self, step: int, name: str = "metrics.jsonl") -> None:
-        """Drop records past `step` (written after the checkpoint a resumed run restarts from)."""
+    def truncate_after(self, step: int, name: str = "metrics.jsonl", final: bool = False) -> None:
+        """Drop records past `step` (written after the checkpoint a resumed run restarts from);
+        with `final` (the run restarts at its last step, only to evaluate) also the evaluation
+        records of `step` (``eval*`` keys only), which the evaluation writes again."""
+
+        def stale(r):
+            evals = [k for k in r if k != "step"]
+            return r["step"] > step or (
+                final and r["step"] == step and all(k.startswith("eval") for k in evals)
+            )
+
         path = self.workdir / name
         if not path.exists():
             return
-        keep = [r for r in read_jsonl(path) if r["step"] <= step]
+        keep = [r for r in read_jsonl(path) if not stale(r)]
         path.write_text("".join(json.dumps(r, sort_keys=True) + "\n" for r in keep))
 
     def write(self, step: int, metrics: dict[str, Any], name: str = "metrics.jsonl") -> None:

@@ -213,3 +213,30 @@ def test_run_axis_sharded_over_two_host_devices_matches_one_device(swept, sweep_
         assert ours["learner"]["overall"]["episodes"] == theirs["learner"]["overall"]["episodes"]
         for k in ("sr", "spl", "path_length", "collision_rate"):
             assert ours["random_walk"]["overall"][k] == theirs["random_walk"]["overall"][k], k
+
+
+def test_a_rerun_skips_finished_groups_and_finishes_a_cut_evaluation(swept, sweep_cfg, tmp_path):
+    """A finished sweep rerun loads each group's records (nothing trained or evaluated); a
+    group whose final evaluation was cut (its records file missing, the per-run checkpoints
+    already written) is evaluated again from its last checkpoint, to the same tables."""
+    import shutil
+
+    workdir, result = swept
+    again = sweep.run_sweep(sweep_cfg, workdir, verbose=False)
+    assert again["summary"]["rows"] == result["summary"]["rows"]
+    cut = tmp_path / "cut"
+    shutil.copytree(workdir, cut)
+    (cut / "neonav" / "records.json").unlink()
+    run = again["runs"][0]["run"]
+    shutil.rmtree(cut / "neonav" / run / "eval")
+    redone = sweep.run_sweep(sweep_cfg, cut, verbose=False)
+    assert redone["summary"]["rows"] == result["summary"]["rows"]
+    want = json.loads((workdir / "neonav" / run / "eval" / "tables.json").read_text())
+    got = json.loads((cut / "neonav" / run / "eval" / "tables.json").read_text())
+    for k in ("sr", "spl", "action_accuracy", "collision_rate", "episodes"):
+        assert got["learner"]["overall"][k] == want["learner"]["overall"][k], k
+    # the final evaluation's records once, not once per call
+    for d in (cut / "neonav" / run, cut / "neonav"):
+        f = "metrics.jsonl" if d.name == run else "timing.jsonl"
+        ref = (workdir / d.relative_to(cut) / f).read_text()
+        assert (d / f).read_text().count('"step": 10') == ref.count('"step": 10'), d / f
