@@ -1,7 +1,8 @@
 """The paper's claims, each checked on our runs: "held" where the 95 % interval of every
 difference it states lies on the paper's side of zero, "did not hold" where one lies on the
 other side, "inconclusive" otherwise (`reproduce_intervals`: Welch t intervals over seeds),
-and "not measured" where a run is missing."""
+"no counterpart here" where the paper's data has none in this world (what stands in is
+named), and "not measured" where a run is missing."""
 
 from __future__ import annotations
 
@@ -11,7 +12,9 @@ from experiments.reproduce_tables import NM, fmt_stat, markdown_table
 
 __all__ = ["claims", "claims_markdown", "VERDICTS"]
 
-VERDICTS = ("held", "did not hold", INCONCLUSIVE, NM)
+#: A claim on data this world has no counterpart of (the AVD's Exit target).
+NO_COUNTERPART = "no counterpart here"
+VERDICTS = ("held", "did not hold", INCONCLUSIVE, NO_COUNTERPART, NM)
 
 
 def _point(value: float) -> dict:
@@ -79,26 +82,37 @@ def claims(tables: dict) -> list[dict]:
         *_compare((acc["NeoNav"], acc[m]) for m in ("RW", "TD-A3C", "GLA3C")),
     )
     add(
-        "Table 2: the improved model's average SR is above NeoNav's",
+        "Table 2: the improved model's average SR is above NeoNav's (the paper's KITTI rooms; "
+        "here the held-out iTHOR rooms by room type)",
         "17.3 vs 16.7",
         *_improved_over_neonav(t2, ["average"], "sr", named=False),
     )
     add(
-        "Table 2: the improved model's SPL is above NeoNav's in all four room types",
+        "Table 2: the improved model's SPL is above NeoNav's in all four room types (KITTI in "
+        "the paper; the held-out iTHOR rooms here)",
         "11.1/5.5/7.0/10.1 vs 10.6/5.3/5.9/9.6",
         *_improved_over_neonav(t2, paper.ROOM_TYPES, "spl"),
     )
     mapped = ("Refrigerator", "Table", "Couch")
     add(
         "Table 3: the improved model's SR is above NeoNav's for Refrigerator, Table and Couch "
-        "(100 steps; Exit has no iTHOR counterpart)",
+        "(100 steps; the paper's AVD targets, here the same categories in the held-out iTHOR "
+        "rooms)",
         "36.8/14.8/12.6 vs 32.7/13.7/11.8",
         *_improved_over_neonav(t3, mapped, "sr"),
     )
     add(
-        "Table 3: the improved model's average SR is above NeoNav's (100 steps)",
+        "Table 3: the improved model's average SR is above NeoNav's (100 steps; AVD in the "
+        "paper, the three iTHOR targets here)",
         "21.89 vs 21.13",
         *_improved_over_neonav(t3, ["Avg"], "sr", named=False),
+    )
+    add(
+        "Table 3: the improved model's SR for the Exit target (AVD)",
+        "32.3",
+        "iTHOR rooms have no exit target; Refrigerator, Table and Couch stand in (rows above)",
+        "",
+        NO_COUNTERPART,
     )
     add(
         "Table 4: the improved model's average SR is above NeoNav's within 1000 steps",

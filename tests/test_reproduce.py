@@ -190,7 +190,9 @@ def test_welch_interval_equals_scipy():
 def test_empty_results_are_not_measured_and_files_are_written(tmp_path):
     (tmp_path / "empty").mkdir()
     res = reproduce.reproduce(tmp_path / "empty", tmp_path / "out")
-    assert {r["verdict"] for r in res["claims"]} == {"not measured"}
+    verdicts = [r["verdict"] for r in res["claims"]]
+    assert set(verdicts) == {"not measured", "no counterpart here"}  # Exit: AVD only
+    assert verdicts.count("no counterpart here") == 1
     md = (tmp_path / "out" / "reproduction.md").read_text()
     assert "(n=" not in md  # no number of ours anywhere
     assert "92.3" in md  # the paper's, in its column
