@@ -15,6 +15,7 @@ The random-walk row of the paper's tables from the command line: `neonav_jax.eva
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Callable
 from typing import Any
@@ -22,6 +23,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
+from flax import struct
 
 from neonav_jax.env import core, metrics
 from neonav_jax.scenes.bank import ROOM_TYPES, SceneBank
@@ -29,6 +31,7 @@ from neonav_jax.scenes.categories import TARGETS
 
 __all__ = [
     "PolicyFn",
+    "Whole",
     "make_random_policy",
     "random_policy",
     "run_episodes",
@@ -56,66 +59,85 @@ def make_random_policy(include_stop: bool = True) -> PolicyFn:
 random_policy = make_random_policy(include_stop=True)
 
 
-def episodes_fn(env, policy_fn: PolicyFn, num_episodes: int, max_steps: int):
+#: `run_episodes` with a longer limit than this runs in chunks of this many steps and, between
+#: chunks, drops the finished episodes from the batch (a 1000-step Table 4 run otherwise
+#: steps all E envs for as long as its longest episode lasts).
+COMPACT_EVERY = 100
+
+
+@struct.dataclass
+class Whole:
+    """A part of a policy state without the episode axis (a learner's parameters): kept whole
+    when `run_episodes` drops finished episodes from the batch."""
+
+    value: Any
+
+
+def _rows(tree, rows):
+    """`tree`'s leaves at batch rows `rows` (`Whole` parts untouched)."""
+    whole = lambda x: isinstance(x, Whole)
+    return jax.tree_util.tree_map(lambda a: a if whole(a) else a[rows], tree, is_leaf=whole)
+
+
+def _episode_parts(env, policy_fn: PolicyFn, max_steps: int):
+    """The episode loop in three pure pieces over a carry ``(obs, state, prev, pstate, done,
+    rec)`` with a leading episode axis: ``start(params, key, pstate, n) -> (carry, first,
+    keys)``, ``advance(params, carry, keys, t, t_end) -> (carry, t)`` (steps until `t_end` or
+    until every episode is done; step t draws ``keys[t]``) and ``records(first, carry)``."""
     optimal_fn = getattr(env, "optimal_actions", None)
     stop_counts = not getattr(getattr(env, "config", None), "success_on_arrival", False)
 
-    def run(params, key, policy_state):
+    def start(params, key, policy_state, n: int):
         k_reset, k_run = jax.random.split(key)
-        keys = jax.random.split(k_reset, num_episodes)
-        obs, state = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
-        zeros = jnp.zeros(num_episodes, jnp.int32)
-        rec = {
-            "steps": zeros,
-            "collisions": zeros,
-            "optimal": zeros,
-            "success": jnp.zeros(num_episodes, bool),
-        }
-        prev = jnp.full(num_episodes, -1, jnp.int32)
-        done = jnp.zeros(num_episodes, bool)
+        obs, state = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(k_reset, n), params)
+        zeros = jnp.zeros(n, jnp.int32)
+        rec = {"steps": zeros, "collisions": zeros, "optimal": zeros, "success": zeros > 0}
+        prev = jnp.full(n, -1, jnp.int32)
+        carry = (obs, state, prev, policy_state, zeros > 0, rec)
+        return carry, state, jax.random.split(k_run, max_steps)
+
+    def body(carry, k, params):
+        obs, state, prev, pstate, done, rec = carry
+        n = prev.shape[0]
+        k_pol, k_env = jax.random.split(k)
+        action, pstate = policy_fn(pstate, obs, prev, k_pol)
+        action = jnp.asarray(action, jnp.int32)
+        if optimal_fn is not None:
+            opt = jax.vmap(optimal_fn)(state)
+            was_optimal = jnp.take_along_axis(opt, action[:, None], axis=1)[:, 0]
+        else:
+            was_optimal = jnp.zeros(n, bool)
         step = jax.vmap(env.step, in_axes=(0, 0, 0, None))
+        obs2, state2, _, term, trunc, info = step(jax.random.split(k_env, n), state, action, params)
+        live = ~done
+        rec = {
+            "steps": rec["steps"] + live,
+            "collisions": rec["collisions"] + (live & info["collided"]),
+            "optimal": rec["optimal"] + (live & was_optimal),
+            "success": rec["success"] | (live & info["success"]),
+        }
 
-        def body(carry, k):
-            obs, state, prev, pstate, done, rec = carry
-            k_pol, k_env = jax.random.split(k)
-            action, pstate = policy_fn(pstate, obs, prev, k_pol)
-            action = jnp.asarray(action, jnp.int32)
-            if optimal_fn is not None:
-                opt = jax.vmap(optimal_fn)(state)
-                was_optimal = jnp.take_along_axis(opt, action[:, None], axis=1)[:, 0]
-            else:
-                was_optimal = jnp.zeros(num_episodes, bool)
-            obs2, state2, _, term, trunc, info = step(
-                jax.random.split(k_env, num_episodes), state, action, params
-            )
-            live = ~done
-            rec = {
-                "steps": rec["steps"] + live,
-                "collisions": rec["collisions"] + (live & info["collided"]),
-                "optimal": rec["optimal"] + (live & was_optimal),
-                "success": rec["success"] | (live & info["success"]),
-            }
+        def keep(new, old):
+            mask = live.reshape(live.shape + (1,) * (new.ndim - 1))
+            return jnp.where(mask, new, old)
 
-            def keep(new, old):
-                mask = live.reshape(live.shape + (1,) * (new.ndim - 1))
-                return jnp.where(mask, new, old)
+        obs = jax.tree_util.tree_map(keep, obs2, obs)
+        state = jax.tree_util.tree_map(keep, state2, state)
+        prev = jnp.where(live, action, prev)
+        done = done | (live & (term | trunc))
+        return obs, state, prev, pstate, done, rec
 
-            obs = jax.tree_util.tree_map(keep, obs2, obs)
-            state = jax.tree_util.tree_map(keep, state2, state)
-            prev = jnp.where(live, action, prev)
-            done = done | (live & (term | trunc))
-            return (obs, state, prev, pstate, done, rec), None
-
-        # Step t draws keys[t]; the loop ends when every episode is done (a step then changes
-        # nothing), so a 1000-step limit costs only the steps the longest episode takes.
-        keys = jax.random.split(k_run, max_steps)
-        init = (obs, state, prev, policy_state, done, rec)
-        _, (_, final, _, _, done, rec) = jax.lax.while_loop(
-            lambda c: (c[0] < max_steps) & ~jnp.all(c[1][4]),
-            lambda c: (c[0] + 1, body(c[1], keys[c[0]])[0]),
-            (jnp.int32(0), init),
+    def advance(params, carry, keys, t, t_end):
+        # A step once every episode is done changes nothing, so the loop may stop there.
+        t, carry = jax.lax.while_loop(
+            lambda c: (c[0] < t_end) & ~jnp.all(c[1][4]),
+            lambda c: (c[0] + 1, body(c[1], keys[c[0]], params)),
+            (jnp.asarray(t, jnp.int32), carry),
         )
-        first = state  # the reset states: where each episode began
+        return carry, t
+
+    def records(first, carry):
+        *_, done, rec = carry
         bank = env.bank
         goal = bank.goal_pose[first.scene, first.target, first.goal]
         return {
@@ -131,7 +153,70 @@ def episodes_fn(env, policy_fn: PolicyFn, num_episodes: int, max_steps: int):
             **rec,
         }
 
+    return start, advance, records
+
+
+def episodes_fn(env, policy_fn: PolicyFn, num_episodes: int, max_steps: int):
+    """``run(params, key, policy_state) -> records`` (jitted): `num_episodes` episodes in one
+    loop of at most `max_steps` steps that ends once every episode has (the records of
+    `run_episodes`, as jax arrays). One program, so it can be vmapped (a sweep's learners)."""
+    start, advance, records = _episode_parts(env, policy_fn, max_steps)
+
+    def run(params, key, policy_state):
+        carry, first, keys = start(params, key, policy_state, num_episodes)
+        carry, _ = advance(params, carry, keys, 0, max_steps)
+        return records(first, carry)
+
     return jax.jit(run)
+
+
+def _compacted_run(env, policy_fn, params, key, policy_state, num_episodes, max_steps):
+    """`episodes_fn`'s records, run on the host in chunks of `COMPACT_EVERY` steps; after a
+    chunk the live episodes move into a batch of the next power of two (padding rows are
+    done copies) whenever that at least halves it. The policy state's leaves must have the
+    episode axis first, except inside `Whole` (None for a stateless policy). A greedy
+    policy's records equal the one-program run's; a sampling policy draws its actions with
+    the same key per step but over a smaller batch, so its draws differ after a compaction.
+    Returns (records, seconds of compiled calls)."""
+    start, advance, records = _episode_parts(env, policy_fn, max_steps)
+    start = jax.jit(functools.partial(start, n=num_episodes))
+    advance = jax.jit(advance)
+    take = jax.jit(_rows)
+    wall, programs = 0.0, {}
+
+    def timed(fn, size: int, *args):  # compiled once per batch size; only calls are timed
+        nonlocal wall
+        if (fn, size) not in programs:
+            programs[fn, size] = fn.lower(*args).compile()
+        compiled = programs[fn, size]
+        t0 = time.perf_counter()
+        out = jax.block_until_ready(compiled(*args))
+        wall += time.perf_counter() - t0
+        return out
+
+    carry, first, keys = timed(start, num_episodes, params, key, policy_state)
+    rows = np.arange(num_episodes)  # the episode each row of the batch holds (-1: padding)
+    out = {k: np.asarray(v).copy() for k, v in records(first, carry).items()}
+    t = 0
+    while True:
+        t_end = min(t + COMPACT_EVERY, max_steps)
+        carry, t_now = timed(advance, rows.size, params, carry, keys, t, t_end)
+        t = int(t_now)
+        done = np.asarray(carry[4])
+        rec = {k: np.asarray(v) for k, v in carry[5].items()} | {"finished": done}
+        real = rows >= 0
+        for k, v in rec.items():
+            out[k][rows[real]] = v[real]
+        live = np.flatnonzero(~done & real)
+        if t >= max_steps or live.size == 0:
+            return out, wall
+        size = 1 << int(np.ceil(np.log2(live.size)))
+        if size <= rows.size // 2:
+            pick = np.concatenate([live, np.full(size - live.size, live[0])])
+            carry = take(carry, jnp.asarray(pick))
+            pad = np.arange(size) >= live.size
+            carry = (*carry[:4], jnp.asarray(pad) | carry[4], carry[5])  # padding: frozen
+            rows = np.where(pad, -1, rows[pick])
 
 
 def run_episodes(
@@ -144,9 +229,11 @@ def run_episodes(
     policy_state: Any = None,
 ) -> dict[str, Any]:
     """Run `num_episodes` episodes of `policy_fn` in `env` (a `NavEnv` or a wrapper with its
-    reset/step), one per environment, all in one jitted loop of at most `max_steps` steps
-    (default: ``params.max_steps``; the env also truncates at ``params.max_steps``) that ends
-    when every episode has.
+    reset/step), one per environment, in a jitted loop of at most `max_steps` steps (default:
+    ``params.max_steps``; the env also truncates at ``params.max_steps``) that ends when
+    every episode has. A limit over `COMPACT_EVERY` runs in chunks that drop the finished
+    episodes from the batch (`policy_state` leaves then need the episode axis first, or sit
+    in a `Whole`; a sampling policy's draws differ from the one-program run's after a drop).
 
     Returns:
       Per-episode records (numpy, ``[E]`` unless noted): ``scene``, ``target`` (slot),
@@ -163,12 +250,17 @@ def run_episodes(
     max_steps = int(params.max_steps if max_steps is None else max_steps)
     if max_steps <= 0:
         raise ValueError(f"max_steps must be positive; got {max_steps}")
-    fn = episodes_fn(env, policy_fn, int(num_episodes), max_steps)
-    compiled = fn.lower(params, key, policy_state).compile()
-    t0 = time.perf_counter()
-    out = jax.block_until_ready(compiled(params, key, policy_state))
-    wall = time.perf_counter() - t0
-    records = {k: np.asarray(v) for k, v in out.items()}
+    if max_steps > COMPACT_EVERY:
+        records, wall = _compacted_run(
+            env, policy_fn, params, key, policy_state, int(num_episodes), max_steps
+        )
+    else:
+        fn = episodes_fn(env, policy_fn, int(num_episodes), max_steps)
+        compiled = fn.lower(params, key, policy_state).compile()
+        t0 = time.perf_counter()
+        out = jax.block_until_ready(compiled(params, key, policy_state))
+        wall = time.perf_counter() - t0
+        records = {k: np.asarray(v) for k, v in out.items()}
     records["max_steps"] = max_steps
     records["wall_time_s"] = wall
     return records

@@ -245,7 +245,23 @@ def evaluate_group(
     mesh=None,
 ):
     """Per-run records (numpy dicts, as `rollouts.run_episodes` returns) for R stacked learners.
-    ``wall_time_s`` is each run's share of the vmapped program's time (compilation excluded)."""
+    ``wall_time_s`` is each run's share of the vmapped program's time (compilation excluded).
+    Over `rollouts.COMPACT_EVERY` steps (Table 4's 1000) the runs go one by one through
+    `rollouts.run_episodes`, which drops finished episodes from the batch as it goes."""
+    if max_steps > rollouts.COMPACT_EVERY:
+
+        def policy(whole, obs, prev_action, key):  # the learner an argument: one program
+            act_fn_ = evaluation.make_policy(act_fn, whole.value, greedy)
+            return act_fn_(None, obs, prev_action, key)[0], whole
+
+        n = int(jax.tree_util.tree_leaves(train_states)[0].shape[0])
+        return [
+            rollouts.run_episodes(
+                env, params, policy, key, episodes, max_steps,
+                rollouts.Whole(unstack(train_states, i)),
+            )
+            for i in range(n)
+        ]  # fmt: skip
     fn = make_group_eval(env, act_fn, episodes, max_steps, greedy, mesh)
     compiled = fn.lower(params, key, train_states).compile()
     t0 = time.perf_counter()
@@ -359,16 +375,29 @@ def algorithm(sweep, runs: Sequence[Run], world, learner, mesh, status: dict, sa
     )
 
 
+def _world_key(config) -> str:
+    """What `build.build_world` reads: groups that agree on it share one world."""
+    keys = ("data", "env", "env_params", "seed", "view_table", "view_table_max_mb")
+    plain = lambda v: v.to_dict() if hasattr(v, "to_dict") else v
+    return json.dumps({k: plain(config.get(k)) for k in keys}, default=str, sort_keys=True)
+
+
 def run_group(
-    sweep, group: str, workdir: Path, resume: bool, *, verbose: bool = True
+    sweep, group: str, workdir: Path, resume: bool, *, verbose: bool = True, worlds=None
 ) -> list[dict]:
-    """Train (or resume) and evaluate one group's runs together; returns one record per run."""
+    """Train (or resume) and evaluate one group's runs together; returns one record per run.
+    `worlds` (a dict) keeps the worlds built so far, so that groups of one world (the
+    structural variants of a model) build its banks and view tables once."""
     runs = expand_runs(sweep, group)
     cfg0 = runs[0].config
     gdir = _group_dir(workdir, group)
     gdir.mkdir(parents=True, exist_ok=True)
     loop.check_chunking(cfg0)
-    world = build.build_world(cfg0)
+    worlds = {} if worlds is None else worlds
+    key = _world_key(cfg0)
+    if key not in worlds:
+        worlds[key] = build.build_world(cfg0)
+    world = worlds[key]
     learner = build.build_learner(cfg0)
     # The run axis split over the local devices: each device trains whole runs (identity on one).
     mesh = parallel.runs_mesh(len(runs))
@@ -473,7 +502,7 @@ def run_sweep(sweep, workdir: str | Path, force: bool = False, *, verbose: bool 
     for g in names:  # expand (and validate) everything before any work
         expand_runs(sweep, g)
     resume = loop.prepare_workdir(sweep, workdir, force)
-    records = []
+    records, worlds = [], {}
     t0 = time.perf_counter()
     for g in names:
         done = _group_dir(workdir, g) / "records.json"
@@ -482,7 +511,7 @@ def run_sweep(sweep, workdir: str | Path, force: bool = False, *, verbose: bool 
                 print(f"[sweep {g}] finished earlier: {done}")
             records.extend(json.loads(done.read_text()))
             continue
-        out = run_group(sweep, g, workdir, resume, verbose=verbose)
+        out = run_group(sweep, g, workdir, resume, verbose=verbose, worlds=worlds)
         if out and "interrupted_at" in out[0]:
             return {"interrupted_at": out[0]["interrupted_at"], "group": g}
         done.write_text(json.dumps(out, indent=2, default=float))

@@ -81,3 +81,31 @@ def test_stateful_expert_policy_is_perfect(env, key):
 def test_bad_arguments(env, key):
     with pytest.raises(ValueError, match="num_episodes"):
         rollouts.run_episodes(env, env.default_params, rollouts.random_policy, key, 0)
+
+
+def test_dropping_finished_episodes_keeps_every_record(env, key, monkeypatch):
+    """A limit over `COMPACT_EVERY` runs in chunks that drop finished episodes from the batch
+    (here every 3 steps): a policy that acts on what it sees and on a per-episode counter in
+    its state (and a `Whole` part without the episode axis) gives the records of the
+    one-program run, episode by episode."""
+    sizes = set()  # the batch sizes the policy was traced at
+
+    def sighted(pstate, obs, prev, key):  # (steps taken, the episode's number, a constant)
+        count, i, w = pstate
+        sizes.add(count.shape[0])
+        h = jnp.sum(obs["rgb"].astype(jnp.int32) * jnp.arange(3), axis=(1, 2, 3))
+        stop = (count >= 4 + i % 9) & ((h % 3 == 0) | (i % 4 != 0))  # a quarter may go on
+        action = jnp.where(stop, core.STOP, (h + count + w.value) % core.STOP)
+        return action.astype(jnp.int32), (count + 1, i, w)
+
+    params = env.default_params.replace(max_steps=40)
+    n = 48
+    zeros = (jnp.zeros(n, jnp.int32), jnp.arange(n), rollouts.Whole(jnp.int32(2)))
+    one = jax.jit(rollouts.episodes_fn(env, sighted, n, 40))(params, key, zeros)
+    monkeypatch.setattr(rollouts, "COMPACT_EVERY", 3)
+    rec = rollouts.run_episodes(env, params, sighted, key, n, 40, zeros)
+    steps = np.asarray(one["steps"])
+    assert steps.min() < 10 and (steps == 40).any()  # short episodes and ones that last
+    assert min(sizes) < n // 2  # the batch shrank
+    for k, v in one.items():
+        np.testing.assert_array_equal(rec[k], np.asarray(v), err_msg=k)
