@@ -46,7 +46,7 @@ def assert_matches_golden(path: Path, golden: Path, rtol: float = 1e-3) -> None:
 
 def _drop_last_checkpoint(src: Path, dst: Path, ckpt_dirs=("checkpoints",)) -> None:
     """A copy of a finished workdir as a run killed after its second-to-last checkpoint."""
-    shutil.copytree(src, dst, ignore=shutil.ignore_patterns("eval", "*.png"))
+    shutil.copytree(src, dst, ignore=shutil.ignore_patterns("eval", "*.png", "records.json"))
     for d in ckpt_dirs:
         steps = sorted(int(p.name) for p in (dst / d).iterdir() if p.name.isdigit())
         shutil.rmtree(dst / d / str(steps[-1]))
