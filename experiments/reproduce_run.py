@@ -5,7 +5,9 @@ then every table, the claims and the figures (`reproduce.reproduce`).
     python -m experiments.reproduce run --cpu --workdir runs/cpu_claims [--stages ...]
 
 Stages run one after another, each in its own folder under the workdir (``sweep/``,
-``baselines/<name>/``); a stage whose evaluation is written is skipped, and one cut short
+``baselines/<name>/seed_<k>/``: every baseline, the random walk too, with the seeds of
+`SEEDS`, one stage ``<name>:<k>`` each); a stage whose evaluation is written is skipped, and
+one cut short
 resumes from its checkpoints (the drivers' own resume), so rerunning the command after an
 interruption finishes the job. ``stages.json`` records each stage's wall time and device;
 ``reproduction/`` gets the tables (``claims.md``, ``reproduction.md``, ``results.json``,
@@ -33,12 +35,15 @@ from experiments.reproduce import reproduce
 from neonav_jax.train import baselines, sweep
 from neonav_jax.train.config import apply_overrides, load_config
 
-__all__ = ["BASELINES", "Stage", "plan", "run", "main"]
+__all__ = ["BASELINES", "SEEDS", "Stage", "plan", "run", "main"]
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "experiments" / "configs"
 #: The learned baselines, then the random walk (one evaluation, no training).
 BASELINES = ("td_a3c", "gla3c", "lstm_nav", "hausr", "random_walk")
+#: The seeds of each baseline, as the sweep's (`config.seed`: the initialisation and the
+#: training draws; for the random walk, its actions on the same episodes).
+SEEDS = (0, 1, 2)
 
 
 @dataclass(frozen=True)
@@ -60,22 +65,27 @@ def _sweep_stage(workdir: Path, cpu: bool) -> Stage:
     return Stage("sweep", out, out / "summary.json", lambda: sweep.run_sweep(cfg, out))
 
 
-def _baseline_stage(workdir: Path, name: str, cpu: bool) -> Stage:
+def _baseline_stage(workdir: Path, name: str, seed: int, cpu: bool) -> Stage:
     cfg = load_config(CONFIGS / "baselines" / f"{name}.py")
     if cpu:
         cfg = apply_overrides(cfg, common.cpu(cfg))
+    cfg = apply_overrides(cfg, [f"seed={seed}"])
     baselines.check(cfg)
-    out = workdir / "baselines" / name
+    out = workdir / "baselines" / name / f"seed_{seed}"
     return Stage(
-        name, out, out / "eval" / "tables.json", lambda: baselines.train_and_evaluate_rl(cfg, out)
+        f"{name}:{seed}",
+        out,
+        out / "eval" / "tables.json",
+        lambda: baselines.train_and_evaluate_rl(cfg, out),
     )
 
 
 def plan(workdir: str | Path, cpu: bool = True) -> list[Stage]:
-    """Every stage of the reproduction, in order (configs loaded and checked here, so a bad
-    one fails before any training)."""
+    """Every stage of the reproduction, in order: the sweep, then each baseline's seeds
+    (configs loaded and checked here, so a bad one fails before any training)."""
     workdir = Path(workdir)
-    return [_sweep_stage(workdir, cpu)] + [_baseline_stage(workdir, b, cpu) for b in BASELINES]
+    rest = [_baseline_stage(workdir, b, k, cpu) for b in BASELINES for k in SEEDS]
+    return [_sweep_stage(workdir, cpu), *rest]
 
 
 def run(
@@ -92,12 +102,16 @@ def run(
     workdir = Path(workdir)
     workdir.mkdir(parents=True, exist_ok=True)
     stages = stages if stages is not None else plan(workdir, cpu)
-    if only:
-        unknown = set(only) - {s.name for s in stages}
+    if only:  # a name picks that stage; "td_a3c" picks every "td_a3c:<seed>"
+        picked = lambda s: s.name in only or s.name.split(":")[0] in only
+        unknown = set(only) - {n for s in stages for n in (s.name, s.name.split(":")[0])}
         if unknown:
-            names = ", ".join(s.name for s in stages)
-            raise ValueError(f"unknown stage(s) {sorted(unknown)}: the stages are {names}")
-        stages = [s for s in stages if s.name in only]
+            names = ", ".join(dict.fromkeys(s.name.split(":")[0] for s in stages))
+            raise ValueError(
+                f"unknown stage(s) {sorted(unknown)}: the stages are {names} "
+                "(a baseline's seeds: <name>:<seed>)"
+            )
+        stages = [s for s in stages if picked(s)]
     log_path = workdir / "stages.json"
     log = json.loads(log_path.read_text()) if log_path.exists() else {}
     t0 = time.perf_counter()
@@ -139,7 +153,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--stages",
         default="",
-        help="comma-separated subset of: sweep," + ",".join(BASELINES) + " (default: all)",
+        help="comma-separated subset of: sweep,"
+        + ",".join(BASELINES)
+        + " (a baseline's seeds: <name>:<seed>; default: all)",
     )
     a = p.parse_args(argv)
     only = tuple(x for x in a.stages.split(",") if x) or None

@@ -45,12 +45,16 @@ PolicyFn = Callable[[Any, dict, jax.Array, jax.Array], tuple[jax.Array, Any]]
 TABLE_METRICS = ("sr", "spl", "collision_rate", "path_length")
 
 
-def make_random_policy(include_stop: bool = True) -> PolicyFn:
-    """The random walk: actions uniform over the seven (or the six moves and turns)."""
+def make_random_policy(include_stop: bool = True, seed: int = 0) -> PolicyFn:
+    """The random walk: actions uniform over the seven (or the six moves and turns). A nonzero
+    `seed` folds into each step's policy key, so walks of several seeds run on the same
+    episodes (the episode loop's key draws the episodes); seed 0 uses the key as it is."""
     n = core.NUM_ACTIONS if include_stop else core.STOP
 
     def policy(policy_state, obs, prev_action, key):
         del obs
+        if seed:
+            key = jax.random.fold_in(key, seed)
         return jax.random.randint(key, prev_action.shape, 0, n, jnp.int32), policy_state
 
     return policy

@@ -3,12 +3,13 @@
 #
 #   bash scripts/device_run.sh STAGE [STAGE ...]
 #
-# Stages: smoke | env | loss | step_bench | train_bench | fit | baselines | repro | rlgrid | pack. Each stage runs under its
+# Stages: smoke | env | loss | step_bench | train_bench | fit | baselines | repro | rlgrid | sweep | pack. Each stage runs under its
 # own `timeout` and a failure does not stop the next. Everything lands under $OUT (default
 # ./out): log.txt, the benchmark JSON, and results.tgz with the run folders' small files
 # (configs, metrics, evaluation tables, PNGs; no checkpoints). Knobs, as environment:
 #   FIT_STEPS (optimizer steps per imitation run), FIT_S (seconds before SIGINT),
-#   RL_STEPS, RL_S, BENCH_S (train-bench budget), CONFIGS (imitation configs for `fit`).
+#   RL_STEPS, RL_S, BENCH_S (train-bench budget), CONFIGS (imitation configs for `fit`),
+#   SWEEP (a sweep config name for `sweep`), SWEEP_S, SWEEP_ARGS.
 set -u
 OUT=${OUT:-$PWD/out}
 mkdir -p "$OUT/bench"
@@ -102,6 +103,15 @@ stage_rlgrid() {
   done <<< "$GRID"
   for p in "${pids[@]}"; do wait "$p"; done
   for l in "${labels[@]}"; do echo "--- $l"; grep -E "SR|success" "runs_grid_$l.log" | tail -n 12; done
+}
+# One sweep config (experiments/configs/sweeps/$SWEEP.py) into runs/$SWEEP, then its tables;
+# SIGINT at SWEEP_S saves the groups' checkpoints and the same command resumes.
+stage_sweep() {
+  local name=${SWEEP:?SWEEP is empty}
+  timeout -s INT -k 30 "${SWEEP_S:-480}" python3 -m experiments.sweep \
+    --config "experiments/configs/sweeps/$name.py" --workdir "runs/$name" ${SWEEP_ARGS:-}
+  [ -f "runs/$name/summary.json" ] && python3 -m experiments.reproduce --results "runs/$name" \
+    --out "runs/$name/tables"
 }
 stage_pack() {
   mkdir -p runs

@@ -17,9 +17,11 @@ from experiments.reproduce_run import Stage
 
 def test_plan_loads_every_stage_at_cpu_size(tmp_path):
     stages = reproduce_run.plan(tmp_path, cpu=True)
-    assert [s.name for s in stages] == ["sweep", *reproduce_run.BASELINES]
+    seeds = reproduce_run.SEEDS
+    want = [f"{b}:{k}" for b in reproduce_run.BASELINES for k in seeds]
+    assert [s.name for s in stages] == ["sweep", *want] and len(seeds) >= 3
     assert stages[0].finished == tmp_path / "sweep" / "summary.json"
-    assert stages[1].workdir == tmp_path / "baselines" / "td_a3c"
+    assert stages[2].workdir == tmp_path / "baselines" / "td_a3c" / f"seed_{seeds[1]}"
 
 
 def _fake_stage(root: Path, name: str, calls: list, interrupt_once: set) -> Stage:
@@ -58,6 +60,15 @@ def test_stages_run_in_order_skip_when_done_and_resume(tmp_path, monkeypatch):
     assert calls == ["a", "b", "b", "c"] and len(written) == 2
     with pytest.raises(ValueError, match="unknown stage"):
         reproduce_run.run(tmp_path, only=("nope",), stages=stages())
+
+
+def test_a_baseline_name_picks_its_seeds(tmp_path, monkeypatch):
+    calls = []
+    monkeypatch.setattr(reproduce_run, "reproduce", lambda w, out: {"claims": []})
+    names = ("sweep", "x:0", "x:1", "y:0")
+    stages = [_fake_stage(tmp_path, n, calls, set()) for n in names]
+    reproduce_run.run(tmp_path, only=("x", "y:0"), stages=stages)
+    assert calls == ["x:0", "x:1", "y:0"]
 
 
 def test_cli_dispatches_run_and_refuses_unknown_stages(tmp_path, capsys):

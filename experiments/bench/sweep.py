@@ -25,6 +25,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import ml_collections
+import numpy as np
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -33,16 +34,24 @@ def add_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--runs", type=int, default=4, help="N runs")
     parser.add_argument("--chunks", type=int, default=3, help="timed chunks per run")
     parser.add_argument("--steps-per-chunk", type=int, default=10)
-    parser.add_argument("--models", default="tiny,full", help="comma-separated: tiny, full")
+    parser.add_argument(
+        "--models", default="tiny,full", help="comma-separated: tiny, default, full"
+    )
+    parser.add_argument(
+        "--eval-episodes",
+        type=int,
+        default=0,
+        help="also time the group's evaluation (E episodes of eval.max_steps steps), vmapped "
+        "against one run after another (0: skip)",
+    )
     parser.add_argument("--full-envs", type=int, default=64, help="envs per run, full model")
 
 
 def _config(model: str, args):
     from neonav_jax.train.config import load_config
 
-    cfg = load_config(
-        ROOT / "experiments" / "configs" / ("tiny.py" if model == "tiny" else "neonav.py")
-    )
+    name = {"tiny": "tiny.py", "default": "default.py", "full": "neonav.py"}[model]
+    cfg = load_config(ROOT / "experiments" / "configs" / name)
     cfg.steps_per_chunk = args.steps_per_chunk
     if model == "full":
         cfg.num_envs = args.full_envs
@@ -51,6 +60,16 @@ def _config(model: str, args):
 
 def _block(tree):
     return jax.block_until_ready(tree)
+
+
+def _compiled(fn, *args):
+    """`fn` compiled for `args`. A host-loop chunk (`config.chunk_loop = "host"`, a Python loop
+    over one jitted step) compiles at its first call, so it is called once here, on copies
+    (its carry is donated)."""
+    if hasattr(fn, "lower"):
+        return fn.lower(*args).compile()
+    _block(fn(*jax.tree_util.tree_map(jnp.copy, args)))
+    return fn
 
 
 def measure(model: str, args) -> dict[str, Any]:
@@ -62,7 +81,7 @@ def measure(model: str, args) -> dict[str, Any]:
         dict(base=cfg, axes=dict(seed=list(range(n))), combine="product", groups=dict(main=()))
     )
     runs = sweep.expand_runs(sweep_cfg, "main")
-    train_env, _, env_params = build.build_world(cfg)
+    train_env, test_env, env_params = build.build_world(cfg)
     model_, loss_fn, act_fn, _ = build.build_learner(cfg)
     carry, keys, weights = sweep.init_group(runs, train_env, env_params, model_)
     singles = [sweep.unstack(carry, i) for i in range(n)]
@@ -71,11 +90,11 @@ def measure(model: str, args) -> dict[str, Any]:
 
     vm = sweep.make_group_chunk(train_env, env_params, loss_fn, act_fn, cfg, vmapped=True)
     t0 = time.perf_counter()
-    vm_c = vm.lower(carry, keys, step0, weights).compile()
+    vm_c = _compiled(vm, carry, keys, step0, weights)
     vm_compile = time.perf_counter() - t0
     one = sweep.make_group_chunk(train_env, env_params, loss_fn, act_fn, cfg, vmapped=False)
     t0 = time.perf_counter()
-    one_c = one.lower(singles[0], keys[0], step0, single_w[0]).compile()
+    one_c = _compiled(one, singles[0], keys[0], step0, single_w[0])
     one_compile = time.perf_counter() - t0
 
     # Warm-up call each (first-call allocations), then the timed chunks.
@@ -95,6 +114,9 @@ def measure(model: str, args) -> dict[str, Any]:
     seq_s = time.perf_counter() - t0
     frames = n * args.chunks * cfg.steps_per_chunk * cfg.num_envs
     sharded = _time_sharded(runs, cfg, train_env, env_params, model_, loss_fn, act_fn, args)
+    evals = {}
+    if args.eval_episodes:
+        evals = _time_eval(cfg, runs, carry, test_env, env_params, act_fn, args)
     if sharded:
         sharded["speedup_sharded_over_one_device"] = vm_s / sharded["sharded_s"]
         sharded["frames_per_s_sharded"] = frames / sharded["sharded_s"]
@@ -114,6 +136,44 @@ def measure(model: str, args) -> dict[str, Any]:
         "frames_per_s_vmapped": frames / vm_s,
         "frames_per_s_sequential": frames / seq_s,
         **sharded,
+        **evals,
+    }
+
+
+def _time_eval(cfg, runs, carry, test_env, env_params, act_fn, args) -> dict:
+    """The final evaluation of the trained group (`sweep.evaluate_group`, the held-out bank):
+    the vmapped program against each run through `rollouts.run_episodes` in turn (one
+    program, the learner an argument). Seconds exclude compilation."""
+    from neonav_jax import rollouts
+    from neonav_jax.train import evaluation, sweep
+
+    params = evaluation.eval_params(cfg, env_params)
+    key = jax.random.PRNGKey(0)
+    e, steps = args.eval_episodes, int(cfg.eval.max_steps)
+    vm = sweep.evaluate_group(test_env, params, act_fn, carry.train_state, key, e, steps)
+
+    def policy(whole, obs, prev_action, k):
+        fn = evaluation.make_policy(act_fn, whole.value, True)
+        return fn(None, obs, prev_action, k)[0], whole
+
+    seq = [
+        rollouts.run_episodes(
+            test_env, params, policy, key, e, steps,
+            rollouts.Whole(sweep.unstack(carry.train_state, i)),
+        )
+        for i in range(len(runs))
+    ]  # fmt: skip
+    pairs = zip(vm, seq, strict=True)
+    same = all(np.array_equal(a[k], b[k]) for a, b in pairs for k in ("steps", "success"))
+    vm_s = sum(r["wall_time_s"] for r in vm)
+    seq_s = sum(r["wall_time_s"] for r in seq)
+    return {
+        "eval_episodes": e,
+        "eval_max_steps": steps,
+        "eval_vmapped_s": vm_s,
+        "eval_sequential_s": seq_s,
+        "eval_speedup_sequential_over_vmapped": seq_s / vm_s,
+        "eval_same_records": bool(same),
     }
 
 
@@ -130,7 +190,7 @@ def _time_sharded(runs, cfg, train_env, env_params, model, loss_fn, act_fn, args
     step0 = jnp.asarray(0, jnp.int32)
     fn = sweep.make_group_chunk(train_env, env_params, loss_fn, act_fn, cfg, mesh=mesh)
     t0 = time.perf_counter()
-    compiled = fn.lower(carry, keys, step0, weights).compile()
+    compiled = _compiled(fn, carry, keys, step0, weights)
     compile_s = time.perf_counter() - t0
     carry, _ = _block(compiled(carry, keys, step0, weights))
     t0 = time.perf_counter()
@@ -149,8 +209,8 @@ def run(args) -> dict[str, Any]:
         args.runs, args.chunks, args.steps_per_chunk, args.models = 2, 2, 5, "tiny"
     out = {}
     for m in [s.strip() for s in args.models.split(",") if s.strip()]:
-        if m not in ("tiny", "full"):
-            raise SystemExit(f"--models: unknown model {m!r} (tiny, full)")
+        if m not in ("tiny", "default", "full"):
+            raise SystemExit(f"--models: unknown model {m!r} (tiny, default, full)")
         r = measure(m, args)
         print(
             f"[sweep {m}] {r['runs']} runs x {r['num_envs']} envs: vmapped {r['vmapped_s']:.2f} s,"
@@ -165,5 +225,13 @@ def run(args) -> dict[str, Any]:
             ),
             flush=True,
         )
+        if "eval_vmapped_s" in r:
+            print(
+                f"[sweep {m}] evaluation, {r['eval_episodes']} episodes x {r['runs']} runs: "
+                f"vmapped {r['eval_vmapped_s']:.2f} s, one after another "
+                f"{r['eval_sequential_s']:.2f} s, ratio "
+                f"{r['eval_speedup_sequential_over_vmapped']:.2f}",
+                flush=True,
+            )
         out[m] = r
     return out

@@ -118,7 +118,7 @@ def final_evaluation(
     learner_s = time.perf_counter() - t0
     rw = (
         None
-        if policy is rollouts.random_policy
+        if config.trainer == "none"  # the run is a random walk
         else rl.run_policy(env, params, rollouts.random_policy, key, episodes, params.max_steps)
     )
     return write_tables(out, name, learner, rw, env, params, learner_s, where=where)
@@ -261,15 +261,16 @@ def train_and_evaluate_rl(config, workdir: str | Path, force: bool = False, *, w
     resume = loop.prepare_workdir(config, workdir, force)
     if config.trainer == "none":
         train_env, test_env, params = world or build.build_world(config)
+        walk = rl.random_walk_of(config)
         train = final_evaluation(
             config,
             train_env,
             params,
-            rollouts.random_policy,
+            walk,
             workdir / "eval" / "train",
             episodes=config.eval.train_episodes,
             where="train",
         )
-        test = final_evaluation(config, test_env, params, rollouts.random_policy, workdir / "eval")
+        test = final_evaluation(config, test_env, params, walk, workdir / "eval")
         return {**test, "train": train, "frames": 0}
     return loop.run(algorithm(config, world), config, loop.Paths.single(workdir), resume)

@@ -53,6 +53,7 @@ __all__ = [
     "make_train_chunk",
     "make_update",
     "obs_to_inputs",
+    "random_walk_of",
     "restore_policy",
     "run_policy",
     "sample_obs",
@@ -383,8 +384,16 @@ def make_update(rl_cfg, env, env_params, model, curriculum=None) -> Callable:
 
             return jax.lax.scan(minibatch, state, (mb_traj, mb_rnn, mb_adv, mb_ret, mb_sf))
 
-        state, m = jax.lax.scan(epoch, state, jax.random.split(k_perm, epochs))
-        m = jax.tree_util.tree_map(jnp.mean, m)
+        if epochs * minibatches == 1:
+            # A2C: one gradient step, outside any loop. XLA CPU keeps convolution gradients
+            # inside a while body (even a one-trip scan) in a slow layout: the stem's weight
+            # gradient alone took 539 ms of a 2.0 s LSTM-Nav update (docs/performance.md).
+            (_, m), grads = grad_fn(state.params, state, rnn0, traj, adv_used, ret, sf_target)
+            state = state.apply_gradients(grads=grads)
+            m = dict(m, grad_norm=_global_norm(grads))
+        else:
+            state, m = jax.lax.scan(epoch, state, jax.random.split(k_perm, epochs))
+            m = jax.tree_util.tree_map(jnp.mean, m)
         done = traj.terminated | traj.truncated
         n_done = done.sum()
         metrics = {
@@ -497,12 +506,19 @@ def sample_obs(config, n: int = 2) -> dict:
     return {"rgb": img, "goal_rgb": img, "room_type": jnp.zeros((n,), jnp.int32)}
 
 
+def random_walk_of(config) -> rollouts.PolicyFn:
+    """A random-walk config's policy: `config.seed` picks its draws (seed 0:
+    `rollouts.random_policy`); the episodes stay those of ``config.eval.seed``."""
+    seed = int(config.get("seed", 0))
+    return rollouts.make_random_policy(seed=seed) if seed else rollouts.random_policy
+
+
 def restore_policy(config, workdir: str | Path, step: int | None = None, greedy: bool = False):
     """The policy of a baseline workdir's checkpoint (default: latest) -> ``(policy, step)``;
     run it with `run_policy` on ``WithRoomType(env)``. A random-walk config gives
     ``(rollouts.random_policy, 0)``."""
     if config.model.variant == "random_walk":
-        return rollouts.random_policy, 0
+        return random_walk_of(config), 0
     model = build_model(config)
     like = create_train_state(model, config.optimizer, jax.random.PRNGKey(0), sample_obs(config))
     ckpt = Checkpointer(Path(workdir) / "checkpoints", keep=config.keep_checkpoints)

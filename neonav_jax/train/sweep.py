@@ -13,7 +13,8 @@ Workdir layout::
 
     W/config.json                    the sweep config (a rerun resumes; another config refuses)
     W/summary.{md,json,csv}          one row per setting: mean and spread over seeds
-    W/<group>/checkpoints/<step>/    the group's R runs, stacked (resumed exactly)
+    W/<group>/checkpoints/<step>/    the group's R runs, stacked (resumed exactly); with
+                                     run_by_run, checkpoints/<run>/<step>/ per run
     W/<group>/runs.json, timing.jsonl
     W/<group>/<run>/                 a single-run workdir: config.json, metrics.jsonl,
                                      learning_curves.png, checkpoints/ (final), eval/tables.json,
@@ -102,6 +103,8 @@ def _check_sweep(sweep) -> None:
             )
         if not isinstance(values, list | tuple) or not values:
             raise ConfigError(f"config.axes.{axis}: must be a non-empty list of values")
+    if not isinstance(sweep.get("run_by_run", False), bool):
+        raise ConfigError(f"config.run_by_run={sweep.run_by_run!r}: must be True or False")
     if not sweep.groups:
         raise ConfigError("config.groups: needs at least one group (e.g. {'neonav': ()})")
     for name, overrides in sweep.groups.items():
@@ -359,10 +362,17 @@ def algorithm(sweep, runs: Sequence[Run], world, learner, mesh, status: dict, sa
             )
         return results
 
+    def chunk(c, start):
+        c, metrics = chunk_fn(c, train_keys, start, weights)
+        if len(runs) == 1:  # the driver takes one run's metrics as [steps]
+            metrics = jax.tree_util.tree_map(lambda m: m[0], metrics)
+        return c, metrics
+
+    label = f"{len(runs)} runs" if len(runs) > 1 else runs[0].name
     return loop.Algorithm(
-        name=f"sweep {gdir.name} ({len(runs)} runs)",
+        name=f"sweep {gdir.name} ({label})",
         carry=carry,
-        chunk=lambda c, start: chunk_fn(c, train_keys, start, weights),
+        chunk=chunk,
         to_items=imitation.checkpoint_items,
         from_items=lambda items: parallel.shard_batch_axis(imitation.carry_from_items(items), mesh),
         summarise=imitation.summarise,
@@ -400,21 +410,31 @@ def run_group(
     world = worlds[key]
     learner = build.build_learner(cfg0)
     # The run axis split over the local devices: each device trains whole runs (identity on one).
-    mesh = parallel.runs_mesh(len(runs))
+    mesh = parallel.runs_mesh(1 if sweep.get("run_by_run", False) else len(runs))
     if verbose and mesh.devices.size > 1:
         print(f"[sweep {group}] {len(runs)} runs over {mesh.devices.size} devices")
 
+    # One program for the R runs, or (``sweep.run_by_run``) the runs one after another, each
+    # with its own checkpoints under checkpoints/<run>/ and its record in <run>/record.json.
+    by_run = bool(sweep.get("run_by_run", False))
+    parts = [[r] for r in runs] if by_run else [list(runs)]
+    ckpt_dir = lambda part: gdir / "checkpoints" / (part[0].name if by_run else "")
+
     # What the driver will resume from, to keep the runs' divergence records up to that step.
-    start = (Checkpointer(gdir / "checkpoints").latest_step() or 0) if resume else 0
+    start = {
+        r.name: (Checkpointer(ckpt_dir(part)).latest_step() or 0) if resume else 0
+        for part in parts
+        for r in part
+    }
     status_path = gdir / "runs.json"
     status = {}
-    if start and status_path.exists():
+    if any(start.values()) and status_path.exists():
         status = {r["name"]: r for r in json.loads(status_path.read_text())["runs"]}
     for run in runs:
         (gdir / run.name).mkdir(parents=True, exist_ok=True)
         (gdir / run.name / "config.json").write_text(to_json(run.config))
         st = status.get(run.name, {})
-        if st.get("diverged_at") is not None and st["diverged_at"] > start:
+        if st.get("diverged_at") is not None and st["diverged_at"] > start[run.name]:
             st = {}
         status[run.name] = {"name": run.name, "values": run.values, **st}
 
@@ -424,12 +444,23 @@ def run_group(
         )
 
     save_status()
-    algo = algorithm(sweep, runs, world, learner, mesh, status, save_status, gdir)
-    paths = loop.Paths(gdir / "checkpoints", [gdir / r.name for r in runs], gdir)
-    results = loop.run(algo, cfg0, paths, resume, verbose=verbose)
-    if isinstance(results, dict):  # interrupted
-        return [results]
-    return [_run_record(group, r, status) for r in results]
+    records = []
+    for part in parts:
+        done = gdir / part[0].name / "record.json"
+        if by_run and resume and done.exists():  # this run finished in an earlier call
+            records.append(json.loads(done.read_text()))
+            continue
+        algo = algorithm(sweep, part, world, learner, mesh, status, save_status, gdir)
+        timing = gdir / part[0].name if by_run else gdir
+        paths = loop.Paths(ckpt_dir(part), [gdir / r.name for r in part], timing)
+        results = loop.run(algo, cfg0, paths, resume, verbose=verbose)
+        if isinstance(results, dict):  # interrupted
+            return [results]
+        out = [_run_record(group, r, status) for r in results]
+        if by_run:
+            done.write_text(json.dumps(out[0], indent=2, default=float))
+        records.extend(out)
+    return records
 
 
 def final_evaluation(

@@ -40,6 +40,16 @@ def test_random_walk_records(env, key):
     assert len(rollouts.records_to_json(rec, env.bank)) == 64
 
 
+def test_random_walk_seeds_walk_differently_on_the_same_episodes(env, key):
+    run = lambda policy: rollouts.run_episodes(env, env.default_params, policy, key, 64, 30)
+    a, a_again = run(rollouts.random_policy), run(rollouts.make_random_policy(seed=0))
+    b = run(rollouts.make_random_policy(seed=1))
+    for k in ("scene", "target", "start", "goal"):  # the episodes: the same draws
+        np.testing.assert_array_equal(a[k], b[k])
+    np.testing.assert_array_equal(a["steps"], a_again["steps"])  # seed 0 is the plain walk
+    assert not np.array_equal(a["steps"], b["steps"])  # another seed walks differently
+
+
 def test_scripted_stop_policy(env, key):
     """Stop at once: every episode lasts one action and fails (starts are never successes)."""
 

@@ -240,3 +240,36 @@ def test_a_rerun_skips_finished_groups_and_finishes_a_cut_evaluation(swept, swee
         f = "metrics.jsonl" if d.name == run else "timing.jsonl"
         ref = (workdir / d.relative_to(cut) / f).read_text()
         assert (d / f).read_text().count('"step": 10') == ref.count('"step": 10'), d / f
+
+
+@pytest.mark.slow
+def test_run_by_run_sweep_equals_the_vmapped_one(swept, sweep_cfg, tmp_path, monkeypatch):
+    """``run_by_run``: the group's runs one after another (each its own checkpoints) end
+    where the vmapped runs end and evaluate to the same tables; a rerun skips the runs whose
+    record is written."""
+    workdir, result = swept
+    cfg = apply_overrides(sweep_cfg, ["run_by_run=True"])
+    out = tmp_path / "by_run"
+    res = sweep.run_sweep(cfg, out, verbose=False)
+    runs = sweep.expand_runs(sweep_cfg, "neonav")
+    for run in runs:
+        assert (out / "neonav" / "checkpoints" / run.name).is_dir()
+        _, a = _params(workdir / "neonav" / run.name / "checkpoints")
+        _, b = _params(out / "neonav" / run.name / "checkpoints")
+        for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b), strict=True):
+            np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-3, atol=1e-4)
+        np.testing.assert_allclose(
+            _losses(out / "neonav" / run.name), _losses(workdir / "neonav" / run.name), rtol=1e-4
+        )
+        ours, theirs = (
+            json.loads((w / "neonav" / run.name / "eval" / "tables.json").read_text())
+            for w in (out, workdir)
+        )
+        for k in ("sr", "spl", "path_length", "collision_rate", "episodes"):
+            assert ours["learner"]["overall"][k] == pytest.approx(theirs["learner"]["overall"][k])
+    assert [r["run"] for r in res["runs"]] == [r["run"] for r in result["runs"]]
+    # The group's records gone, each run's record.json left: nothing is trained again.
+    (out / "neonav" / "records.json").unlink()
+    monkeypatch.setattr(sweep.loop, "run", lambda *a, **k: pytest.fail("trained again"))
+    again = sweep.run_sweep(cfg, out, verbose=False)
+    assert again["summary"]["rows"] == res["summary"]["rows"]

@@ -3,8 +3,8 @@
 `default.py` (what `make train` runs: scaled-down backbones and heads, 32x32 views, 64 envs,
 image-goal episodes, DAgger 0.5, previous-action dropout, the start-distance curriculum and the
 cosine decay, each compressed to the shorter run) at 1,500 steps (96,000 frames a run), three
-seeds vmapped in one program per model, evaluated on the same 400 test-room episodes within
-100 steps and within 1000 (Table 4).
+seeds (one after another: faster than vmapped on a CPU), evaluated on the same 400 test-room
+episodes within 100 steps and within 1000 (Table 4).
 
     python -m experiments.reproduce run --cpu --workdir runs/cpu_claims   # with the baselines
 
@@ -35,4 +35,7 @@ def get_config() -> ml_collections.ConfigDict:
         )
     )
     c.extra_eval_max_steps = (1000,)  # Table 4: the same episodes within 1000 steps
+    # One run after another: on XLA CPU the three runs vmapped train at 0.59x and evaluate at
+    # 0.24x the speed of the same runs made one by one (experiments/results/bench/sweep-cpu.json).
+    c.run_by_run = True
     return c

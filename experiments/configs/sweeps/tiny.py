@@ -23,4 +23,7 @@ def get_config() -> ml_collections.ConfigDict:
     # Structural variants, one compiled program each: name -> run-config overrides.
     c.groups = ml_collections.ConfigDict(dict(neonav=()))
     c.extra_eval_max_steps = ()  # more step budgets for the final evaluation (Table 4: 1000)
+    # True: each group's runs one after another (the same runs; faster on a CPU, where the
+    # vmapped convolutions are slow: experiments/results/bench/sweep-cpu.json).
+    c.run_by_run = False
     return c
