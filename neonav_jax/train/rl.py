@@ -194,7 +194,9 @@ def init_carry(
 
 
 # ----------------------------------------------------------------------------- update
-def make_update(rl_cfg, env, env_params, model, curriculum=None) -> Callable:
+def make_update(
+    rl_cfg, env, env_params, model, curriculum=None, *, grad_loop: str | None = None
+) -> Callable:
     """Builds ``update(carry, key) -> (carry, metrics)``: one rollout and its gradient steps.
 
     Args:
@@ -214,10 +216,20 @@ def make_update(rl_cfg, env, env_params, model, curriculum=None) -> Callable:
       curriculum: ``(start, final, steps)`` or None (`build.curriculum_of`): the episodes that
         the auto-reset draws during update ``i`` start at most `build.curriculum_params`'
         bound of step ``i`` from their goal, as the imitation learner's do.
+      grad_loop: how the ``num_epochs x num_minibatches`` gradient steps are laid out:
+        "scan" (``lax.scan`` over epochs and minibatches, A2C's one step a one-trip scan; one
+        copy of the step in the program) or "unrolled" (a Python loop: every step at the
+        program's top level, where XLA CPU computes convolution gradients in its fast
+        layouts; inside a while body it keeps a slow one: LSTM-Nav's A2C update took 2.0 s
+        scanned and 0.48 s unrolled, docs/performance.md). Default: "unrolled" on a CPU,
+        "scan" elsewhere. The same update either way (`experiments.benchmark rl` times both).
     Returns:
       the update function (pure; jit or scan it). Metrics are scalars.
     """
     ppo = rl_cfg.algorithm == "ppo"
+    loop = grad_loop or ("unrolled" if jax.default_backend() == "cpu" else "scan")
+    if loop not in ("scan", "unrolled"):
+        raise ValueError(f"grad_loop must be 'scan' or 'unrolled'; got {grad_loop!r}")
     epochs = rl_cfg.num_epochs if ppo else 1
     minibatches = rl_cfg.num_minibatches if ppo else 1
     num_heads = _num_heads(model)
@@ -367,33 +379,38 @@ def make_update(rl_cfg, env, env_params, model, curriculum=None) -> Callable:
             adv_used = adv
         b = carry.prev_action.shape[0]
 
-        def epoch(state, k):
+        def minibatch(state, xs):
+            t, r, a, rt, sft = xs
+            (_, m), grads = grad_fn(state.params, state, r, t, a, rt, sft)
+            m = dict(m, grad_norm=_global_norm(grads))
+            return state.apply_gradients(grads=grads), m
+
+        def split_minibatches(k):
+            """The update's data as ``[minibatches, ...]`` over a permutation of the envs."""
             perm = jax.random.permutation(k, b) if minibatches > 1 else jnp.arange(b)
             split = lambda x, axis: jnp.stack(
                 jnp.split(jnp.take(x, perm, axis=axis), minibatches, axis=axis)
             )
             mb_traj = jax.tree_util.tree_map(lambda x: split(x, 1), traj)
             mb_rnn = jax.tree_util.tree_map(lambda x: split(x, 0), rnn0)
-            mb_adv, mb_ret, mb_sf = split(adv_used, 1), split(ret, 1), split(sf_target, 1)
+            return mb_traj, mb_rnn, split(adv_used, 1), split(ret, 1), split(sf_target, 1)
 
-            def minibatch(state, xs):
-                t, r, a, rt, sft = xs
-                (_, m), grads = grad_fn(state.params, state, r, t, a, rt, sft)
-                m = dict(m, grad_norm=_global_norm(grads))
-                return state.apply_gradients(grads=grads), m
+        def epoch(state, k):
+            return jax.lax.scan(minibatch, state, split_minibatches(k))
 
-            return jax.lax.scan(minibatch, state, (mb_traj, mb_rnn, mb_adv, mb_ret, mb_sf))
-
-        if epochs * minibatches == 1:
-            # A2C: one gradient step, outside any loop. XLA CPU keeps convolution gradients
-            # inside a while body (even a one-trip scan) in a slow layout: the stem's weight
-            # gradient alone took 539 ms of a 2.0 s LSTM-Nav update (docs/performance.md).
-            (_, m), grads = grad_fn(state.params, state, rnn0, traj, adv_used, ret, sf_target)
-            state = state.apply_gradients(grads=grads)
-            m = dict(m, grad_norm=_global_norm(grads))
-        else:
-            state, m = jax.lax.scan(epoch, state, jax.random.split(k_perm, epochs))
+        epoch_keys = jax.random.split(k_perm, epochs)
+        if loop == "scan":
+            state, m = jax.lax.scan(epoch, state, epoch_keys)
             m = jax.tree_util.tree_map(jnp.mean, m)
+        else:  # "unrolled": every gradient step at the program's top level
+            steps = []
+            for k in epoch_keys:
+                data = split_minibatches(k)
+                for j in range(minibatches):
+                    part = jax.tree_util.tree_map(lambda x, j=j: x[j], data)
+                    state, m = minibatch(state, part)
+                    steps.append(m)
+            m = jax.tree_util.tree_map(lambda *v: jnp.mean(jnp.stack(v)), *steps)
         done = traj.terminated | traj.truncated
         n_done = done.sum()
         metrics = {

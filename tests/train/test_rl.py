@@ -563,6 +563,34 @@ def test_host_loop_chunk_equals_the_scan_chunk(key):
     np.testing.assert_array_equal(host.env_state.pos, scan.env_state.pos)
 
 
+@pytest.mark.parametrize("algo", ["a2c", "ppo"])
+def test_unrolled_gradient_steps_are_the_scanned_update(key, algo):
+    """The gradient steps unrolled at the program's top level (CPU's default: fast convolution
+    gradients on XLA CPU) give the update of the scan over epochs and minibatches."""
+    model = build_baseline("lstm_nav", backbone=TinyConv(), hidden_dim=8, lstm_dim=8)
+    env, params, carry = setup(model, key, max_steps=4, num_envs=4)
+    cfg = rl_config(algorithm=algo, rollout_length=3)
+    out = {
+        loop: jax.jit(rl.make_update(cfg, env, params, model, grad_loop=loop))(carry, key)
+        for loop in ("unrolled", "scan")
+    }
+    (a, m_a), (b, m_b) = out["unrolled"], out["scan"]
+    steps = 1 if algo == "a2c" else cfg.num_epochs * cfg.num_minibatches
+    assert int(a.train_state.step) == int(b.train_state.step) == steps
+    assert set(m_a) == set(m_b)
+    for k in m_a:
+        np.testing.assert_allclose(m_a[k], m_b[k], rtol=1e-5, atol=1e-7, err_msg=k)
+    jax.tree_util.tree_map(
+        lambda x, y: np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-7),
+        a.train_state.params,
+        b.train_state.params,
+    )
+    moved = jax.tree_util.tree_map(
+        lambda x, y: bool(jnp.any(x != y)), carry.train_state.params, a.train_state.params
+    )
+    assert any(jax.tree_util.tree_leaves(moved))
+
+
 def test_curriculum_bounds_the_starts_of_each_update_then_lets_go(key):
     """Update i's auto-resets start at most the curriculum's bound of step i from the goal
     (i counted in updates, not in PPO's gradient steps), then the env params' own bound."""
