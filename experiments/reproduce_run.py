@@ -159,6 +159,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     a = p.parse_args(argv)
     only = tuple(x for x in a.stages.split(",") if x) or None
+    from neonav_jax.train.cache import enable_compilation_cache
+
+    # Every run of a model compiles the same programs: later runs (and a resumed call) load
+    # them from the persistent cache instead of compiling again.
+    enable_compilation_cache()
     try:
         out = run(a.workdir, cpu=a.cpu, only=only)
     except ValueError as e:
