@@ -122,7 +122,11 @@ def run(
             continue
         print(f"[{i}/{len(stages)}] {s.name} -> {s.workdir}", flush=True)
         t = time.perf_counter()
-        out = s.start()
+        try:
+            out = s.start()
+        except KeyboardInterrupt:  # Ctrl-C before the driver's own handler (world, tables)
+            print(f"\n{s.name}: interrupted while starting; nothing of it was lost")
+            out = {"interrupted_at": None}
         seconds = time.perf_counter() - t
         prev = log.get(s.name, {}).get("seconds", 0.0)  # a resumed stage adds its time
         log[s.name] = {"seconds": prev + seconds, "device": device}

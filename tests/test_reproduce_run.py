@@ -62,6 +62,17 @@ def test_stages_run_in_order_skip_when_done_and_resume(tmp_path, monkeypatch):
         reproduce_run.run(tmp_path, only=("nope",), stages=stages())
 
 
+def test_ctrl_c_while_a_stage_starts_stops_the_command_cleanly(tmp_path, monkeypatch):
+    monkeypatch.setattr(reproduce_run, "reproduce", lambda w, out: pytest.fail("no tables"))
+
+    def start():
+        raise KeyboardInterrupt  # as Ctrl-C lands while a world or view table is built
+
+    out = reproduce_run.run(tmp_path, stages=[Stage("a", tmp_path / "a", tmp_path / "x", start)])
+    assert out["interrupted"] == "a"
+    assert "a" in json.loads((tmp_path / "stages.json").read_text())
+
+
 def test_a_baseline_name_picks_its_seeds(tmp_path, monkeypatch):
     calls = []
     monkeypatch.setattr(reproduce_run, "reproduce", lambda w, out: {"claims": []})
