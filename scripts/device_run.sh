@@ -109,7 +109,8 @@ stage_rlgrid() {
 stage_sweep() {
   local name=${SWEEP:?SWEEP is empty}
   timeout -s INT -k 30 "${SWEEP_S:-480}" python3 -m experiments.sweep \
-    --config "experiments/configs/sweeps/$name.py" --workdir "runs/$name" ${SWEEP_ARGS:-}
+    --config "experiments/configs/sweeps/$name.py" --workdir "runs/$name" \
+    ${SWEEP_ARGS:---config.run_by_run=False --config.base.chunk_loop=scan}
   [ -f "runs/$name/summary.json" ] && python3 -m experiments.reproduce --results "runs/$name" \
     --out "runs/$name/tables"
 }

@@ -1,6 +1,6 @@
 """Figure 8 at `make train`'s budget (issue 25): the ablations A (plain network), B (NeoNav),
 C (NeoNav + split attention) and D (the improved model), each from `default.py` as it is
-(3,000 steps, 192,000 frames a run), three seeds vmapped in one program per model, evaluated on
+(3,000 steps, 192,000 frames a run), three seeds per model, evaluated on
 the same 400 held-out episodes within 100 steps. Does the paper's order A < B < D appear with
 twice the CPU claims' frames?
 
@@ -8,8 +8,8 @@ twice the CPU claims' frames?
         --workdir runs/fig8_default
     python -m experiments.reproduce --results runs/fig8_default --out runs/fig8_default/tables
 
-About 4 x 3 x 6 min of training on a 2-core CPU (so it is not part of the CPU reproduction);
-minutes on one GPU.
+About 12 runs x 5 min on a 2-core CPU (so it is not part of the CPU reproduction); minutes on
+one GPU (`SWEEP=fig8_default bash scripts/device_run.sh sweep pack`).
 """
 
 import ml_collections
@@ -23,6 +23,9 @@ def get_config() -> ml_collections.ConfigDict:
     c.base.eval_every = 1000  # Figure 8(b)'s curve: held-out SR at 1k, 2k and 3k steps
     c.axes = ml_collections.ConfigDict(dict(seed=[0, 1, 2]))
     c.combine = "product"
+    # One run after another, as cpu_claims.py (faster on a CPU); on a GPU pass
+    # --config.run_by_run=False --config.base.chunk_loop=scan (vmapped, one scan per chunk).
+    c.run_by_run = True
     c.groups = ml_collections.ConfigDict(
         dict(
             ablation_a=("model.variant=ablation_a",),
