@@ -6,7 +6,7 @@ then every table, the claims and the figures (`reproduce.reproduce`).
 
 Stages run one after another, each in its own folder under the workdir (``sweep/``,
 ``baselines/<name>/seed_<k>/``: every baseline, the random walk too, with the seeds of
-`SEEDS`, one stage ``<name>:<k>`` each); a stage whose evaluation is written is skipped, and
+`SEEDS`, one stage ``<name>:<k>`` each, seed by seed); a stage whose evaluation is written is skipped, and
 one cut short
 resumes from its checkpoints (the drivers' own resume), so rerunning the command after an
 interruption finishes the job. ``stages.json`` records each stage's wall time and device;
@@ -81,10 +81,11 @@ def _baseline_stage(workdir: Path, name: str, seed: int, cpu: bool) -> Stage:
 
 
 def plan(workdir: str | Path, cpu: bool = True) -> list[Stage]:
-    """Every stage of the reproduction, in order: the sweep, then each baseline's seeds
-    (configs loaded and checked here, so a bad one fails before any training)."""
+    """Every stage of the reproduction, in order: the sweep, then the baselines seed by seed
+    (every baseline's first seed, then every second one: a cut run has them all at n=1 first;
+    configs loaded and checked here, so a bad one fails before any training)."""
     workdir = Path(workdir)
-    rest = [_baseline_stage(workdir, b, k, cpu) for b in BASELINES for k in SEEDS]
+    rest = [_baseline_stage(workdir, b, k, cpu) for k in SEEDS for b in BASELINES]
     return [_sweep_stage(workdir, cpu), *rest]
 
 

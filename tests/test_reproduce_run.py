@@ -18,10 +18,11 @@ from experiments.reproduce_run import Stage
 def test_plan_loads_every_stage_at_cpu_size(tmp_path):
     stages = reproduce_run.plan(tmp_path, cpu=True)
     seeds = reproduce_run.SEEDS
-    want = [f"{b}:{k}" for b in reproduce_run.BASELINES for k in seeds]
+    want = [f"{b}:{k}" for k in seeds for b in reproduce_run.BASELINES]  # seed by seed
     assert [s.name for s in stages] == ["sweep", *want] and len(seeds) >= 3
     assert stages[0].finished == tmp_path / "sweep" / "summary.json"
-    assert stages[2].workdir == tmp_path / "baselines" / "td_a3c" / f"seed_{seeds[1]}"
+    second = 1 + len(reproduce_run.BASELINES)  # td_a3c's second seed
+    assert stages[second].workdir == tmp_path / "baselines" / "td_a3c" / f"seed_{seeds[1]}"
 
 
 def _fake_stage(root: Path, name: str, calls: list, interrupt_once: set) -> Stage:
