@@ -6,12 +6,11 @@ then every table, the claims and the figures (`reproduce.reproduce`).
 
 Stages run one after another, each in its own folder under the workdir (``sweep/``,
 ``baselines/<name>/seed_<k>/``: every baseline, the random walk too, with the seeds of
-`SEEDS`, one stage ``<name>:<k>`` each, seed by seed); a stage whose evaluation is written is skipped, and
-one cut short
-resumes from its checkpoints (the drivers' own resume), so rerunning the command after an
-interruption finishes the job. ``stages.json`` records each stage's wall time and device;
-``reproduction/`` gets the tables (``claims.md``, ``reproduction.md``, ``results.json``,
-``fig8.png`` .. ``fig12.png``).
+`SEEDS`, one stage ``<name>:<k>`` each, seed by seed); a stage whose evaluation is written is
+skipped, and one cut short resumes from its checkpoints (the drivers' own resume), so
+rerunning the command after an interruption finishes the job. ``stages.json`` records each
+stage's wall time and device; ``reproduction/`` gets the tables (``claims.md``,
+``reproduction.md``, ``results.json``, ``fig8.png`` .. ``fig12.png``).
 
 --cpu: the CPU sizes (experiments/configs/sweeps/cpu_claims.py and the baselines with
 `common.cpu`: 32x32 views, small backbones, 96,000 frames a run); without it the paper's sizes
