@@ -10,6 +10,11 @@ os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
 # kernels and both xdist workers inherit the variable): the tiny configs' programs compile once
 # per fresh clone, not once per test. Under the ignored .cache/, so a fresh clone starts cold.
 os.environ.setdefault("NEONAV_JAX_CACHE", str(Path(__file__).resolve().parents[1] / ".cache/xla"))
+# The rendered view and goal-view tables likewise (`neonav_jax.env.render_cache`): a tiny
+# world's table took ~20 s to render at the tests' XLA level and every training test built two.
+os.environ.setdefault(
+    "NEONAV_JAX_VIEW_CACHE", str(Path(__file__).resolve().parents[1] / ".cache/views")
+)
 # Tests run tiny programs once or twice: compiling them dominates, and LLVM's optimisation
 # passes are most of that. Level 0 compiles ~25 % faster (a tiny baseline run's test: 93 s ->
 # 69 s) but runs loops and convolutions several times slower: long computations stay optimised

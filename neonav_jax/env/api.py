@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from neonav_jax.env import core, expert, render
+from neonav_jax.env import core, expert, render, render_cache
 from neonav_jax.env.core import EnvConfig, EnvParams, EnvState
 from neonav_jax.scenes.bank import CELL_SIZE, SceneBank
 
@@ -240,9 +240,12 @@ class NavEnv:
         heading = core.convert_heading(gp[2], self.bank.n_headings, self.n_headings)
         return self.render_pose(state.scene, gp[:2], heading, params)[0]
 
-    def goal_view_table(self, params: EnvParams, batch_size: int = 256) -> jax.Array:
+    def goal_view_table(
+        self, params: EnvParams, batch_size: int = 256, cache: bool = True
+    ) -> jax.Array:
         """``[N, T, G, S, S, 3] uint8`` the view from every goal slot of every scene (zeros
-        where ``bank.goal_valid`` is False), rendered once with `params`.
+        where ``bank.goal_valid`` is False), rendered once with `params` (or loaded from the
+        render cache, `render_cache`; ``cache=False`` always renders).
 
         Goal poses are fixed per (scene, target, goal), so a loop that resets often can look
         the goal view up (``table[state.scene, state.target, state.goal]``) instead of ray
@@ -259,7 +262,9 @@ class NavEnv:
             rgb = self.render_pose(i[0], gp[:2], heading, params)[0]
             return jnp.where(b.goal_valid[i[0], i[1], i[2]], rgb, jnp.zeros_like(rgb))
 
-        views = jax.jit(lambda ix: jax.lax.map(one, ix, batch_size=batch_size))(idx)
+        render = lambda: jax.jit(lambda ix: jax.lax.map(one, ix, batch_size=batch_size))(idx)
+        key = render_cache.render_key("goal_view_table", self, params) if cache else None
+        views = render_cache.cached_render(key, render) if cache else render()
         return views.reshape(n, t, g, *views.shape[1:])
 
     def reset(self, key: jax.Array, params: EnvParams):

@@ -23,6 +23,8 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from neonav_jax.env import render_cache
+
 __all__ = ["ViewTable", "ViewTableEnv", "ViewTableTooLarge", "build_view_table", "table_bytes"]
 
 
@@ -77,9 +79,16 @@ def check_table_size(env, max_bytes: int | None) -> None:
 
 
 def build_view_table(
-    env, params, *, max_bytes: int | None = None, batch_size: int = 512, verbose: bool = True
+    env,
+    params,
+    *,
+    max_bytes: int | None = None,
+    batch_size: int = 512,
+    verbose: bool = True,
+    cache: bool = True,
 ) -> ViewTable:
-    """Render every (scene, free cell, heading) view of `env` with `params`' camera.
+    """Render every (scene, free cell, heading) view of `env` with `params`' camera, or load
+    the same table from the render cache (`render_cache`; ``cache=False`` always renders).
 
     Raises `ViewTableTooLarge` naming the size it would need when that exceeds `max_bytes`
     (None: no limit). Prints the table's size and render time when `verbose`.
@@ -100,12 +109,20 @@ def build_view_table(
 
     t0 = time.perf_counter()
     per_map = max(1, batch_size // nh)
-    rgb = jax.jit(lambda ix: jax.lax.map(one, ix, batch_size=per_map))(jnp.asarray(idx))
+    rendered = []
+
+    def render():
+        rendered.append(True)
+        return jax.jit(lambda ix: jax.lax.map(one, ix, batch_size=per_map))(jnp.asarray(idx))
+
+    key = render_cache.render_key("view_table", env, params) if cache else None
+    rgb = render_cache.cached_render(key, render) if cache else render()
     rgb = jax.block_until_ready(rgb)
     if verbose:
+        how = "rendered" if rendered else f"loaded from {render_cache.cache_dir()}"
         print(
             f"view table: {scene.size * nh:,} views ({scene.size:,} free cells x {nh} "
-            f"headings, {env.bank.free.shape[0]} rooms), {need / 2**20:,.0f} MiB, rendered in "
+            f"headings, {env.bank.free.shape[0]} rooms), {need / 2**20:,.0f} MiB, {how} in "
             f"{time.perf_counter() - t0:.1f} s",
             flush=True,
         )

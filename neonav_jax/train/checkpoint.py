@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import jax
+import numpy as np
 import orbax.checkpoint as ocp
 from orbax.checkpoint._src.path import atomicity
 
@@ -92,11 +93,24 @@ class Checkpointer:
                 f"from the one before ({[s for s in self.all_steps() if s < step]}), or start a "
                 f"new workdir."
             ) from e
-        return step, tree
+        return step, jax.tree_util.tree_map(_like_placement, tree, like)
 
     def close(self) -> None:
         self._manager.wait_until_finished()
         self._manager.close()
+
+
+def _like_placement(restored, like):
+    """`restored` placed as `like`: orbax returns arrays committed to a device, which a jitted
+    program lowers with a sharding annotation that fresh (uncommitted) arrays lack; so a
+    resumed run compiled its step again and missed the persistent cache. An uncommitted
+    `like` gets an uncommitted copy (same values), so fresh and resumed runs share programs."""
+    if isinstance(like, jax.Array) and not like.committed and isinstance(restored, jax.Array):
+        if jax.dtypes.issubdtype(restored.dtype, jax.dtypes.prng_key):
+            data = jax.device_put(np.asarray(jax.random.key_data(restored)))
+            return jax.random.wrap_key_data(data, impl=jax.random.key_impl(restored))
+        return jax.device_put(np.asarray(restored))
+    return restored
 
 
 def _install_test_save_delay() -> None:

@@ -1,5 +1,6 @@
 """The view table (`neonav_jax.env.views`): looked-up views equal fresh renders bit for bit in
-real iTHOR rooms, and a table over its memory limit is refused with the size it needs."""
+real iTHOR rooms, a table over its memory limit is refused with the size it needs, and the
+render cache (`neonav_jax.env.render_cache`) renders a table once, then loads it."""
 
 import jax
 import jax.numpy as jnp
@@ -24,7 +25,7 @@ def rooms_env():
 def test_table_views_equal_fresh_renders_in_real_rooms(rooms_env):
     env = rooms_env
     params = env.default_params
-    table = build_view_table(env, params, verbose=False)
+    table = build_view_table(env, params, verbose=False, cache=False)  # the renderer itself
     assert table.nbytes == table_bytes(env)
     free = np.asarray(env.bank.free)
     rng = np.random.default_rng(0)
@@ -94,3 +95,45 @@ def test_wrapped_env_runs_the_same_episodes_and_auto_resets(rooms_env):
         np.testing.assert_array_equal(np.asarray(obs["rgb"]), np.asarray(fresh))
     with pytest.raises(ViewTableTooLarge, match="would need"):
         ViewTableEnv(env, params, max_bytes=table_bytes(env) - 1)
+
+
+def test_a_table_is_rendered_once_then_loaded_and_a_bad_file_rendered_again(
+    toy_bank, tmp_path, monkeypatch, capsys
+):
+    from neonav_jax.env import render_cache
+
+    monkeypatch.setenv("NEONAV_JAX_VIEW_CACHE", str(tmp_path))
+    env = NavEnv(toy_bank, EnvConfig(image_size=8))
+    params = env.default_params
+    first = build_view_table(env, params)
+    assert "rendered in" in capsys.readouterr().out
+    (stored,) = tmp_path.glob("*.npy")
+    render_pose = NavEnv.render_pose
+    with monkeypatch.context() as m:  # a second build renders nothing
+        m.setattr(NavEnv, "render_pose", lambda *a: pytest.fail("rendered again"))
+        again = build_view_table(env, params)
+    assert "loaded from" in capsys.readouterr().out
+    np.testing.assert_array_equal(np.asarray(again.rgb), np.asarray(first.rgb))
+    assert NavEnv.render_pose is render_pose
+    # another camera, or another XLA_FLAGS (a few pixels move with the optimisation level),
+    # is another table
+    low = build_view_table(env, params.replace(camera_height=0.5), verbose=False)
+    assert not np.array_equal(np.asarray(low.rgb), np.asarray(first.rgb))
+    assert len(list(tmp_path.glob("*.npy"))) == 2
+    key = render_cache.render_key("view_table", env, params)
+    monkeypatch.setenv("XLA_FLAGS", "--xla_backend_optimization_level=3")
+    assert render_cache.render_key("view_table", env, params) != key
+    monkeypatch.undo()
+    monkeypatch.setenv("NEONAV_JAX_VIEW_CACHE", str(tmp_path))
+    # a damaged file: said, rendered again, replaced
+    stored.write_bytes(b"not an array")
+    redone = build_view_table(env, params)
+    assert "unreadable" in capsys.readouterr().err
+    np.testing.assert_array_equal(np.asarray(redone.rgb), np.asarray(first.rgb))
+    np.testing.assert_array_equal(np.load(stored), np.asarray(first.rgb))
+    # goal views go through the same cache, to the same pixels as a fresh render
+    goal = env.goal_view_table(params)
+    assert len(list(tmp_path.glob("*.npy"))) == 3
+    np.testing.assert_array_equal(np.asarray(goal), np.asarray(env.goal_view_table(params)))
+    fresh = env.goal_view_table(params, cache=False)
+    np.testing.assert_array_equal(np.asarray(goal), np.asarray(fresh))

@@ -99,3 +99,21 @@ def test_no_schedule_is_the_plain_optimizer():
         np.asarray(_updates(optax.adam(LR), grads)),
         rtol=1e-4,  # inject_hyperparams' float32 hyperparameters round differently
     )
+
+
+def test_a_restored_state_lowers_to_the_program_of_a_fresh_one(tmp_path):
+    """Orbax restores committed arrays; a program lowered for them carried a sharding
+    annotation that the fresh run's lacked, so every resume compiled its step again and
+    missed the persistent cache. The restore now places leaves as its template."""
+    from neonav_jax.train.checkpoint import Checkpointer
+
+    fresh = jax.jit(lambda: {"w": jnp.ones((3, 2)), "step": jnp.int32(4)})()
+    assert not fresh["w"].committed
+    ckpt = Checkpointer(tmp_path / "ckpt")
+    ckpt.save(4, {"state": fresh})
+    _, items = ckpt.restore({"state": fresh})
+    restored = items["state"]
+    step = jax.jit(lambda s: {"w": s["w"] * 2, "step": s["step"] + 1})
+    assert step.lower(restored).as_text() == step.lower(fresh).as_text()
+    np.testing.assert_array_equal(np.asarray(restored["w"]), np.asarray(fresh["w"]))
+    ckpt.close()

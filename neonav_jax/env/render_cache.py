@@ -1,0 +1,124 @@
+"""Rendered tables on disk: a view table or goal-view table rendered once per machine, then
+loaded (a run's start, a resume, a second evaluation of the same rooms).
+
+The renders are pure functions of the bank, the camera, the env config and the code, so a
+table is stored under the SHA-256 of all of them: the bank's arrays, the camera fields of the
+params, `EnvConfig`, the image size and headings, the source of `neonav_jax/env` and
+`neonav_jax/scenes`, the jax and jaxlib versions, the backend and ``XLA_FLAGS`` (an XLA
+optimisation level changes a few pixels). Anything else changed renders anew.
+
+``NEONAV_JAX_VIEW_CACHE`` is the folder (default ``~/.cache/neonav_jax/views``; ``off``
+disables it). Files are written atomically (a killed write leaves no entry), an unreadable one
+is rendered again and replaced, and the oldest files go once the folder exceeds
+`MAX_CACHE_BYTES`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+import jax
+import numpy as np
+
+__all__ = ["MAX_CACHE_BYTES", "cache_dir", "cached_render", "render_key"]
+
+#: The folder's size bound: the 80 training rooms' 32x32 table is 224 MiB, 64x64 is 1.2 GB.
+MAX_CACHE_BYTES = 8 * 2**30
+_FORMAT = 1  # bump when the file layout changes
+_CODE = ("env", "scenes")  # the packages whose source a render depends on
+
+
+def cache_dir() -> Path | None:
+    """The cache folder (created), or None when ``NEONAV_JAX_VIEW_CACHE=off``."""
+    path = os.environ.get("NEONAV_JAX_VIEW_CACHE", "~/.cache/neonav_jax/views")
+    if path.lower() in ("off", "0", "none", ""):
+        return None
+    out = Path(path).expanduser()
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+def _code_digest() -> str:
+    root = Path(__file__).resolve().parents[1]
+    h = hashlib.sha256()
+    for pkg in _CODE:
+        for f in sorted((root / pkg).rglob("*.py")):
+            h.update(f.relative_to(root).as_posix().encode())
+            h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+def render_key(name: str, env, params, extra: dict | None = None) -> str | None:
+    """The hex digest that names `env`'s `name` table rendered with `params`' camera; None
+    when the camera is traced (a table rendered inside a jit trace is not stored)."""
+    import jaxlib
+
+    try:
+        camera = [float(params.camera_height), float(params.fov_deg), float(params.max_depth)]
+    except jax.errors.ConcretizationTypeError:
+        return None
+    h = hashlib.sha256()
+    meta = {
+        "format": _FORMAT,
+        "name": name,
+        "jax": jax.__version__,
+        "jaxlib": jaxlib.__version__,
+        "backend": jax.default_backend(),
+        "device": jax.devices()[0].device_kind,
+        "xla_flags": os.environ.get("XLA_FLAGS", ""),
+        "config": repr(dataclasses.asdict(env.config)),
+        "image_size": int(env.image_size),
+        "n_headings": int(env.n_headings),
+        "camera": camera,
+        "code": _code_digest(),
+        **(extra or {}),
+    }
+    h.update(json.dumps(meta, sort_keys=True, default=str).encode())
+    for leaf in jax.tree_util.tree_leaves(env.bank):
+        a = np.asarray(leaf)
+        h.update(f"{a.dtype}{a.shape}".encode())
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()
+
+
+def _prune(folder: Path, keep: Path) -> None:
+    files = sorted(folder.glob("*.npy"), key=lambda p: p.stat().st_mtime, reverse=True)
+    total = 0
+    for f in files:
+        total += f.stat().st_size
+        if total > MAX_CACHE_BYTES and f != keep:
+            f.unlink(missing_ok=True)
+
+
+def cached_render(key: str | None, render: Callable[[], jax.Array], *, verbose: bool = True):
+    """The table stored under `key`, else ``render()`` (then stored; key None: not stored).
+    Returns a jax array."""
+    folder = cache_dir()
+    if folder is None or key is None:
+        return render()
+    path = folder / f"{key}.npy"
+    if path.exists():
+        try:
+            out = np.load(path, allow_pickle=False)
+            os.utime(path)  # recently used: pruned last
+            return jax.numpy.asarray(out)
+        except (OSError, ValueError, EOFError) as e:
+            print(f"render cache: {path} is unreadable ({e}); rendering again", file=sys.stderr)
+    out = jax.block_until_ready(render())
+    tmp = path.with_suffix(f".tmp{os.getpid()}")
+    try:
+        with open(tmp, "wb") as f:
+            np.save(f, np.asarray(out), allow_pickle=False)
+        os.replace(tmp, path)
+        _prune(folder, keep=path)
+    except OSError as e:  # a full or read-only disk costs a render next time, nothing else
+        tmp.unlink(missing_ok=True)
+        if verbose:
+            print(f"render cache: could not write {path} ({e})", file=sys.stderr)
+    return out
