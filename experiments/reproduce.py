@@ -88,6 +88,7 @@ def reproduce(
         "fig10": "Figure 10: average trajectory length against training frames",
         "fig11": f"Figure 11: trajectory length / average reward (Baseline = {fig11_baseline})",
         "fig12": "Figure 12: collision rate / wall seconds per episode",
+        "baseline_curves": "The learned baselines while training (baselines.png)",
     }
     for k, title in titles.items():
         sections += [f"## {title}", tables[k]["markdown"]]
@@ -130,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
     print(claims_markdown(res["claims"]))
     print(
         f"\nwrote {out}/reproduction.md, claims.md, results.json"
-        + ("" if a.no_figures else ", fig8-fig12.png")
+        + ("" if a.no_figures else ", fig8-fig12.png, baselines.png")
     )
     return 0
 

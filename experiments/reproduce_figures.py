@@ -15,7 +15,8 @@ __all__ = ["draw_figures"]
 
 
 def draw_figures(tables: dict, out: str | Path) -> dict[str, Path]:
-    """fig8.png ... fig12.png: ours (mean, error bar ± sd) beside the paper's values."""
+    """fig8.png ... fig12.png: ours (mean, error bar ± sd) beside the paper's values; and
+    baselines.png, the actor-critic baselines' training curves, when there are any."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -112,6 +113,33 @@ def draw_figures(tables: dict, out: str | Path) -> dict[str, Path]:
     ax.set_title("Fig. 10 (dotted: paper's convergence frames)", fontsize=9)
     ax.legend(fontsize=7)
     save(fig, "fig10")
+
+    bc = tables.get("baseline_curves", {}).get("data", {})
+    if bc.get("methods"):
+        fig, axes = plt.subplots(1, 2, figsize=(9, 3.2))
+        palette = ("tab:blue", "tab:orange", "tab:green", "tab:red")
+        colors = dict(zip(bc["methods"], palette, strict=False))
+        for m, v in bc["methods"].items():
+            for i, c in enumerate(v["curves"]):
+                frames, sr, length = zip(*c, strict=True)
+                label = m if i == 0 else None
+                axes[0].plot(frames, 100 * np.asarray(sr), lw=1, color=colors[m], label=label)
+                axes[1].plot(frames, length, lw=1, color=colors[m], label=label)
+            end = v["curriculum"]["end_frames"]
+            for ax in axes if end else ():
+                ax.axvline(end, ls=":", lw=0.8, color=colors[m])
+        if bc.get("random_walk_sr"):
+            rw = 100 * bc["random_walk_sr"]["mean"]
+            axes[0].axhline(rw, ls="--", color="gray", label="random walk, held-out")
+            axes[0].axhline(4 * rw, ls="-.", color="gray", lw=0.8, label="4x random walk")
+        axes[0].set_ylabel("train SR % (episodes ended per log)", fontsize=8)
+        axes[1].set_ylabel("train episode length (actions)", fontsize=8)
+        for ax in axes:
+            ax.set_xlabel("training frames (dotted: curriculum reaches the full task)", fontsize=8)
+            ax.legend(fontsize=7)
+        axes[0].set_title("Baselines: success while training", fontsize=9)
+        axes[1].set_title("Baselines: episode length while training", fontsize=9)
+        save(fig, "baselines")
 
     rooms = list(ROOM_COLUMNS)
     for key, panels in (

@@ -29,6 +29,7 @@ __all__ = [
     "reward_stat",
     "scale",
     "eval_curve",
+    "train_curve",
 ]
 
 #: Our variant names -> the paper's method names.
@@ -207,4 +208,17 @@ def eval_curve(run: RunResult) -> list[tuple[int, float]]:
         (int(r["step"]) * envs, float(r["eval/path_length"]))
         for r in run.metrics
         if "eval/path_length" in r
+    ]
+
+
+def train_curve(run: RunResult) -> list[tuple[int, float, float]]:
+    """(frames, train/sr, train/episode_length) of an actor-critic run's logged updates, the
+    episodes that ended during each logging window; frames = step * envs * rollout length."""
+    envs = int(run.config.get("num_envs", 1)) * int(
+        run.config.get("rl", {}).get("rollout_length", 1)
+    )
+    return [
+        (int(r["step"]) * envs, float(r["train/sr"]), float(r["train/episode_length"]))
+        for r in run.metrics
+        if "train/sr" in r and "train/episode_length" in r and math.isfinite(float(r["train/sr"]))
     ]

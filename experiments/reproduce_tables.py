@@ -17,6 +17,7 @@ from experiments.reproduce_runs import (
     scale,
     stat,
     target_metric,
+    train_curve,
 )
 
 __all__ = ["ROOM_COLUMNS", "NM", "fmt_stat", "fmt_paper", "markdown_table", "build_tables"]
@@ -258,6 +259,58 @@ def build_tables(runs: list[RunResult], fig11_baseline: str = "NeoNav") -> dict[
             ],
             rows,
         ),
+    }
+
+    # The learned baselines' training curves: did they learn, and where did they stop?
+    rw = stat([r.tables["overall"]["sr"] for r in by.get("RW", [])])
+    curves = {}
+    for m in ("TD-A3C", "GLA3C", "LSTM-Nav", "HAUSR"):
+        rs = [r for r in by.get(m, []) if train_curve(r)]
+        if not rs:
+            continue
+        cfg = rs[0].config
+        per = int(cfg.get("num_envs", 1)) * int(cfg.get("rl", {}).get("rollout_length", 1))
+        cur = cfg.get("curriculum", {})
+        curves[m] = {
+            "curves": [train_curve(r) for r in rs],
+            "heldout_sr": stat([r.tables["overall"]["sr"] for r in rs]),
+            "curriculum": {
+                "start": cur.get("start"),
+                "final": cur.get("final"),
+                "end_frames": int(cur.get("steps", 0)) * per,
+            },
+        }
+    crow = []
+    for m, v in curves.items():
+        first = stat([c[0][1] for c in v["curves"]])
+        last = stat([c[-1][1] for c in v["curves"]])
+        len0 = stat([c[0][2] for c in v["curves"]])
+        len1 = stat([c[-1][2] for c in v["curves"]])
+        crow.append(
+            [
+                m,
+                str(len(v["curves"])),
+                f"{fmt_stat(scale(first), 1)} -> {fmt_stat(scale(last), 1)}",
+                f"{fmt_stat(len0, 1)} -> {fmt_stat(len1, 1)}",
+                fmt_stat(scale(v["heldout_sr"]), 1),
+                fmt_stat(scale(rw), 1),
+            ]
+        )
+    out["baseline_curves"] = {
+        "data": {"methods": curves, "random_walk_sr": rw},
+        "markdown": markdown_table(
+            [
+                "model",
+                "runs",
+                "train SR % first -> last log",
+                "train episode length first -> last",
+                "held-out SR %",
+                "random walk held-out SR %",
+            ],
+            crow,
+        )
+        if crow
+        else "No actor-critic run with training logs.",
     }
 
     # Figure 11: trajectory length and reward per room type against Baseline, LSTM-Nav, HAUSR.

@@ -215,3 +215,33 @@ def test_reward_is_rebuilt_from_the_episodes(tmp_path):
 def test_cli_refuses_a_missing_folder(tmp_path, capsys):
     assert reproduce.main(["--results", str(tmp_path / "nope")]) == 2
     assert "not a folder" in capsys.readouterr().err
+
+
+def test_baseline_curves_come_from_the_training_logs(tmp_path):
+    """The baselines' curves: frames = step x envs x rollout length, train SR and episode
+    length as logged (a non-finite final record dropped), the held-out SR beside the random
+    walk's, and the figure drawn."""
+    root = tmp_path / "results"
+    for seed, v in enumerate((0.01, 0.02, 0.03)):
+        wd = _workdir(root, f"baselines/td_a3c/seed_{seed}", "td_a3c", v)
+        cfg = json.loads((wd / "config.json").read_text())
+        cfg["rl"] = {"rollout_length": 5}
+        cfg["curriculum"] = {"start": 3, "final": 30, "steps": 20}
+        (wd / "config.json").write_text(json.dumps(cfg))
+        logs = [
+            {"step": 10, "train/sr": 0.05 + v, "train/episode_length": 6.0},
+            {"step": 40, "train/sr": v, "train/episode_length": 2.0},
+            {"step": 40, "train/sr": float("nan"), "train/episode_length": float("nan")},
+        ]
+        (wd / "metrics.jsonl").write_text("".join(json.dumps(x) + "\n" for x in logs))
+        _workdir(root, f"baselines/random_walk/seed_{seed}", "random_walk", 0.01)
+    out = reproduce.reproduce(root, tmp_path / "out")
+    data = out["tables"]["baseline_curves"]["data"]
+    td = data["methods"]["TD-A3C"]
+    assert td["curves"][1] == [(10 * 20, 0.07, 6.0), (40 * 20, 0.02, 2.0)]
+    assert td["curriculum"] == {"start": 3, "final": 30, "end_frames": 20 * 20}
+    assert td["heldout_sr"]["mean"] == pytest.approx(0.02) and td["heldout_sr"]["n"] == 3
+    assert data["random_walk_sr"]["mean"] == pytest.approx(0.01)
+    md = out["tables"]["baseline_curves"]["markdown"]
+    assert "| TD-A3C | 3 | 7.0 ± 1.0 (n=3) -> 2.0 ± 1.0 (n=3) |" in md
+    assert (tmp_path / "out" / "baselines.png").stat().st_size > 0

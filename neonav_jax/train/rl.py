@@ -221,17 +221,20 @@ def make_update(
         copy of the step in the program) or "unrolled" (a Python loop: every step at the
         program's top level, where XLA CPU computes convolution gradients in its fast
         layouts; inside a while body it keeps a slow one: LSTM-Nav's A2C update took 2.0 s
-        scanned and 0.48 s unrolled, docs/performance.md). Default: "unrolled" on a CPU,
-        "scan" elsewhere. The same update either way (`experiments.benchmark rl` times both).
+        scanned and 0.48 s unrolled, docs/performance.md). Default: "unrolled" on a CPU for
+        a single gradient step (A2C), "scan" otherwise: PPO's 16 steps unrolled are 16
+        copies of the backward pass, and the peer command's update took 16 min to compile.
+        The same update either way (`experiments.benchmark rl` times both).
     Returns:
       the update function (pure; jit or scan it). Metrics are scalars.
     """
     ppo = rl_cfg.algorithm == "ppo"
-    loop = grad_loop or ("unrolled" if jax.default_backend() == "cpu" else "scan")
-    if loop not in ("scan", "unrolled"):
-        raise ValueError(f"grad_loop must be 'scan' or 'unrolled'; got {grad_loop!r}")
     epochs = rl_cfg.num_epochs if ppo else 1
     minibatches = rl_cfg.num_minibatches if ppo else 1
+    one_step = epochs * minibatches == 1
+    loop = grad_loop or ("unrolled" if jax.default_backend() == "cpu" and one_step else "scan")
+    if loop not in ("scan", "unrolled"):
+        raise ValueError(f"grad_loop must be 'scan' or 'unrolled'; got {grad_loop!r}")
     num_heads = _num_heads(model)
     step_env = jax.vmap(env.step, in_axes=(0, 0, 0, None))
     sf_coef = float(rl_cfg.get("sf_coef", 0.0))
