@@ -54,6 +54,12 @@ def _code_digest() -> str:
     return h.hexdigest()
 
 
+def _render_flags() -> str:
+    """``XLA_FLAGS`` without the host device count (it splits work, not pixels)."""
+    flags = os.environ.get("XLA_FLAGS", "").split()
+    return " ".join(f for f in flags if not f.startswith("--xla_force_host_platform_device_count"))
+
+
 def render_key(name: str, env, params, extra: dict | None = None) -> str | None:
     """The hex digest that names `env`'s `name` table rendered with `params`' camera; None
     when the camera is traced (a table rendered inside a jit trace is not stored)."""
@@ -71,7 +77,7 @@ def render_key(name: str, env, params, extra: dict | None = None) -> str | None:
         "jaxlib": jaxlib.__version__,
         "backend": jax.default_backend(),
         "device": jax.devices()[0].device_kind,
-        "xla_flags": os.environ.get("XLA_FLAGS", ""),
+        "xla_flags": _render_flags(),
         "config": repr(dataclasses.asdict(env.config)),
         "image_size": int(env.image_size),
         "n_headings": int(env.n_headings),

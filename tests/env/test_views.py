@@ -2,6 +2,8 @@
 real iTHOR rooms, a table over its memory limit is refused with the size it needs, and the
 render cache (`neonav_jax.env.render_cache`) renders a table once, then loads it."""
 
+import os
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -121,6 +123,9 @@ def test_a_table_is_rendered_once_then_loaded_and_a_bad_file_rendered_again(
     assert not np.array_equal(np.asarray(low.rgb), np.asarray(first.rgb))
     assert len(list(tmp_path.glob("*.npy"))) == 2
     key = render_cache.render_key("view_table", env, params)
+    flags = os.environ.get("XLA_FLAGS", "")
+    monkeypatch.setenv("XLA_FLAGS", f"{flags} --xla_force_host_platform_device_count=4")
+    assert render_cache.render_key("view_table", env, params) == key  # devices: same pixels
     monkeypatch.setenv("XLA_FLAGS", "--xla_backend_optimization_level=3")
     assert render_cache.render_key("view_table", env, params) != key
     monkeypatch.undo()

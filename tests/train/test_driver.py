@@ -1,6 +1,7 @@
-"""The one driver (`neonav_jax.train.loop`): the imitation run, a baseline and a two-run sweep
-each write the metrics the three drivers wrote before they became one (tests/data/golden,
-commit 7637f72), and each resumes bit-exactly from a checkpoint through the same loop."""
+"""The one driver (`neonav_jax.train.loop`): the imitation run and a baseline each write the
+metrics the drivers wrote before they became one (tests/data/golden, commit 7637f72), and each
+resumes bit-exactly from a checkpoint through the same loop. (The sweep: its runs equal the
+imitation runs trained one by one, and it resumes bit-exactly: tests/train/test_sweep.py.)"""
 
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ import numpy as np
 import orbax.checkpoint as ocp
 import pytest
 
-from neonav_jax.train import baselines, rl, sweep, trainer
+from neonav_jax.train import baselines, rl, trainer
 from neonav_jax.train.config import apply_overrides, load_config, validate
 from neonav_jax.train.loop import WorkdirError
 
@@ -113,25 +114,3 @@ def test_baseline_matches_golden_and_resumes_exactly(tmp_path):
     assert step == c.total_steps and _same_tree(pa.variables, pb.variables)
     with pytest.raises(WorkdirError):  # another config in the same workdir is refused
         baselines.train_and_evaluate_rl(apply_overrides(c, ["seed=1"]), b)
-
-
-def test_two_run_sweep_matches_golden_and_resumes_exactly(tmp_path):
-    s = load_config(CONFIGS / "sweeps" / "tiny.py")
-    s.base.eval.at_end = False
-    s.base.dagger_prob = 0.0
-    a, b = tmp_path / "a", tmp_path / "b"
-    sweep.run_sweep(s, a, verbose=False)
-    runs = sweep.expand_runs(s, "neonav")
-    assert len(runs) == 2
-    for run in runs:
-        got = a / "neonav" / run.name / "metrics.jsonl"
-        assert_matches_golden(got, GOLDEN / f"sweep.{run.name}.metrics.jsonl")
-    _drop_last_checkpoint(a, b, ckpt_dirs=("neonav/checkpoints",))
-    for run in runs:
-        shutil.rmtree(b / "neonav" / run.name / "checkpoints")
-    sweep.run_sweep(s, b, verbose=False)
-    for run in runs:
-        rel = Path("neonav") / run.name
-        assert (a / rel / "metrics.jsonl").read_text() == (b / rel / "metrics.jsonl").read_text()
-        pa, pb = _train_state(a / rel / "checkpoints"), _train_state(b / rel / "checkpoints")
-        assert _same_tree(pa, pb)

@@ -159,13 +159,21 @@ def test_kill_and_interrupt_then_resume_matches_uninterrupted(reference, tmp_pat
     assert (workdir / "learning_curves.png").stat().st_size > 0
 
 
-def test_other_config_is_refused_unless_forced(reference, env_vars):
-    proc = _run(reference, env_vars, "--config.seed=1")
-    assert proc.returncode == 2
-    assert "another config" in proc.stderr and "--force" in proc.stderr
+# The refusals run the command in this process (`experiments.train.main`, the exit status and
+# stderr of the subprocess form): no interpreter, import and world to start again.
+def _main(workdir: Path, *extra: str) -> int:
+    from experiments import train
+
+    return train.main(_cmd(workdir, *extra)[3:])
 
 
-def test_corrupt_checkpoint_names_the_folder(reference, tmp_path, env_vars):
+def test_other_config_is_refused_unless_forced(reference, capsys):
+    assert _main(reference, "--config.seed=1") == 2
+    err = capsys.readouterr().err
+    assert "another config" in err and "--force" in err
+
+
+def test_corrupt_checkpoint_names_the_folder(reference, tmp_path, capsys):
     import shutil
 
     workdir = tmp_path / "copy"
@@ -174,23 +182,17 @@ def test_corrupt_checkpoint_names_the_folder(reference, tmp_path, env_vars):
     for f in latest.rglob("*"):
         if f.is_file() and f.stat().st_size > 0:
             f.write_bytes(b"corrupt")
-    proc = _run(workdir, env_vars)
-    assert proc.returncode == 2, proc.stderr[-2000:]
-    assert "checkpoints/20" in proc.stderr and "unreadable" in proc.stderr
+    assert _main(workdir) == 2
+    err = capsys.readouterr().err
+    assert "checkpoints/20" in err and "unreadable" in err, err[-2000:]
 
 
-def test_non_finite_loss_stops_with_step_and_term(tmp_path, env_vars):
-    workdir = tmp_path / "nan"
-    proc = _run(
-        workdir,
-        env_vars,
-        "--config.optimizer.learning_rate=1e30",
-        "--config.optimizer.grad_clip=0.0",
-        "--config.optimizer.name=sgd",
-        "--config.optimizer.momentum=0.0",
-    )
-    assert proc.returncode == 3, proc.stderr[-2000:]
-    assert "not finite" in proc.stderr and "step" in proc.stderr and "loss" in proc.stderr
+def test_non_finite_loss_stops_with_step_and_term(tmp_path, capsys):
+    # Only the learning rate differs from the reference run (a hyperparameter held in the
+    # optimizer state): the same compiled program. Adam moves every weight by ~1e30 at once.
+    assert _main(tmp_path / "nan", "--config.optimizer.learning_rate=1e30") == 3
+    err = capsys.readouterr().err
+    assert "not finite" in err and "step" in err and "loss" in err, err[-2000:]
 
 
 def test_data_parallel_on_four_host_devices_matches_one_device(reference, tmp_path, env_vars):

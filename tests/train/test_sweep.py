@@ -273,3 +273,28 @@ def test_run_by_run_sweep_equals_the_vmapped_one(swept, sweep_cfg, tmp_path, mon
     monkeypatch.setattr(sweep.loop, "run", lambda *a, **k: pytest.fail("trained again"))
     again = sweep.run_sweep(cfg, out, verbose=False)
     assert again["summary"]["rows"] == res["summary"]["rows"]
+
+
+def test_a_sweep_cut_mid_training_resumes_to_the_same_runs(swept, sweep_cfg, tmp_path):
+    """A copy of the sweep as if killed after its step-5 checkpoint (the group's step-10
+    checkpoint, the runs' final exports, records and evaluations gone) resumes to the same
+    metrics.jsonl, bit for bit, and the same final parameters."""
+    import shutil
+
+    workdir, result = swept
+    cut = tmp_path / "cut"
+    shutil.copytree(workdir, cut, ignore=shutil.ignore_patterns("eval", "*.png", "records.json"))
+    shutil.rmtree(cut / "neonav" / "checkpoints" / str(sweep_cfg.base.total_steps))
+    runs = sweep.expand_runs(sweep_cfg, "neonav")
+    for run in runs:
+        shutil.rmtree(cut / "neonav" / run.name / "checkpoints")
+    again = sweep.run_sweep(sweep_cfg, cut, verbose=False)
+    assert again["summary"]["rows"] == result["summary"]["rows"]
+    for run in runs:
+        rel = Path("neonav") / run.name
+        assert (cut / rel / "metrics.jsonl").read_text() == (
+            workdir / rel / "metrics.jsonl"
+        ).read_text()
+        (_, a), (_, b) = _params(workdir / rel / "checkpoints"), _params(cut / rel / "checkpoints")
+        for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b), strict=True):
+            np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
