@@ -32,6 +32,7 @@ __all__ = ["MAX_CACHE_BYTES", "cache_dir", "cached_render", "render_key"]
 MAX_CACHE_BYTES = 8 * 2**30
 _FORMAT = 1  # bump when the file layout changes
 _CODE = ("env", "scenes")  # the packages whose source a render depends on
+_WARNED: set[str] = set()
 
 
 def cache_dir() -> Path | None:
@@ -40,7 +41,14 @@ def cache_dir() -> Path | None:
     if path.lower() in ("off", "0", "none", ""):
         return None
     out = Path(path).expanduser()
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:  # a read-only home: render every time, say so once
+        if str(out) not in _WARNED:
+            _WARNED.add(str(out))
+            msg = f"render cache: cannot use {out} ({e}); set NEONAV_JAX_VIEW_CACHE"
+            print(msg, file=sys.stderr)
+        return None
     return out
 
 

@@ -142,3 +142,14 @@ def test_a_table_is_rendered_once_then_loaded_and_a_bad_file_rendered_again(
     np.testing.assert_array_equal(np.asarray(goal), np.asarray(env.goal_view_table(params)))
     fresh = env.goal_view_table(params, cache=False)
     np.testing.assert_array_equal(np.asarray(goal), np.asarray(fresh))
+
+
+def test_an_unusable_cache_folder_renders_and_says_so(toy_bank, tmp_path, monkeypatch, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("a file where the folder should be")
+    monkeypatch.setenv("NEONAV_JAX_VIEW_CACHE", str(blocker / "views"))
+    env = NavEnv(toy_bank, EnvConfig(image_size=8))
+    table = build_view_table(env, env.default_params, verbose=False)
+    assert "cannot use" in capsys.readouterr().err
+    fresh = build_view_table(env, env.default_params, verbose=False, cache=False)
+    np.testing.assert_array_equal(np.asarray(table.rgb), np.asarray(fresh.rgb))
