@@ -2,13 +2,17 @@
 
     python -m experiments.peer_ppo [--room-types bathroom] [--scenes-per-type 2]
         [--image-size 16] [--max-start-distance 6] [--max-steps 40] [--timesteps 307200]
-        [--episodes 1000] [--seed 0] [--workdir runs/peer_ppo] [--out peer.json]
+        [--episodes 1000] [--seed 0] [--nets td_a3c,pixel_mlp] [--workdir runs/peer_ppo]
+        [--out peer.json]
 
 rejax: `experiments.gymnax_ppo` unchanged (its MLP over the flattened views, through the gymnax
 adapter). Ours: `baselines.train_and_evaluate_rl` on the same rooms, view size, start bound and
 episode limit, with PPO and rejax's schedule (envs, rollout length, epochs, minibatches,
-learning rate, gamma, entropy weight), our TD-A3C network (a small ResNet over the two views)
-and at least rejax's frame count (whole updates). Both trained policies, sampling from their
+learning rate, gamma, entropy weight) and at least rejax's frame count (whole updates), once
+per network of ``--nets``: our TD-A3C network (a small ResNet over the two views) and
+``pixel_mlp``, rejax's network (two tanh MLPs over the flattened pixels) in our trainer, which
+splits a gap into the trainer's part (rejax vs ours on one network) and the network's part
+(ours on the two networks). The trained policies, sampling from their
 action distributions as rejax's `make_act` does, and the random walk then run on the same
 episodes of the adapter's world (one reset key, `rollouts.run_episodes`), so the tables differ
 only in the policies. Printed: SR, SPL, collisions, path length, train wall time and frames/s.
@@ -25,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 import jax
+import ml_collections
 
 from experiments import gymnax_ppo
 from neonav_jax import rollouts
@@ -36,8 +41,13 @@ __all__ = ["our_config", "run", "main"]
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def our_config(args: argparse.Namespace, frames: int):
-    """The TD-A3C baseline config on the adapter's task with rejax's PPO settings."""
+#: The row name of our trainer over each network of ``--nets``.
+NET_NAMES = {"td_a3c": "ppo (ours, TD-A3C net)", "pixel_mlp": "ppo (ours, rejax's MLP)"}
+
+
+def our_config(args: argparse.Namespace, frames: int, net: str = "td_a3c"):
+    """The TD-A3C baseline config on the adapter's task with rejax's PPO settings; ``net``
+    "pixel_mlp" swaps the network for rejax's (`models.baselines.PixelMLP`, its widths)."""
     per_update = args.num_envs * args.num_steps
     updates = -(-frames // per_update)
     rooms = tuple(args.room_types.split(",")) if args.room_types else ()
@@ -71,15 +81,20 @@ def our_config(args: argparse.Namespace, frames: int):
         f"eval.train_episodes={args.episodes}",
     ]
     cfg = apply_overrides(load_config(ROOT / "experiments/configs/baselines/td_a3c.py"), over)
+    if net == "pixel_mlp":
+        cfg.model.variant = net
+        cfg.model.kwargs = ml_collections.ConfigDict(dict(hidden_dim=args.hidden, num_layers=2))
+    elif net != "td_a3c":
+        raise ValueError(f"--nets: unknown network {net!r}; choose from {sorted(NET_NAMES)}")
     if updates % cfg.steps_per_chunk:  # whole chunks
         cfg = apply_overrides(cfg, ["steps_per_chunk=1"])
     return cfg
 
 
-def _ours(args, frames: int, workdir: Path):
+def _ours(args, frames: int, workdir: Path, net: str):
     """Train ours; ``(policy, frames, seconds)`` (seconds: training and its final evaluation,
     compilation included, as rejax's figure)."""
-    cfg = our_config(args, frames)
+    cfg = our_config(args, frames, net)
     shutil.rmtree(workdir, ignore_errors=True)  # a fresh run, so that its time is a run's
     t0 = time.perf_counter()
     baselines.train_and_evaluate_rl(cfg, workdir)
@@ -95,15 +110,17 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     ts, _, rejax_s = gymnax_ppo.train(algo, args.seed)
     rejax_frames = int(ts.global_step)
     tables = gymnax_ppo.evaluate_policies(env, params, algo, ts, args.episodes, args.seed)
-    policy, our_frames, our_s = _ours(args, rejax_frames, Path(args.workdir))
     nav, nav_params = env.nav, env.nav_params(params)
-    records = rl.run_policy(
-        rl.WithRoomType(nav), nav_params, policy, jax.random.key(args.seed + 1), args.episodes,
-        nav_params.max_steps,
-    )  # fmt: skip
-    tables["ppo (ours, TD-A3C net)"] = rollouts.summary_tables(records, nav.bank)
-    frames = {"ppo (rejax)": rejax_frames, "ppo (ours, TD-A3C net)": our_frames}
-    seconds = {"ppo (rejax)": rejax_s, "ppo (ours, TD-A3C net)": our_s}
+    frames, seconds = {"ppo (rejax)": rejax_frames}, {"ppo (rejax)": rejax_s}
+    for net in args.nets.split(","):
+        name = NET_NAMES.get(net, net)
+        workdir = Path(args.workdir) / net
+        policy, frames[name], seconds[name] = _ours(args, rejax_frames, workdir, net)
+        records = rl.run_policy(
+            rl.WithRoomType(nav), nav_params, policy, jax.random.key(args.seed + 1),
+            args.episodes, nav_params.max_steps,
+        )  # fmt: skip
+        tables[name] = rollouts.summary_tables(records, nav.bank)
     rows = {}
     for name, t in tables.items():
         o = t["overall"]
@@ -150,7 +167,10 @@ def parser() -> argparse.ArgumentParser:
     p = gymnax_ppo.parser()
     p.prog, p.description = "python -m experiments.peer_ppo", __doc__
     p.set_defaults(scenes_per_type=2, max_start_distance=6, max_steps=40, timesteps=307_200)
-    p.add_argument("--workdir", default="runs/peer_ppo", help="our trainer's run folder")
+    p.add_argument(
+        "--nets", default="td_a3c,pixel_mlp", help=f"our trainer's networks, of {list(NET_NAMES)}"
+    )
+    p.add_argument("--workdir", default="runs/peer_ppo", help="our runs' folder (one per net)")
     return p
 
 

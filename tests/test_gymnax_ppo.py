@@ -50,9 +50,14 @@ def test_peer_command_trains_both_on_one_task_and_episodes(tmp_path):
     assert peer_ppo.main(tiny + [f"--workdir={tmp_path / 'ours'}", f"--out={out}"]) == 0
     r = json.loads(out.read_text())
     p = r["policies"]
-    ours, rejax = p["ppo (ours, TD-A3C net)"], p["ppo (rejax)"]
-    assert set(p) == {"ppo (rejax)", "ppo (ours, TD-A3C net)", "random walk"}
-    assert ours["frames"] >= rejax["frames"] >= 512 and ours["frames"] % (16 * 16) == 0
+    rejax = p["ppo (rejax)"]
+    assert set(p) == {"ppo (rejax)", "random walk", *peer_ppo.NET_NAMES.values()}
+    for name in peer_ppo.NET_NAMES.values():
+        ours = p[name]
+        assert ours["frames"] >= rejax["frames"] >= 512 and ours["frames"] % (16 * 16) == 0
+        assert ours["train_seconds"] > 0 and ours["frames_per_s"] > 0
+        assert f"| {name} |" in peer_ppo.markdown(r)
     assert r["task"]["rooms"] == ["FloorPlan401"] and r["task"]["episodes"] == 16
-    assert ours["train_seconds"] > 0 and ours["frames_per_s"] > 0
-    assert "| ppo (ours, TD-A3C net) |" in peer_ppo.markdown(r)
+    mlp = json.loads((tmp_path / "ours" / "pixel_mlp" / "config.json").read_text())
+    assert mlp["model"]["variant"] == "pixel_mlp"
+    assert mlp["model"]["kwargs"] == {"hidden_dim": 16, "num_layers": 2}  # rejax's widths

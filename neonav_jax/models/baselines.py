@@ -55,6 +55,7 @@ __all__ = [
     "GLA3C",
     "HAUSR",
     "LSTMNav",
+    "PixelMLP",
     "TDA3C",
     "build_baseline",
     "head_index",
@@ -332,7 +333,64 @@ class HAUSR(_RecurrentActorCritic):
         return carry, ACOutput(logits, value, {"psi": psi, "w": w, "phi": phi})
 
 
-BASELINES = {"td_a3c": TDA3C, "gla3c": GLA3C, "lstm_nav": LSTMNav, "hausr": HAUSR}
+class PixelMLP(nn.Module):
+    """Not a paper baseline: the peer trainer's network (rejax's PPO default), so that our
+    trainer can be compared with rejax's on one network (`experiments.peer_ppo`).
+
+    Separate actor and critic MLPs (``num_layers`` x ``hidden_dim``, tanh) over the flattened
+    ``[rgb, goal]`` pixels, scaled as the backbones' input; no backbone and no memory (the
+    carry is ``[B, 1]`` zeros). Unlike a CNN with global pooling it sees where each pixel is.
+
+    Attributes:
+      hidden_dim: width of each hidden layer (rejax: 64; the peer command: 256).
+      num_layers: hidden layers per MLP (rejax: 2).
+    """
+
+    hidden_dim: int = 256
+    num_layers: int = 2
+    num_actions: int = NUM_ACTIONS
+    pixel_mean: Sequence[float] = IMAGENET_MEAN
+    pixel_std: Sequence[float] = IMAGENET_STD
+    dtype: Any = jnp.float32
+
+    def initialize_carry(self, batch_size: int):
+        # Never read; one column, not zero, since orbax refuses zero-size arrays in a checkpoint.
+        return jnp.zeros((batch_size, 1), jnp.float32)
+
+    @nn.compact
+    def __call__(self, carry, inputs: ACInputs, *, train: bool = False):
+        t, b = inputs.rgb.shape[:2]
+        x = jnp.concatenate([inputs.rgb, inputs.goal], axis=-1)  # [T, B, S, S, 6]
+        x = normalize_images(x, tuple(self.pixel_mean) * 2, tuple(self.pixel_std) * 2).reshape(
+            t, b, -1
+        )
+
+        def mlp(name: str):
+            h = x
+            for i in range(self.num_layers):
+                h = nn.tanh(self._dense(name, i)(h))
+            return h
+
+        logits = nn.Dense(
+            self.num_actions,
+            dtype=self.dtype,
+            kernel_init=nn.initializers.orthogonal(0.01),
+            name="policy",
+        )(mlp("actor"))
+        value = nn.Dense(1, dtype=self.dtype, name="value")(mlp("critic"))[..., 0]
+        return carry, ACOutput(logits.astype(jnp.float32), value.astype(jnp.float32), {})
+
+    def _dense(self, name: str, i: int) -> nn.Dense:
+        return nn.Dense(self.hidden_dim, dtype=self.dtype, name=f"{name}_{i}")
+
+
+BASELINES = {
+    "td_a3c": TDA3C,
+    "gla3c": GLA3C,
+    "lstm_nav": LSTMNav,
+    "hausr": HAUSR,
+    "pixel_mlp": PixelMLP,
+}
 
 
 def build_baseline(
@@ -345,13 +403,16 @@ def build_baseline(
     """A baseline by name (a key of `BASELINES`) over a backbone by name or module.
 
     Args:
-      variant: "td_a3c", "gla3c", "lstm_nav" or "hausr".
+      variant: "td_a3c", "gla3c", "lstm_nav", "hausr" or "pixel_mlp" (no backbone).
       backbone: a name for `backbones.get_backbone` (its kwargs in ``backbone_kwargs``, e.g. a
         tiny ``width``/``stage_sizes`` for CPU), or a ready module.
       **kwargs: the network's own attributes (hidden_dim, lstm_dim, num_heads, ...).
     """
     if variant not in BASELINES:
         raise ValueError(f"unknown baseline {variant!r}; choose one of {sorted(BASELINES)}")
+    cls = BASELINES[variant]
+    if "backbone" not in cls.__dataclass_fields__:  # PixelMLP reads the pixels itself
+        return cls(**kwargs)
     if isinstance(backbone, str):
         backbone = get_backbone(backbone, **(backbone_kwargs or {}))
-    return BASELINES[variant](backbone=backbone, **kwargs)
+    return cls(backbone=backbone, **kwargs)

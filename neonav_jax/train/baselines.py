@@ -57,8 +57,8 @@ RL_RULES = {
     "rl.reward_coef": _nonneg,
     "eval.train_episodes": _pos_int,
     "model.variant": (
-        lambda v: v in ("td_a3c", "gla3c", "lstm_nav", "hausr", "random_walk"),
-        "one of 'td_a3c', 'gla3c', 'lstm_nav', 'hausr', 'random_walk'",
+        lambda v: v in ("td_a3c", "gla3c", "lstm_nav", "hausr", "pixel_mlp", "random_walk"),
+        "one of 'td_a3c', 'gla3c', 'lstm_nav', 'hausr', 'pixel_mlp', 'random_walk'",
     ),
 }
 

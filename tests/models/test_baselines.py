@@ -42,8 +42,14 @@ def make_inputs(key, t=T, b=B, reset=None, head=None):
     return ACInputs(rgb, goal, prev, reset, head)
 
 
+#: The networks over a backbone (all but the peer command's pixel MLP).
+WITH_BACKBONE = sorted(v for v in BASELINES if v != "pixel_mlp")
+
+
 def build(variant, **kw):
     base = dict(hidden_dim=12)
+    if variant == "pixel_mlp":
+        return build_baseline(variant, **(base | kw))
     if variant != "td_a3c":
         base["lstm_dim"] = 10
     if variant == "hausr":
@@ -57,7 +63,7 @@ def test_output_and_carry_shapes(key, variant):
     inputs = make_inputs(key)
     carry = model.initialize_carry(B)
     variables = model.init(key, carry, inputs)
-    assert "batch_stats" in variables
+    assert ("batch_stats" in variables) == (variant != "pixel_mlp")
     new_carry, out = model.apply(variables, carry, inputs)
     assert out.logits.shape == (T, B, 7) and out.logits.dtype == jnp.float32
     assert out.value.shape == (T, B) and out.value.dtype == jnp.float32
@@ -66,12 +72,12 @@ def test_output_and_carry_shapes(key, variant):
         jax.tree_util.tree_leaves(new_carry), jax.tree_util.tree_leaves(carry), strict=True
     ):
         assert a.shape == c.shape
-    if variant != "td_a3c":
+    if variant not in ("td_a3c", "pixel_mlp"):
         assert jax.tree_util.tree_leaves(carry)[0].shape == (B, 10)
     assert np.isfinite(np.asarray(out.logits)).all() and np.isfinite(np.asarray(out.value)).all()
 
 
-@pytest.mark.parametrize("variant", sorted(BASELINES))
+@pytest.mark.parametrize("variant", WITH_BACKBONE)
 def test_one_backbone_call_for_both_views(key, variant):
     model = build(variant)
     inputs = make_inputs(key)
@@ -113,6 +119,20 @@ def test_a_sequence_equals_steps_one_at_a_time(key, variant):
         )
         steps.append(out.logits[0])
     np.testing.assert_allclose(whole.logits, jnp.stack(steps), rtol=1e-5, atol=1e-5)
+
+
+def test_pixel_mlp_sees_where_a_pixel_is_and_both_views(key):
+    """A global-pooling CNN cannot tell a scene from its mirror image; the peer's MLP can, and
+    it reads the goal view as well as the observation."""
+    model = build("pixel_mlp")
+    inputs = make_inputs(key, t=1)
+    carry = model.initialize_carry(B)
+    variables = model.init(key, carry, inputs)
+    _, out = model.apply(variables, carry, inputs)
+    _, mirrored = model.apply(variables, carry, inputs._replace(rgb=inputs.rgb[:, :, :, ::-1]))
+    _, other_goal = model.apply(variables, carry, inputs._replace(goal=inputs.goal[:, ::-1]))
+    assert not np.allclose(out.logits, mirrored.logits, atol=1e-6)
+    assert not np.allclose(out.value, other_goal.value, atol=1e-6)
 
 
 def test_td_a3c_heads_are_scene_specific(key):
