@@ -15,16 +15,23 @@ os.environ.setdefault("NEONAV_JAX_CACHE", str(Path(__file__).resolve().parents[1
 os.environ.setdefault(
     "NEONAV_JAX_VIEW_CACHE", str(Path(__file__).resolve().parents[1] / ".cache/views")
 )
-# Tests run tiny programs once or twice: compiling them dominates, and LLVM's optimisation
-# passes are most of that. Level 0 compiles ~25 % faster (a tiny baseline run's test: 93 s ->
-# 69 s) but runs loops and convolutions several times slower: long computations stay optimised
-# where they are made (`expert.distance_fields`), and tests keep their training budgets tiny
-# (a 24,576-frame PPO run took 17 min here). Subprocesses inherit it; tests that add flags
-# (host device counts) append theirs to it.
-FAST_COMPILE = "--xla_backend_optimization_level=0"
+# Tests run tiny programs once or twice: compiling them dominates (~70 % of a training test's
+# time, from JAX_LOG_COMPILES), so tests compile for speed of compiling:
+# - LLVM level 0: ~25 % faster to compile (a tiny baseline run's test: 93 s -> 69 s), but
+#   loops and convolutions run several times slower: long computations stay optimised where
+#   they are made (`expert.distance_fields`), and tests keep their training budgets tiny (a
+#   24,576-frame PPO run took 17 min here).
+# - XLA CPU's legacy elemental emitters instead of its MLIR fusion emitters: a tiny ResNeSt's
+#   forward and backward compiled in 1.7 s instead of 6.2 s (at level 2: 6.3 s against 12.0 s);
+#   tests/models/test_backbones.py and test_layers.py ran in 84 s instead of 135 s, cold cache.
+# Subprocesses inherit the flags; tests that add flags (host device counts) append theirs.
+FAST_COMPILE = {
+    "xla_backend_optimization_level": "0",
+    "xla_cpu_use_fusion_emitters": "false",
+}
 _flags = os.environ.get("XLA_FLAGS", "")
-if "xla_backend_optimization_level" not in _flags:  # a level set by hand wins
-    os.environ["XLA_FLAGS"] = f"{_flags} {FAST_COMPILE}".strip()
+_extra = [f"--{k}={v}" for k, v in FAST_COMPILE.items() if k not in _flags]  # set by hand wins
+os.environ["XLA_FLAGS"] = " ".join([_flags, *_extra]).strip()
 
 import random  # noqa: E402
 
