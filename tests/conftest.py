@@ -22,8 +22,10 @@ os.environ.setdefault(
 #   they are made (`expert.distance_fields`), and tests keep their training budgets tiny (a
 #   24,576-frame PPO run took 17 min here).
 # - XLA CPU's legacy elemental emitters instead of its MLIR fusion emitters: a tiny ResNeSt's
-#   forward and backward compiled in 1.7 s instead of 6.2 s (at level 2: 6.3 s against 12.0 s);
-#   tests/models/test_backbones.py and test_layers.py ran in 84 s instead of 135 s, cold cache.
+#   forward and backward compiled in 1.7 s instead of 6.2 s; tests/models/test_backbones.py and
+#   test_layers.py ran in 84 s instead of 135 s, cold cache. Tests only: at the default level,
+#   `make train`'s first chunk (compile included) took 61.9 s against 57.7 s and then trained
+#   12 % slower (docs/performance.md).
 # Subprocesses inherit the flags; tests that add flags (host device counts) append theirs.
 FAST_COMPILE = {
     "xla_backend_optimization_level": "0",
