@@ -34,8 +34,6 @@ from typing import Any, Literal, NamedTuple
 
 import jax
 import jax.numpy as jnp
-from ott.geometry import pointcloud
-from ott.tools import sinkhorn_divergence as ott_sd
 
 __all__ = [
     "Aux",
@@ -120,6 +118,11 @@ def sinkhorn_divergence(
     epsilon may be traced. ``relative_epsilon="mean"|"std"`` multiplies epsilon by the mean /
     std of the x-y cost matrix (shared by the x-x and y-y terms). Returns a scalar.
     """
+    # Imported here: ott-jax takes ~2 s to import (jaxopt, scipy.stats), which every process
+    # paid, though only the Sinkhorn variants call it.
+    from ott.geometry import pointcloud
+    from ott.tools import sinkhorn_divergence as ott_sd
+
     solve_kwargs = dict(threshold=threshold, max_iterations=max_iterations)
     geom_kwargs = {}
     if relative_epsilon is not None:

@@ -47,17 +47,29 @@ def test_peer_command_trains_both_on_one_task_and_episodes(tmp_path):
     tiny = TINY[:5] + ["--timesteps=512", "--eval-freq=512", "--num-envs=16", "--num-steps=16"]
     tiny += ["--epochs=1", "--minibatches=1", "--hidden=16", "--episodes=16"]
     out = tmp_path / "peer.json"
-    assert peer_ppo.main(tiny + [f"--workdir={tmp_path / 'ours'}", f"--out={out}"]) == 0
+    # Trained through the command: rejax and our trainer on the MLP (the TD-A3C network's
+    # training is the baseline driver test's, tests/train/test_driver.py); its config below.
+    argv = tiny + ["--nets=pixel_mlp", f"--workdir={tmp_path / 'ours'}", f"--out={out}"]
+    assert peer_ppo.main(argv) == 0
     r = json.loads(out.read_text())
     p = r["policies"]
-    rejax = p["ppo (rejax)"]
-    assert set(p) == {"ppo (rejax)", "random walk", *peer_ppo.NET_NAMES.values()}
-    for name in peer_ppo.NET_NAMES.values():
-        ours = p[name]
-        assert ours["frames"] >= rejax["frames"] >= 512 and ours["frames"] % (16 * 16) == 0
-        assert ours["train_seconds"] > 0 and ours["frames_per_s"] > 0
-        assert f"| {name} |" in peer_ppo.markdown(r)
+    rejax, ours = p["ppo (rejax)"], p["ppo (ours, rejax's MLP)"]
+    assert set(p) == {"ppo (rejax)", "random walk", "ppo (ours, rejax's MLP)"}
+    assert ours["frames"] >= rejax["frames"] >= 512 and ours["frames"] % (16 * 16) == 0
+    assert ours["train_seconds"] > 0 and ours["frames_per_s"] > 0
+    assert "| ppo (ours, rejax's MLP) |" in peer_ppo.markdown(r)
     assert r["task"]["rooms"] == ["FloorPlan401"] and r["task"]["episodes"] == 16
     mlp = json.loads((tmp_path / "ours" / "pixel_mlp" / "config.json").read_text())
     assert mlp["model"]["variant"] == "pixel_mlp"
     assert mlp["model"]["kwargs"] == {"hidden_dim": 16, "num_layers": 2}  # rejax's widths
+    # The other network: the TD-A3C baseline config with the same schedule and task.
+    args = peer_ppo.parser().parse_args(tiny)
+    cfg, mlp_cfg = peer_ppo.our_config(args, 512), peer_ppo.our_config(args, 512, "pixel_mlp")
+    assert cfg.model.variant == "td_a3c" and cfg.model.kwargs.hidden_dim == 16
+    assert cfg.rl.algorithm == "ppo" and cfg.total_steps * 16 * 16 >= 512
+    for k in ("rl", "optimizer", "env_params", "data", "total_steps", "num_envs", "seed"):
+        assert json.dumps(cfg[k].to_dict() if hasattr(cfg[k], "to_dict") else cfg[k]) == (
+            json.dumps(mlp_cfg[k].to_dict() if hasattr(mlp_cfg[k], "to_dict") else mlp_cfg[k])
+        ), k
+    with pytest.raises(ValueError, match="--nets"):
+        peer_ppo.our_config(args, 512, "resnet")

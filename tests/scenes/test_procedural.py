@@ -11,6 +11,10 @@ from neonav_jax.scenes.stats import per_scene, per_type
 
 N_PER_TYPE = 48
 
+# One worker runs this module (`make test`: --dist loadgroup): its 192 sampled rooms and the
+# iTHOR bank are module fixtures, built once instead of once per xdist worker (~20 s each).
+pytestmark = pytest.mark.xdist_group("procedural")
+
 
 @pytest.fixture(scope="module")
 def proc():

@@ -65,11 +65,21 @@ def test_runs_differ_in_seed_weights_and_learning_rate(sweep_cfg):
 def test_vmapped_runs_equal_runs_one_by_one(swept, sweep_cfg, tmp_path):
     workdir, result = swept
     runs = sweep.expand_runs(sweep_cfg, "neonav")
-    for i, run in enumerate(runs):
+    # Every run's injected learning rate first. Then the trainer runs the last run only: its
+    # seed, weight and learning rate all differ from the first run's and the vmapped program
+    # holds it in the second slot, so a mixed-up slot or a setting lost on the way fails here;
+    # test_run_by_run_sweep_equals_the_vmapped_one holds each run to its one-run program.
+    for run in runs:
+        swept_dir = workdir / "neonav" / run.name
+        lr = ocp.StandardCheckpointer().restore(
+            swept_dir / "checkpoints" / str(sweep_cfg.base.total_steps) / "train_state"
+        )["opt_state"]
+        flat = jax.tree_util.tree_leaves_with_path(lr)
+        lrs = [float(v) for p, v in flat if "learning_rate" in jax.tree_util.keystr(p)]
+        assert lrs and all(np.isclose(v, run.config.optimizer.learning_rate) for v in lrs)
+    for run in runs[-1:]:
         single = tmp_path / run.name
-        # The last run also evaluates, to compare the vmapped evaluation with the trainer's.
-        cfg = apply_overrides(run.config, [] if i == len(runs) - 1 else ["eval.at_end=False"])
-        trainer.train_and_evaluate(cfg, single)
+        trainer.train_and_evaluate(run.config, single)  # with its evaluation, compared below
         swept_dir = workdir / "neonav" / run.name
         step_a, a = _params(swept_dir / "checkpoints")
         step_b, b = _params(single / "checkpoints")
@@ -83,13 +93,6 @@ def test_vmapped_runs_equal_runs_one_by_one(swept, sweep_cfg, tmp_path):
             # weight or learning rate moves weights by several steps (>= 1e-3).
             np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-3, atol=1e-4)
         np.testing.assert_allclose(_losses(swept_dir), _losses(single), rtol=1e-4)
-        # The learning rate really differs between runs (else the two runs could not match).
-        lr = ocp.StandardCheckpointer().restore(
-            swept_dir / "checkpoints" / str(step_a) / "train_state"
-        )["opt_state"]
-        flat = jax.tree_util.tree_leaves_with_path(lr)
-        lrs = [float(v) for p, v in flat if "learning_rate" in jax.tree_util.keystr(p)]
-        assert lrs and all(np.isclose(v, run.config.optimizer.learning_rate) for v in lrs)
     # Evaluation of the last run: same episodes, same numbers as the trainer's own evaluation.
     ours = json.loads((workdir / "neonav" / runs[-1].name / "eval" / "tables.json").read_text())
     theirs = json.loads((tmp_path / runs[-1].name / "eval" / "tables.json").read_text())
