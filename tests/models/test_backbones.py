@@ -136,10 +136,11 @@ def test_bf16_cbam_forward_backward(name, key):
     assert feats.dtype == fmap.dtype == jnp.float32
     assert np.isfinite(float(loss))
     leaves = jax.tree.leaves(grads)
-    assert all(g.dtype == jnp.float32 and bool(jnp.all(jnp.isfinite(g))) for g in leaves)
-    assert sum(float(jnp.abs(g).sum()) for g in leaves) > 0
+    # numpy, not jnp: one eager XLA program per leaf shape is ~0.05 s each to compile
+    assert all(g.dtype == jnp.float32 and np.isfinite(np.asarray(g)).all() for g in leaves)
+    assert sum(float(np.abs(np.asarray(g)).sum()) for g in leaves) > 0
     assert all(s.dtype == jnp.float32 for s in jax.tree.leaves(new_stats))
-    changed = jax.tree.map(lambda a, b: bool(jnp.any(a != b)), v["batch_stats"], new_stats)
+    changed = jax.tree.map(lambda a, b: bool(np.any(np.asarray(a) != np.asarray(b))), v["batch_stats"], new_stats)
     assert all(jax.tree.leaves(changed)), "every BatchNorm's statistics move in train mode"
 
 
@@ -189,5 +190,5 @@ def test_jitted_train_step_reduces_loss(name, key):
         losses.append(float(loss))
     assert all(np.isfinite(losses))
     assert losses[-1] < 0.7 * losses[0], losses
-    moved = jax.tree.map(lambda a, b: bool(jnp.any(a != b)), v["batch_stats"], state[1])
+    moved = jax.tree.map(lambda a, b: bool(np.any(np.asarray(a) != np.asarray(b))), v["batch_stats"], state[1])
     assert all(jax.tree.leaves(moved))

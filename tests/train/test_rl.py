@@ -508,7 +508,7 @@ def test_one_jitted_update_per_baseline(key, variant):
         phi_after = phi_after["params"]["phi"] if "params" in phi_after else phi_after["phi"]
         assert not np.allclose(phi_before["kernel"], phi_after["kernel"])
     changed = jax.tree_util.tree_map(
-        lambda a, b: bool(jnp.any(a != b)), before, new.train_state.params
+        lambda a, b: bool(np.any(np.asarray(a) != np.asarray(b))), before, new.train_state.params
     )
     assert any(jax.tree_util.tree_leaves(changed))
     # recurrent state: one [B, H] per LSTM slot, and zeroed where an episode starts
