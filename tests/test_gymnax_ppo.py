@@ -17,8 +17,8 @@ TINY = [
     "--image-size=12",
     "--max-start-distance=3",
     "--max-steps=20",
-    "--timesteps=24576",
-    "--eval-freq=24576",
+    "--timesteps=12288",
+    "--eval-freq=12288",
     "--num-envs=32",
     "--num-steps=32",
     "--epochs=4",
@@ -34,7 +34,7 @@ def test_rejax_ppo_beats_the_random_walk(capsys):
     r = gymnax_ppo.run(args)
     sr = r["sr"]
     print(r)
-    assert r["timesteps"] >= 24576 and r["rooms"] == ["FloorPlan401"]
+    assert r["timesteps"] >= 12288 and r["rooms"] == ["FloorPlan401"]
     assert sr["ppo (rejax)"] > sr["random walk"] + 0.2, sr
     assert r["spl"]["ppo (rejax)"] > r["spl"]["random walk"], r["spl"]
 

@@ -140,7 +140,9 @@ def test_bf16_cbam_forward_backward(name, key):
     assert all(g.dtype == jnp.float32 and np.isfinite(np.asarray(g)).all() for g in leaves)
     assert sum(float(np.abs(np.asarray(g)).sum()) for g in leaves) > 0
     assert all(s.dtype == jnp.float32 for s in jax.tree.leaves(new_stats))
-    changed = jax.tree.map(lambda a, b: bool(np.any(np.asarray(a) != np.asarray(b))), v["batch_stats"], new_stats)
+    changed = jax.tree.map(
+        lambda a, b: bool(np.any(np.asarray(a) != np.asarray(b))), v["batch_stats"], new_stats
+    )
     assert all(jax.tree.leaves(changed)), "every BatchNorm's statistics move in train mode"
 
 
@@ -190,5 +192,7 @@ def test_jitted_train_step_reduces_loss(name, key):
         losses.append(float(loss))
     assert all(np.isfinite(losses))
     assert losses[-1] < 0.7 * losses[0], losses
-    moved = jax.tree.map(lambda a, b: bool(np.any(np.asarray(a) != np.asarray(b))), v["batch_stats"], state[1])
+    moved = jax.tree.map(
+        lambda a, b: bool(np.any(np.asarray(a) != np.asarray(b))), v["batch_stats"], state[1]
+    )
     assert all(jax.tree.leaves(moved))

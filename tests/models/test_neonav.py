@@ -213,7 +213,9 @@ def test_one_train_step_per_variant(key, names):
     assert np.isfinite(float(metrics["loss"])) and int(new.step) == 1
     expected = {"none": set(), "kl": {"kl", "recon"}, "sinkhorn": {"sinkhorn", "recon"}}
     assert expected[VARIANTS[name].divergence] <= set(metrics)
-    moved = jax.tree.map(lambda a, b: bool(np.any(np.asarray(a) != np.asarray(b))), state.params, new.params)
+    moved = jax.tree.map(
+        lambda a, b: bool(np.any(np.asarray(a) != np.asarray(b))), state.params, new.params
+    )
     assert all(jax.tree.leaves(moved["classifier"])) and any(jax.tree.leaves(moved["backbone"]))
     changed = lambda a, b: bool(np.any(np.asarray(a) != np.asarray(b)))
     stats_moved = jax.tree.map(changed, state.batch_stats, new.batch_stats)
