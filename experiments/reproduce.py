@@ -33,34 +33,12 @@ from pathlib import Path
 
 from experiments.reproduce_claims import claims, claims_markdown
 from experiments.reproduce_figures import draw_figures
-from experiments.reproduce_runs import (
-    ABLATION_ALIASES,
-    METHODS,
-    RunResult,
-    load_results,
-    stat,
-)
-from experiments.reproduce_runs import returns_by_room as _returns_by_room  # noqa: F401
-from experiments.reproduce_tables import NM, ROOM_COLUMNS, build_tables
+from experiments.reproduce_runs import load_results
+from experiments.reproduce_tables import build_tables
 
-# The pieces live in sibling modules (reproduce_runs: reading runs and their statistics;
-# reproduce_tables; reproduce_claims; reproduce_figures); their public names are importable
-# from here as before the split.
-__all__ = [
-    "METHODS",
-    "ABLATION_ALIASES",
-    "ROOM_COLUMNS",
-    "NM",
-    "RunResult",
-    "load_results",
-    "stat",
-    "build_tables",
-    "claims",
-    "claims_markdown",
-    "draw_figures",
-    "reproduce",
-    "main",
-]
+# The pieces live in sibling modules, each the one import path of its names: reproduce_runs
+# (reading runs, their statistics), reproduce_tables, reproduce_claims, reproduce_figures.
+__all__ = ["reproduce", "main"]
 
 
 def reproduce(

@@ -11,7 +11,9 @@ import numpy as np
 import pytest
 
 from experiments import paper_numbers, reproduce
-from experiments.reproduce_claims import VERDICTS
+from experiments.reproduce_claims import VERDICTS, claims
+from experiments.reproduce_runs import load_results, returns_by_room
+from experiments.reproduce_tables import build_tables
 
 ROOMS = ("kitchen", "living_room", "bedroom", "bathroom")
 
@@ -97,9 +99,9 @@ def results(tmp_path):
 
 
 def test_tables_hold_our_mean_and_spread_beside_the_paper(results):
-    runs = reproduce.load_results(results)
+    runs = load_results(results)
     assert sorted(r.method for r in runs) == ["Improved"] * 3 + ["NeoNav"] * 3
-    tables = reproduce.build_tables(runs)
+    tables = build_tables(runs)
     t1 = tables["table1"]["data"]
     acc = t1["Improved"]["ours"]["kitchen"]
     assert acc["mean"] == pytest.approx(60.0) and acc["n"] == 3
@@ -124,7 +126,7 @@ def test_tables_hold_our_mean_and_spread_beside_the_paper(results):
 def test_claims_follow_our_numbers(results):
     """Three seeds a method: differences of 30 points with sd 10 hold (t interval over seeds
     excludes zero); the bedroom SPL's -14 [-26.4, -1.6] does not."""
-    rows = reproduce.claims(reproduce.build_tables(reproduce.load_results(results)))
+    rows = claims(build_tables(load_results(results)))
     assert _claim(rows, "Table 2: the improved model's average SR")["verdict"] == "held"
     assert _claim(rows, "Table 2: the improved model's SPL")["verdict"] == "did not hold"
     assert _claim(rows, "Table 1: the improved model has the highest")["verdict"] == "not measured"
@@ -146,7 +148,7 @@ def test_a_worse_improved_model_does_not_hold(tmp_path):
     root = tmp_path / "r"
     _seeds(root, "neonav", (0.6, 0.65, 0.7))
     _seeds(root, "improved", (0.3, 0.35, 0.4))
-    rows = reproduce.claims(reproduce.build_tables(reproduce.load_results(root)))
+    rows = claims(build_tables(load_results(root)))
     assert _claim(rows, "Table 2: the improved model's average SR")["verdict"] == "did not hold"
     assert _claim(rows, "Figure 10")["verdict"] == "did not hold"
 
@@ -157,13 +159,13 @@ def test_overlapping_seeds_or_one_seed_are_inconclusive(tmp_path):
     root = tmp_path / "r"
     _seeds(root, "neonav", (0.3, 0.5, 0.7))
     _seeds(root, "improved", (0.35, 0.55, 0.75))
-    rows = reproduce.claims(reproduce.build_tables(reproduce.load_results(root)))
+    rows = claims(build_tables(load_results(root)))
     assert _claim(rows, "Table 2: the improved model's average SR")["verdict"] == "inconclusive"
     one = tmp_path / "one"
     _seeds(one, "neonav", (0.3,))
     _seeds(one, "improved", (0.9,))
     row = _claim(
-        reproduce.claims(reproduce.build_tables(reproduce.load_results(one))),
+        claims(build_tables(load_results(one))),
         "Table 2: the improved model's average SR",
     )
     assert row["verdict"] == "inconclusive" and "no interval" in row["difference"]
@@ -206,8 +208,8 @@ def test_reward_is_rebuilt_from_the_episodes(tmp_path):
         {"room_type": "kitchen", "steps": 20, "collisions": 0, "success": False},
     ]
     wd = _workdir(tmp_path, "w", "neonav", 0.3, episodes=eps)
-    [run] = reproduce.load_results(wd.parent)
-    got = reproduce._returns_by_room(run)
+    [run] = load_results(wd.parent)
+    got = returns_by_room(run)
     want = np.mean([10 * -0.01 + 2 * -0.1 + 10.0, 20 * -0.01])
     assert got["kitchen"] == pytest.approx(want)
 
