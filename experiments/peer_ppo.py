@@ -163,12 +163,25 @@ def markdown(r: dict) -> str:
     return "\n".join(lines)
 
 
+def _nets(text: str) -> str:
+    """``--nets``, checked before anything trains (argparse prints the message, exit 2)."""
+    bad = [n for n in text.split(",") if n not in NET_NAMES]
+    if bad or not text:
+        raise argparse.ArgumentTypeError(
+            f"unknown network(s) {bad or [text]}; choose from {sorted(NET_NAMES)}"
+        )
+    return text
+
+
 def parser() -> argparse.ArgumentParser:
     p = gymnax_ppo.parser()
     p.prog, p.description = "python -m experiments.peer_ppo", __doc__
     p.set_defaults(scenes_per_type=2, max_start_distance=6, max_steps=40, timesteps=307_200)
     p.add_argument(
-        "--nets", default="td_a3c,pixel_mlp", help=f"our trainer's networks, of {list(NET_NAMES)}"
+        "--nets",
+        default="td_a3c,pixel_mlp",
+        type=_nets,
+        help=f"our trainer's networks, comma-separated, of {list(NET_NAMES)}",
     )
     p.add_argument("--workdir", default="runs/peer_ppo", help="our runs' folder (one per net)")
     return p

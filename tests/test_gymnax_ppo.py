@@ -73,3 +73,9 @@ def test_peer_command_trains_both_on_one_task_and_episodes(tmp_path):
         ), k
     with pytest.raises(ValueError, match="--nets"):
         peer_ppo.our_config(args, 512, "resnet")
+
+
+def test_an_unknown_net_is_refused_before_anything_trains(capsys):
+    with pytest.raises(SystemExit) as e:
+        peer_ppo.parser().parse_args(TINY + ["--nets=td_a3c,resnet"])
+    assert e.value.code == 2 and "resnet" in capsys.readouterr().err
