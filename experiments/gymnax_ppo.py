@@ -19,6 +19,7 @@ import argparse
 import json
 import sys
 import time
+from dataclasses import dataclass
 from typing import Any
 
 import jax
@@ -27,7 +28,17 @@ import jax.numpy as jnp
 from neonav_jax import rollouts
 from neonav_jax.env import gymnax_env
 
-__all__ = ["build_env", "make_algo", "train", "evaluate_policies", "run", "main"]
+__all__ = [
+    "build_env",
+    "make_algo",
+    "train",
+    "evaluate_policies",
+    "Trained",
+    "train_and_evaluate",
+    "summary",
+    "run",
+    "main",
+]
 
 
 def build_env(args: argparse.Namespace):
@@ -94,29 +105,52 @@ def evaluate_policies(env, params, algo, ts, episodes: int, seed: int) -> dict[s
     return out
 
 
-def run(args: argparse.Namespace) -> dict[str, Any]:
-    """Build, train, evaluate; returns the numbers `main` prints."""
+@dataclass
+class Trained:
+    """rejax's trained PPO and its evaluation beside the random walk (`train_and_evaluate`)."""
+
+    env: Any
+    params: Any
+    algo: Any
+    train_state: Any
+    returns: Any  # [E, 128] rejax's own evaluation returns, every eval_freq
+    seconds: float  # jit(algo.train) wall time, compilation included
+    tables: dict[str, Any]  # {"ppo (rejax)", "random walk"} -> summary_tables
+
+
+def train_and_evaluate(args: argparse.Namespace) -> Trained:
+    """Build, train, evaluate (`experiments.peer_ppo` trains ours beside this)."""
     env, params = build_env(args)
     algo = make_algo(env, params, args)
-    ts, (lengths, returns), seconds = train(algo, args.seed)
+    ts, (_, returns), seconds = train(algo, args.seed)
     tables = evaluate_policies(env, params, algo, ts, args.episodes, args.seed)
-    curve = [float(r) for r in returns.mean(-1)]
+    return Trained(env, params, algo, ts, returns, seconds, tables)
+
+
+def summary(args: argparse.Namespace, t: Trained) -> dict[str, Any]:
+    """The numbers `main` prints (and writes with ``--out``)."""
+    steps = int(t.train_state.global_step)
     return {
-        "rooms": list(env.nav.bank.scene_names),
+        "rooms": list(t.env.nav.bank.scene_names),
         "image_size": args.image_size,
         "max_steps": args.max_steps,
         "max_start_distance": args.max_start_distance,
-        "timesteps": int(ts.global_step),
-        "train_seconds": seconds,
-        "env_steps_per_s": float(ts.global_step) / seconds,
+        "timesteps": steps,
+        "train_seconds": t.seconds,
+        "env_steps_per_s": steps / t.seconds,
         "device": jax.devices()[0].device_kind,
-        "rejax_eval_return": curve,
+        "rejax_eval_return": [float(r) for r in t.returns.mean(-1)],
         "episodes": args.episodes,
-        "sr": {k: t["overall"]["sr"] for k, t in tables.items()},
-        "spl": {k: t["overall"]["spl"] for k, t in tables.items()},
-        "collision_rate": {k: t["overall"]["collision_rate"] for k, t in tables.items()},
-        "path_length": {k: t["overall"]["path_length"] for k, t in tables.items()},
+        **{
+            k: {name: tab["overall"][k] for name, tab in t.tables.items()}
+            for k in ("sr", "spl", "collision_rate", "path_length")
+        },
     }
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    """Build, train, evaluate; returns the numbers `main` prints."""
+    return summary(args, train_and_evaluate(args))
 
 
 def parser() -> argparse.ArgumentParser:

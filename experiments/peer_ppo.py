@@ -105,12 +105,10 @@ def _ours(args, frames: int, workdir: Path, net: str):
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
     """Train both, evaluate all three on the same episodes; returns the numbers printed."""
-    env, params = gymnax_ppo.build_env(args)
-    algo = gymnax_ppo.make_algo(env, params, args)
-    ts, _, rejax_s = gymnax_ppo.train(algo, args.seed)
-    rejax_frames = int(ts.global_step)
-    tables = gymnax_ppo.evaluate_policies(env, params, algo, ts, args.episodes, args.seed)
-    nav, nav_params = env.nav, env.nav_params(params)
+    rejax = gymnax_ppo.train_and_evaluate(args)
+    rejax_frames, rejax_s = int(rejax.train_state.global_step), rejax.seconds
+    tables = dict(rejax.tables)
+    nav, nav_params = rejax.env.nav, rejax.env.nav_params(rejax.params)
     frames, seconds = {"ppo (rejax)": rejax_frames}, {"ppo (rejax)": rejax_s}
     for net in args.nets.split(","):
         name = NET_NAMES.get(net, net)
@@ -144,6 +142,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         },
         "device": jax.devices()[0].device_kind,
         "policies": rows,
+        "rejax": gymnax_ppo.summary(args, rejax),  # what `experiments.gymnax_ppo` prints
     }
 
 

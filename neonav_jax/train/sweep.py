@@ -246,11 +246,14 @@ def evaluate_group(
     max_steps: int,
     greedy: bool = True,
     mesh=None,
+    programs: dict | None = None,
 ):
     """Per-run records (numpy dicts, as `rollouts.run_episodes` returns) for R stacked learners.
     ``wall_time_s`` is each run's share of the vmapped program's time (compilation excluded).
     Over `rollouts.COMPACT_EVERY` steps (Table 4's 1000) the runs go one by one through
-    `rollouts.run_episodes`, which drops finished episodes from the batch as it goes."""
+    `rollouts.run_episodes`, which drops finished episodes from the batch as it goes.
+    `programs` (a dict) keeps the compiled evaluation for the next call with the same sizes
+    (a ``run_by_run`` group's next run: no second trace and compile)."""
     if max_steps > rollouts.COMPACT_EVERY:
 
         def policy(whole, obs, prev_action, key):  # the learner an argument: one program
@@ -265,8 +268,12 @@ def evaluate_group(
             )
             for i in range(n)
         ]  # fmt: skip
-    fn = make_group_eval(env, act_fn, episodes, max_steps, greedy, mesh)
-    compiled = fn.lower(params, key, train_states).compile()
+    programs = {} if programs is None else programs
+    name = ("eval", int(episodes), int(max_steps), bool(greedy))
+    if name not in programs:
+        fn = make_group_eval(env, act_fn, episodes, max_steps, greedy, mesh)
+        programs[name] = fn.lower(params, key, train_states).compile()
+    compiled = programs[name]
     t0 = time.perf_counter()
     out = jax.block_until_ready(compiled(params, key, train_states))
     wall = time.perf_counter() - t0
@@ -304,23 +311,44 @@ def _group_dir(workdir: Path, group: str) -> Path:
     return workdir / group
 
 
-def algorithm(sweep, runs: Sequence[Run], world, learner, mesh, status: dict, save_status, gdir):
+def algorithm(
+    sweep,
+    runs: Sequence[Run],
+    world,
+    learner,
+    mesh,
+    status: dict,
+    save_status,
+    gdir,
+    programs: dict | None = None,
+):
     """A group's R runs as one `loop.Algorithm`: the vmapped chunk, a metric folder per run, a
     run that diverges marked in `status` (``diverged_at``, ``diverged_term``) while the others
-    go on, and at the end each run's final learner saved as a single-run checkpoint."""
+    go on, and at the end each run's final learner saved as a single-run checkpoint.
+
+    `programs` (a dict) holds the group's jitted chunk, evaluations and random-walk records
+    across calls: a ``run_by_run`` group's runs differ only in data (seed, loss weights,
+    learning rate, all arrays), so its second run traces and compiles nothing again."""
+    programs = {} if programs is None else programs
     cfg0 = runs[0].config
     train_env, test_env, env_params = world
     model, loss_fn, act_fn, _ = learner
     carry, train_keys, weights = init_group(runs, train_env, env_params, model)
+    # The optimizer is a static field of the train state, part of the jitted chunk's cache key:
+    # one object for the group's calls (the same transformation; learning rates are state).
+    tx = programs.setdefault("tx", carry.train_state.tx)
+    carry = carry.replace(train_state=carry.train_state.replace(tx=tx))
     train_keys, weights = parallel.shard_batch_axis((train_keys, weights), mesh)
-    chunk_fn = make_group_chunk(train_env, env_params, loss_fn, act_fn, cfg0, mesh=mesh)
-    during = None
+    if "chunk" not in programs:
+        programs["chunk"] = make_group_chunk(
+            train_env, env_params, loss_fn, act_fn, cfg0, mesh=mesh
+        )
+    chunk_fn = programs["chunk"]
 
     def evaluate_during(c) -> list[dict]:
-        nonlocal during
         params = evaluation.eval_params(cfg0, env_params)
-        if during is None:  # compiled once, at the first evaluation
-            during = make_group_eval(
+        if "during" not in programs:  # compiled once, at the first evaluation
+            programs["during"] = make_group_eval(
                 test_env,
                 act_fn,
                 cfg0.eval.episodes_during_training,
@@ -328,6 +356,7 @@ def algorithm(sweep, runs: Sequence[Run], world, learner, mesh, status: dict, sa
                 cfg0.eval.get("greedy", True),
                 mesh,
             )
+        during = programs["during"]
         out = jax.device_get(during(params, jax.random.PRNGKey(cfg0.eval.seed), c.train_state))
         tables = []
         for i in range(len(runs)):
@@ -358,8 +387,9 @@ def algorithm(sweep, runs: Sequence[Run], world, learner, mesh, status: dict, sa
         if cfg0.eval.at_end:
             budgets = [int(m) for m in sweep.get("extra_eval_max_steps", ())]
             final_evaluation(
-                cfg0, gdir, world, act_fn, c.train_state, step, budgets, results, writers, mesh
-            )
+                cfg0, gdir, world, act_fn, c.train_state, step, budgets, results, writers, mesh,
+                programs,
+            )  # fmt: skip
         return results
 
     def chunk(c, start):
@@ -444,13 +474,13 @@ def run_group(
         )
 
     save_status()
-    records = []
+    records, programs = [], {}  # one group's programs, shared by its parts
     for part in parts:
         done = gdir / part[0].name / "record.json"
         if by_run and resume and done.exists():  # this run finished in an earlier call
             records.append(json.loads(done.read_text()))
             continue
-        algo = algorithm(sweep, part, world, learner, mesh, status, save_status, gdir)
+        algo = algorithm(sweep, part, world, learner, mesh, status, save_status, gdir, programs)
         timing = gdir / part[0].name if by_run else gdir
         paths = loop.Paths(ckpt_dir(part), [gdir / r.name for r in part], timing)
         results = loop.run(algo, cfg0, paths, resume, verbose=verbose)
@@ -464,11 +494,24 @@ def run_group(
 
 
 def final_evaluation(
-    cfg0, gdir: Path, world, act_fn, train_states, step: int, extra_budgets, results, writers, mesh
+    cfg0,
+    gdir: Path,
+    world,
+    act_fn,
+    train_states,
+    step: int,
+    extra_budgets,
+    results,
+    writers,
+    mesh,
+    programs: dict | None = None,
 ) -> None:
     """Each run and the random walk on the same test episodes, at ``config.eval.max_steps``
     and each of `extra_budgets`; tables in each run's ``eval/`` (``eval/test-step<N>-max<M>/``
-    for the extra budgets), the first budget's overall metrics to its metrics.jsonl."""
+    for the extra budgets), the first budget's overall metrics to its metrics.jsonl.
+    `programs` (a dict shared by a group's calls) keeps the compiled evaluations and the
+    random walk's records per budget: the walk's episodes are the same for every run."""
+    programs = {} if programs is None else programs
     _, test_env, env_params = world
     budgets = [int(cfg0.eval.max_steps), *extra_budgets]
     key = jax.random.PRNGKey(cfg0.eval.seed)
@@ -484,10 +527,14 @@ def final_evaluation(
             budget,
             cfg0.eval.get("greedy", True),
             mesh,
+            programs,
         )
-        rw = rollouts.run_episodes(
-            test_env, params, rollouts.random_policy, key, cfg0.eval.episodes, budget
-        )
+        walk = ("random walk", int(cfg0.eval.episodes), budget)
+        if walk not in programs:
+            programs[walk] = rollouts.run_episodes(
+                test_env, params, rollouts.random_policy, key, cfg0.eval.episodes, budget
+            )
+        rw = programs[walk]
         meta = {
             "episodes": int(cfg0.eval.episodes),
             "max_steps": budget,

@@ -253,7 +253,16 @@ def test_run_by_run_sweep_equals_the_vmapped_one(swept, sweep_cfg, tmp_path, mon
     workdir, result = swept
     cfg = apply_overrides(sweep_cfg, ["run_by_run=True"])
     out = tmp_path / "by_run"
+    made = []
+    real = sweep.make_group_chunk
+    monkeypatch.setattr(
+        sweep, "make_group_chunk", lambda *a, **k: made.append(real(*a, **k)) or made[-1]
+    )
     res = sweep.run_sweep(cfg, out, verbose=False)
+    # The runs differ only in data (seed, weights, learning rate): one chunk for the group,
+    # traced once, so the second run traced and compiled nothing of its training again.
+    assert len(made) == 1
+    assert getattr(made[0], "step_fn", made[0])._cache_size() == 1
     runs = sweep.expand_runs(sweep_cfg, "neonav")
     for run in runs:
         assert (out / "neonav" / "checkpoints" / run.name).is_dir()
