@@ -11,6 +11,10 @@ from neonav_jax.env import AutoReset, EnvConfig, EnvParams, NavEnv, core
 
 S = 8
 
+# One worker runs this module (`make test`: --dist loadgroup): its module fixtures and their
+# compiled programs are built once, not once per xdist worker.
+pytestmark = pytest.mark.xdist_group("env_api")
+
 
 @pytest.fixture(scope="module")
 def env(toy_bank):

@@ -13,6 +13,10 @@ import pytest
 
 from neonav_jax.env import EnvConfig, NavEnv, core
 
+# One worker runs this module (`make test`: --dist loadgroup): its module fixtures and their
+# compiled programs are built once, not once per xdist worker.
+pytestmark = pytest.mark.xdist_group("goal_pose")
+
 ROOMS = (0, 20, 40, 60)  # the first training room of each room type
 N_EPISODES = 256
 N_STEPS = 12

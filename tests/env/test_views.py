@@ -12,6 +12,10 @@ import pytest
 from neonav_jax.env import EnvConfig, NavEnv
 from neonav_jax.env.views import ViewTableTooLarge, build_view_table, table_bytes
 
+# One worker runs this module (`make test`: --dist loadgroup): its module fixtures and their
+# compiled programs are built once, not once per xdist worker.
+pytestmark = pytest.mark.xdist_group("views")
+
 
 @pytest.fixture(scope="module")
 def rooms_env():
