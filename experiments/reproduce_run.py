@@ -1,16 +1,17 @@
 """The whole reproduction as one resumable command: the imitation sweep (ablation A, NeoNav,
-the improved model; three seeds each, vmapped), the four learned baselines, the random walk,
-then every table, the claims and the figures (`reproduce.reproduce`).
+the improved model; three seeds each, one after another), the four learned baselines, the
+random walk, then every table, the claims and the figures (`reproduce.reproduce`).
 
     python -m experiments.reproduce run --cpu --workdir runs/cpu_claims [--stages ...]
 
 Stages run one after another, each in its own folder under the workdir (``sweep/``,
 ``baselines/<name>/seed_<k>/``: every baseline, the random walk too, with the seeds of
-`SEEDS`, one stage ``<name>:<k>`` each, seed by seed); a stage whose evaluation is written is
-skipped, and one cut short resumes from its checkpoints (the drivers' own resume), so
-rerunning the command after an interruption finishes the job. ``stages.json`` records each
-stage's wall time and device; ``reproduction/`` gets the tables (``claims.md``,
-``reproduction.md``, ``results.json``, ``fig8.png`` .. ``fig12.png``).
+`SEEDS`, one stage ``<name>:<k>`` each, seed by seed; Table 4's baselines, `TABLE4`, are also
+evaluated within 1000 steps); a stage whose evaluation is written is skipped, and one cut
+short resumes from its checkpoints (the drivers' own resume), so rerunning the command after
+an interruption finishes the job. ``stages.json`` records each stage's wall time and device;
+``reproduction/`` gets the tables (``claims.md``, ``reproduction.md``, ``results.json``,
+``fig8.png`` .. ``fig12.png``).
 
 --cpu: the CPU sizes (experiments/configs/sweeps/cpu_claims.py and the baselines with
 `common.cpu`: 32x32 views, small backbones, 96,000 frames a run); without it the paper's sizes
@@ -31,10 +32,10 @@ import jax
 
 from experiments.configs.baselines import common
 from experiments.reproduce import reproduce
-from neonav_jax.train import baselines, sweep
+from neonav_jax.train import baselines, sweep, workdir_eval
 from neonav_jax.train.config import apply_overrides, load_config
 
-__all__ = ["BASELINES", "SEEDS", "Stage", "plan", "run", "main"]
+__all__ = ["BASELINES", "SEEDS", "TABLE4", "TABLE4_STEPS", "Stage", "plan", "run", "main"]
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "experiments" / "configs"
@@ -43,6 +44,11 @@ BASELINES = ("td_a3c", "gla3c", "lstm_nav", "hausr", "random_walk")
 #: The seeds of each baseline, as the sweep's (`config.seed`: the initialisation and the
 #: training draws; for the random walk, its actions on the same episodes).
 SEEDS = (0, 1, 2)
+#: Table 4's baselines (the paper's rows beside NeoNav and ours): their stages also evaluate
+#: the same test episodes within `TABLE4_STEPS` actions, as the sweep does
+#: (``extra_eval_max_steps``), into ``eval/test-step<N>-max1000/``.
+TABLE4 = ("gla3c", "hausr")
+TABLE4_STEPS = 1000
 
 
 @dataclass(frozen=True)
@@ -71,12 +77,23 @@ def _baseline_stage(workdir: Path, name: str, seed: int, cpu: bool) -> Stage:
     cfg = apply_overrides(cfg, [f"seed={seed}"])
     baselines.check(cfg)
     out = workdir / "baselines" / name / f"seed_{seed}"
-    return Stage(
-        f"{name}:{seed}",
-        out,
-        out / "eval" / "tables.json",
-        lambda: baselines.train_and_evaluate_rl(cfg, out),
-    )
+    tables = out / "eval" / "tables.json"
+    if name not in TABLE4:
+        return Stage(
+            f"{name}:{seed}", out, tables, lambda: baselines.train_and_evaluate_rl(cfg, out)
+        )
+    step = 0 if cfg.trainer == "none" else int(cfg.total_steps)  # the final checkpoint's
+    extra = out / "eval" / f"test-step{step}-max{TABLE4_STEPS}" / "tables.json"
+
+    def start():
+        if not tables.exists():  # trained and evaluated in an earlier call: only Table 4's
+            res = baselines.train_and_evaluate_rl(cfg, out)
+            if isinstance(res, dict) and "interrupted_at" in res:
+                return res
+        workdir_eval.evaluate_workdir_rl(cfg, out, max_steps=TABLE4_STEPS)
+        return {}
+
+    return Stage(f"{name}:{seed}", out, extra, start)
 
 
 def plan(workdir: str | Path, cpu: bool = True) -> list[Stage]:

@@ -12,7 +12,9 @@ from pathlib import Path
 import pytest
 
 from experiments import reproduce, reproduce_run
+from experiments.configs.baselines import common
 from experiments.reproduce_run import Stage
+from neonav_jax.train.config import apply_overrides, load_config
 
 
 def test_plan_loads_every_stage_at_cpu_size(tmp_path):
@@ -23,6 +25,38 @@ def test_plan_loads_every_stage_at_cpu_size(tmp_path):
     assert stages[0].finished == tmp_path / "sweep" / "summary.json"
     second = 1 + len(reproduce_run.BASELINES)  # td_a3c's second seed
     assert stages[second].workdir == tmp_path / "baselines" / "td_a3c" / f"seed_{seeds[1]}"
+
+
+def test_table4_baselines_are_also_evaluated_within_1000_steps(tmp_path, monkeypatch):
+    """GLA3C's and HAUSR's stages end with the 1000-step evaluation (Table 4), and a rerun
+    after training finished runs only that evaluation; other baselines end at their tables."""
+    calls = []
+
+    def train(cfg, out):
+        calls.append(("train", cfg.model.variant))
+        (out / "eval").mkdir(parents=True, exist_ok=True)
+        (out / "eval" / "tables.json").write_text("{}")
+        return {}
+
+    def evaluate(cfg, out, max_steps):
+        calls.append(("evaluate", max_steps))
+
+    monkeypatch.setattr(reproduce_run.baselines, "train_and_evaluate_rl", train)
+    monkeypatch.setattr(reproduce_run.workdir_eval, "evaluate_workdir_rl", evaluate)
+    stages = {s.name: s for s in reproduce_run.plan(tmp_path, cpu=True)}
+    assert set(reproduce_run.TABLE4) == {"gla3c", "hausr"}
+    td, gla = stages["td_a3c:0"], stages["gla3c:1"]
+    assert td.finished == td.workdir / "eval" / "tables.json"
+    # The folder `experiments.evaluate --max-steps 1000` writes after the final update.
+    cfg = load_config(reproduce_run.CONFIGS / "baselines" / "gla3c.py")
+    final = apply_overrides(cfg, common.cpu(cfg)).total_steps
+    assert gla.finished == gla.workdir / "eval" / f"test-step{final}-max1000" / "tables.json"
+    gla.start()
+    assert calls == [("train", "gla3c"), ("evaluate", 1000)]
+    gla.start()  # trained and evaluated before: Table 4's evaluation only
+    assert calls[2:] == [("evaluate", 1000)]
+    td.start()
+    assert calls[3:] == [("train", "td_a3c")]
 
 
 def _fake_stage(root: Path, name: str, calls: list, interrupt_once: set) -> Stage:
