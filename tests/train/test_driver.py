@@ -34,14 +34,20 @@ def _close(a, b, rtol: float) -> bool:
     return math.isclose(a, b, rel_tol=rtol, abs_tol=1e-6)
 
 
+# The gradient's norm amplifies another CPU's reduction order more than any other metric: on an
+# AVX-512 host the imitation run's step-10 grad_norm was 1.6e-3 off the golden while its loss
+# agreed to 1e-6 and its KL to 7e-5 (session 14). A behaviour change moves the loss too.
+RTOL_OF = {"train/grad_norm": 1e-2}
+
+
 def assert_matches_golden(path: Path, golden: Path, rtol: float = 1e-3) -> None:
     """Same records, same steps, same keys; values equal up to `rtol` (another CPU may round
-    reductions differently)."""
+    reductions differently; `RTOL_OF` names the metrics that get more)."""
     got, want = _records(path), _records(golden)
     assert [sorted(r) for r in got] == [sorted(r) for r in want]
     assert [r["step"] for r in got] == [r["step"] for r in want]
     for g, w in zip(got, want, strict=True):
-        bad = {k: (g[k], w[k]) for k in w if not _close(g[k], w[k], rtol)}
+        bad = {k: (g[k], w[k]) for k in w if not _close(g[k], w[k], RTOL_OF.get(k, rtol))}
         assert not bad, f"step {w['step']}: {bad}"
 
 
