@@ -1,6 +1,6 @@
 # Two commands do all set-up on a fresh machine with only python3:
 #   make train   # virtualenv + package, then the main job on the bundled default config
-#   make test    # the same virtualenv + dev/torch extras, then the whole test suite
+#   make test    # the same virtualenv + the dev extra, then the whole test suite
 PYTHON ?= python3
 VENV   := .venv
 PY     := $(VENV)/bin/python
@@ -17,7 +17,7 @@ $(VENV)/.base: pyproject.toml
 	touch $@
 
 $(VENV)/.dev: $(VENV)/.base
-	$(PIP) install -e '.[dev,torch]'
+	$(PIP) install -e '.[dev]'
 	touch $@
 
 train: $(VENV)/.base

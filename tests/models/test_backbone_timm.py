@@ -1,160 +1,117 @@
-"""Flax backbones against timm: imported weights give timm's outputs (eval mode, float32).
+"""The timm golden file against timm itself (torch and timm installed; skipped without them).
 
-Nothing is downloaded: timm models are built with ``pretrained=False`` and random weights,
-BatchNorm affine parameters and running statistics are randomised before the import (fresh
-statistics would make every BN nearly the identity), and the comparison runs at 64x64 and at
-sizes whose feature maps are odd (80: 20 -> 10 -> 5 -> 3; 45: 12 -> 6 -> 3 -> 2), where the
-ceil-mode avg-down shortcut and the avd pooling must agree in size and value.
+tests/models/test_backbone_golden.py holds the Flax backbones to ``tests/data/golden/timm.npz``
+without torch; this module holds that file to timm: the same keys and shapes, and timm's
+outputs for the same numpy weights (`timm_cases`). Run as a script, it writes the file:
+
+    pip install -e '.[torch]' && python tests/models/test_backbone_timm.py
+
+Nothing is downloaded: timm models are built with ``pretrained=False``; eval mode, float32.
 """
 
 from __future__ import annotations
 
-import functools
 import os
+import sys
+from pathlib import Path
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
-import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # timm_cases, when run as a script
+import timm_cases as tc  # noqa: E402
 
 torch = pytest.importorskip("torch")
 timm = pytest.importorskip("timm")
 
-from timm.models.resnest import ResNestBottleneck  # noqa: E402
-from timm.models.resnet import Bottleneck, ResNet  # noqa: E402
-
-from neonav_jax.models.backbones import get_backbone  # noqa: E402
-from neonav_jax.models.backbones.common import avg_pool_ceil, avg_pool_torch  # noqa: E402
-from neonav_jax.models.backbones.timm_import import load_timm_state_dict  # noqa: E402
-
-RTOL = 1e-4  # max |flax - timm| / max |timm|
-jit = functools.partial(
-    jax.jit,
-    compiler_options={
-        "xla_backend_optimization_level": 0,
-        "xla_llvm_disable_expensive_passes": True,
-    },
-)
+# Same torch build: timm's outputs repeat to float noise; another CPU or torch may round
+# reductions differently, far below the 1e-4 the Flax side is held to.
+RTOL = 1e-5
 
 
-def randomize_bn(model: torch.nn.Module, seed: int = 1) -> torch.nn.Module:
-    """Random BN scale, shift and running statistics; eval mode."""
-    g = torch.Generator().manual_seed(seed)
-    for m in model.modules():
-        if isinstance(m, torch.nn.BatchNorm2d):
-            m.weight.data = torch.rand(m.weight.shape, generator=g) + 0.5
-            m.bias.data = torch.randn(m.bias.shape, generator=g) * 0.1
-            m.running_mean.data = torch.randn(m.running_mean.shape, generator=g) * 0.1
-            m.running_var.data = torch.rand(m.running_var.shape, generator=g) + 0.5
+def build(case: str) -> torch.nn.Module:
+    """The case's timm model with `timm_cases.state_dict` loaded, in eval mode."""
+    from timm.models import resnest, resnet
+
+    spec = tc.CASES[case]["timm"]
+    if isinstance(spec, str):
+        model = timm.create_model(spec, pretrained=False)
+    else:
+        kw = dict(spec)
+        block = getattr(resnest if kw["block"] == "ResNestBottleneck" else resnet, kw.pop("block"))
+        model = resnet.ResNet(block=block, **kw)
+    params = {k for k, _ in model.named_parameters()}
+    manifest = tc.manifest_of(model.state_dict(), params)
+    model.load_state_dict({k: torch.from_numpy(v) for k, v in tc.state_dict(manifest).items()})
+    model.manifest = manifest
     return model.eval()
 
 
-def relative_error(a, b) -> float:
-    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
-    return float(np.abs(a - b).max() / np.abs(b).max())
-
-
-def compare(module, model, sizes, batch=2) -> dict[int, tuple[float, float]]:
-    """Relative errors of (feature map, logits) per input size."""
-    variables = load_timm_state_dict(module, model.state_dict())
-    apply = jit(functools.partial(module.apply, train=False))
-    errors = {}
-    for size in sizes:
-        x = np.random.default_rng(size).uniform(size=(batch, size, size, 3)).astype(np.float32)
+def outputs(case: str, model: torch.nn.Module) -> dict[str, np.ndarray]:
+    """``{case}/{size}/fmap`` (NHWC) and ``{case}/{size}/logits`` for the case's sizes."""
+    out = {}
+    for size in tc.CASES[case]["sizes"]:
+        x = torch.from_numpy(tc.inputs(size).transpose(0, 3, 1, 2))
         with torch.no_grad():
-            fmap_t = model.forward_features(torch.from_numpy(x.transpose(0, 3, 1, 2)))
-            logits_t = model.forward_head(fmap_t).numpy()
-        logits, fmap = apply(variables, x)
-        assert fmap.shape == tuple(fmap_t.permute(0, 2, 3, 1).shape)
-        errors[size] = (
-            relative_error(fmap, fmap_t.permute(0, 2, 3, 1).numpy()),
-            relative_error(logits, logits_t),
-        )
-    return errors
+            fmap = model.forward_features(x)
+            logits = model.forward_head(fmap)
+        out[f"{case}/{size}/fmap"] = fmap.permute(0, 2, 3, 1).numpy()
+        out[f"{case}/{size}/logits"] = logits.numpy()
+    return out
 
 
-def n_params(tree) -> int:
-    return sum(int(np.prod(x.shape)) for x in jax.tree.leaves(tree))
+def pool_outputs() -> dict[str, np.ndarray]:
+    """torch's ceil-mode avg-down pool (count_include_pad=False) and avd pool (True)."""
+    out = {}
+    for size in tc.POOL_SIZES:
+        xt = torch.from_numpy(tc.pool_input(size).transpose(0, 3, 1, 2))
+        down = torch.nn.AvgPool2d(2, 2, ceil_mode=True, count_include_pad=False)(xt)
+        avd = torch.nn.AvgPool2d(3, 2, padding=1)(xt)
+        out[f"pool/{size}/down"] = down.numpy().transpose(0, 2, 3, 1)
+        out[f"pool/{size}/avd"] = avd.numpy().transpose(0, 2, 3, 1)
+    return out
 
 
-TINY_CASES = {
-    "resnet50": (
-        lambda: ResNet(
-            block=Bottleneck, layers=[2, 1, 1, 1], channels=(8, 16, 32, 64), num_classes=10
-        ),
-        dict(width=8, stage_sizes=(2, 1, 1, 1), stem_width=64, num_classes=10),
-    ),
-    "resnest50": (
-        lambda: ResNet(
-            block=ResNestBottleneck,
-            layers=[2, 1, 1, 1],
-            stem_type="deep",
-            stem_width=8,
-            avg_down=True,
-            channels=(8, 16, 32, 64),
-            block_args=dict(radix=2, avd=True, avd_first=False),
-            num_classes=10,
-        ),
-        dict(width=8, stage_sizes=(2, 1, 1, 1), stem_width=8, num_classes=10),
-    ),
-}
+@pytest.fixture(scope="module")
+def golden():
+    return tc.load_golden()
 
 
-@pytest.mark.parametrize("name", sorted(TINY_CASES))
-def test_tiny_parity(name):
-    """Same code paths as the full models at 1/8 width: 64x64 and two odd sizes."""
-    torch.manual_seed(0)
-    make_timm, kwargs = TINY_CASES[name]
-    model = randomize_bn(make_timm())
-    module = get_backbone(name, **kwargs)
-    errors = compare(module, model, sizes=(64, 80, 45))
-    print(f"tiny {name} vs timm: relative errors (feature map, logits) {errors}")
-    assert all(e < RTOL for pair in errors.values() for e in pair), errors
+@pytest.mark.parametrize("case", sorted(c for c in tc.CASES if c.startswith("tiny")))
+def test_golden_is_timms_output(golden, case):
+    model = build(case)
+    assert golden["manifest"][case] == model.manifest
+    for name, want in outputs(case, model).items():
+        assert tc.relative_error(golden["out"][name], want) < RTOL, name
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name, timm_name", [("resnet50", "resnet50"), ("resnest50", "resnest50d")])
-def test_full_size_parity(name, timm_name):
-    """timm's full model with its 1000-class head: parameter count and outputs at 64 and 80."""
-    torch.manual_seed(0)
-    model = randomize_bn(timm.create_model(timm_name, pretrained=False))
-    module = get_backbone(name, num_classes=1000)
-    variables = jax.eval_shape(
-        lambda: module.init(jax.random.key(0), jnp.zeros((1, 64, 64, 3)), train=False)
-    )
-    assert n_params(variables["params"]) == sum(p.numel() for p in model.parameters())
-    errors = compare(module, model, sizes=(64, 80))
-    print(f"{name} vs timm {timm_name}: relative errors (feature map, logits) {errors}")
-    assert all(e < RTOL for pair in errors.values() for e in pair), errors
+@pytest.mark.parametrize("case", ["resnet50", "resnest50d"])
+def test_golden_is_timms_output_full_size(golden, case):
+    model = build(case)
+    assert golden["manifest"][case] == model.manifest
+    for name, want in outputs(case, model).items():
+        assert tc.relative_error(golden["out"][name], want) < RTOL, name
 
 
-def test_import_rejects_mismatched_models():
-    model = ResNet(block=Bottleneck, layers=[1, 1, 1, 1], channels=(8, 16, 32, 64))
-    sd = model.state_dict()
-    wider = get_backbone("resnet50", width=16, stage_sizes=(1, 1, 1, 1), num_classes=1000)
-    with pytest.raises(ValueError, match="does not fit"):
-        load_timm_state_dict(wider, sd)
-    same = get_backbone(
-        "resnet50", width=8, stage_sizes=(1, 1, 1, 1), stem_width=64, num_classes=1000
-    )
-    load_timm_state_dict(same, sd)  # fits
-    with pytest.raises(ValueError, match="unfilled.*layer1_0/conv1"):
-        load_timm_state_dict(same, {k: v for k, v in sd.items() if k != "layer1.0.conv1.weight"})
-    deeper = get_backbone(
-        "resnet50", width=8, stage_sizes=(2, 1, 1, 1), stem_width=64, num_classes=1000
-    )
-    with pytest.raises(ValueError, match="layer1_1"):
-        load_timm_state_dict(deeper, sd)
+def test_golden_keys_and_pools_are_timms(golden):
+    assert golden["manifest"]["one_block_resnet50"] == build("one_block_resnet50").manifest
+    for name, want in pool_outputs().items():
+        np.testing.assert_allclose(golden["out"][name], want, atol=1e-7)
 
 
-@pytest.mark.parametrize("size", [4, 5, 6, 7, 9])
-def test_pooling_matches_torch(size):
-    """Ceil-mode avg-down pool (count_include_pad=False) and avd pool (count_include_pad=True)."""
-    x = np.random.default_rng(size).normal(size=(2, size, size + 2, 3)).astype(np.float32)
-    xt = torch.from_numpy(x.transpose(0, 3, 1, 2))
-    down = torch.nn.AvgPool2d(2, 2, ceil_mode=True, count_include_pad=False)(xt)
-    avd = torch.nn.AvgPool2d(3, 2, padding=1)(xt)
-    np.testing.assert_allclose(avg_pool_ceil(x), down.numpy().transpose(0, 2, 3, 1), atol=1e-6)
-    np.testing.assert_allclose(avg_pool_torch(x), avd.numpy().transpose(0, 2, 3, 1), atol=1e-6)
+def write_golden(path: Path = tc.GOLDEN) -> None:
+    manifests, outs = {}, pool_outputs()
+    for case in tc.CASES:
+        model = build(case)
+        manifests[case] = model.manifest
+        outs.update(outputs(case, model))
+    versions = {"torch": torch.__version__, "timm": timm.__version__}
+    tc.save_golden(manifests, outs, versions, path)
+    print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB): {sorted(manifests)}, {versions}")
+
+
+if __name__ == "__main__":
+    write_golden()
