@@ -35,6 +35,11 @@ _flags = os.environ.get("XLA_FLAGS", "")
 _extra = [f"--{k}={v}" for k, v in FAST_COMPILE.items() if k not in _flags]  # set by hand wins
 os.environ["XLA_FLAGS"] = " ".join([_flags, *_extra]).strip()
 
+# float32 matmuls at full precision (a GPU would use TF32), set through the environment so
+# that the commands' subprocesses and the notebook kernels compile the same programs as the
+# tests' own processes and share their cache entries (the precision is part of each program).
+os.environ["JAX_DEFAULT_MATMUL_PRECISION"] = "highest"
+
 import random  # noqa: E402
 
 import jax  # noqa: E402
@@ -43,7 +48,7 @@ import pytest  # noqa: E402
 
 from neonav_jax.train.cache import enable_compilation_cache  # noqa: E402
 
-jax.config.update("jax_default_matmul_precision", "highest")
+jax.config.update("jax_default_matmul_precision", "highest")  # in case jax came in first
 enable_compilation_cache()
 
 SEED = 0

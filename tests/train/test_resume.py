@@ -2,7 +2,7 @@
 
 One uninterrupted run is the reference; an interrupted-and-resumed run of the same config must
 end with the same parameters and the same metrics.jsonl (which also shows that two runs of one
-config and seed are identical).
+config and seed are identical, one in this process and one across three).
 """
 
 from __future__ import annotations
@@ -103,11 +103,20 @@ def _final_params(workdir: Path):
     return step, jax.tree_util.tree_leaves(tree["params"])
 
 
+# The uninterrupted runs (the reference, the last resume) and the refusals run the command in
+# this process (`experiments.train.main`, the subprocess's exit status and stderr): no
+# interpreter, import and world to start again, and the subprocesses, which compile the same
+# programs (tests/conftest.py), load them from the compilation cache.
+def _main(workdir: Path, *extra: str) -> int:
+    from experiments import train
+
+    return train.main(_cmd(workdir, *extra)[3:])
+
+
 @pytest.fixture(scope="module")
-def reference(tmp_path_factory, env_vars):
+def reference(tmp_path_factory):
     workdir = tmp_path_factory.mktemp("reference")
-    proc = _run(workdir, env_vars)
-    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert _main(workdir) == 0
     return workdir
 
 
@@ -146,9 +155,9 @@ def test_kill_and_interrupt_then_resume_matches_uninterrupted(reference, tmp_pat
     assert proc.returncode == 0, err[-3000:]
     assert f"ignoring incomplete checkpoint {tmp[0]}" in out, out[-2000:]
     assert f"resumed from {ckpts / '5'}" in out, out[-2000:]
-    # 3) Resume to the end.
-    proc = _run(workdir, env_vars)
-    assert proc.returncode == 0, proc.stderr[-3000:]
+    # 3) Resume to the end, in this process: the killed and interrupted runs' checkpoints are
+    # all it reads.
+    assert _main(workdir) == 0
     step_a, params_a = _final_params(reference)
     step_b, params_b = _final_params(workdir)
     assert step_a == step_b == 20
@@ -157,14 +166,6 @@ def test_kill_and_interrupt_then_resume_matches_uninterrupted(reference, tmp_pat
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     assert (workdir / "metrics.jsonl").read_text() == (reference / "metrics.jsonl").read_text()
     assert (workdir / "learning_curves.png").stat().st_size > 0
-
-
-# The refusals run the command in this process (`experiments.train.main`, the exit status and
-# stderr of the subprocess form): no interpreter, import and world to start again.
-def _main(workdir: Path, *extra: str) -> int:
-    from experiments import train
-
-    return train.main(_cmd(workdir, *extra)[3:])
 
 
 def test_other_config_is_refused_unless_forced(reference, capsys):
