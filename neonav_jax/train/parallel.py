@@ -14,6 +14,7 @@ from __future__ import annotations
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
@@ -71,19 +72,32 @@ def check_divisible(num_envs: int, mesh: Mesh) -> None:
         )
 
 
+def on_host(x: Any) -> Any:
+    """A leaf as numpy, or `x` itself for typed PRNG keys (numpy has no dtype for them).
+
+    Host-side stacking, slicing and placing go through numpy: on a jax array each would
+    compile one tiny XLA program per leaf shape (a device-to-sharded `device_put` is a
+    compiled slice: 46 of them for the tiny model's carry)."""
+    if isinstance(x, jax.Array) and jnp.issubdtype(x.dtype, jax.dtypes.prng_key):
+        return x
+    return np.asarray(x)
+
+
+def _place(tree: Any, sharding: NamedSharding) -> Any:
+    return jax.tree_util.tree_map(lambda x: jax.device_put(on_host(x), sharding), tree)
+
+
 def shard_batch_axis(tree: Any, mesh: Mesh) -> Any:
     """Place every array of `tree` split along axis 0 over the mesh's "data" axis."""
     if mesh.devices.size == 1:
         return tree
-    sharding = NamedSharding(mesh, PartitionSpec("data"))
-    return jax.tree_util.tree_map(lambda x: jax.device_put(x, sharding), tree)
+    return _place(tree, NamedSharding(mesh, PartitionSpec("data")))
 
 
 def replicate(tree: Any, mesh: Mesh) -> Any:
     if mesh.devices.size == 1:
         return tree
-    sharding = NamedSharding(mesh, PartitionSpec())
-    return jax.tree_util.tree_map(lambda x: jax.device_put(x, sharding), tree)
+    return _place(tree, NamedSharding(mesh, PartitionSpec()))
 
 
 def initialize_distributed(

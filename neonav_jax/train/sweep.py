@@ -151,12 +151,25 @@ def expand_runs(sweep, group: str) -> list[Run]:
 
 # ----------------------------------------------------------------------------- state
 def stack(trees: Sequence[Any]) -> Any:
-    """R pytrees of one structure -> one pytree with a leading ``[R]`` axis."""
-    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *trees)
+    """R pytrees of one structure -> one pytree with a leading ``[R]`` axis (jax arrays)."""
+
+    def one(*xs):  # on the host (`parallel.on_host`): no XLA program per leaf shape
+        host = [parallel.on_host(x) for x in xs]
+        if any(isinstance(h, jax.Array) for h in host):
+            return jnp.stack(xs)
+        return jax.device_put(np.stack(host))
+
+    return jax.tree_util.tree_map(one, *trees)
 
 
 def unstack(tree: Any, i: int) -> Any:
-    return jax.tree_util.tree_map(lambda x: x[i], tree)
+    """Run `i` of a stacked pytree (jax arrays on the default device)."""
+
+    def one(x):
+        h = parallel.on_host(x)
+        return x[i] if isinstance(h, jax.Array) else jax.device_put(h[i])
+
+    return jax.tree_util.tree_map(one, tree)
 
 
 def set_learning_rate(opt_state: Any, lr: float) -> Any:
@@ -194,7 +207,7 @@ def init_group(runs: Sequence[Run], train_env, env_params, model):
         carries.append(imitation.init_carry(train_env, env_params, state, k_env, cfg.num_envs))
         keys.append(k_train)
         weights.append(losses.LossWeights.create(**cfg.loss.weights.to_dict()))
-    return stack(carries), jnp.stack(keys), stack(weights)
+    return stack(carries), stack(keys), stack(weights)
 
 
 def make_group_chunk(
@@ -277,10 +290,11 @@ def evaluate_group(
     t0 = time.perf_counter()
     out = jax.block_until_ready(compiled(params, key, train_states))
     wall = time.perf_counter() - t0
+    out = {k: np.asarray(v) for k, v in out.items()}  # sliced on the host, not by XLA
     n = int(jax.tree_util.tree_leaves(out)[0].shape[0])
     records = []
     for i in range(n):
-        r = {k: np.asarray(v[i]) for k, v in out.items()}
+        r = {k: v[i] for k, v in out.items()}
         r["max_steps"] = int(max_steps)
         r["wall_time_s"] = wall / n
         records.append(r)
