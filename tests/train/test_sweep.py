@@ -310,3 +310,38 @@ def test_a_sweep_cut_mid_training_resumes_to_the_same_runs(swept, sweep_cfg, tmp
         (_, a), (_, b) = _params(workdir / rel / "checkpoints"), _params(cut / rel / "checkpoints")
         for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b), strict=True):
             np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+def test_stack_and_unstack_round_trip_on_the_host_without_compiling():
+    """Runs stacked and taken apart again, every dtype kept; no XLA program compiled for it
+    (a `jnp.stack` or `x[i]` per leaf compiled one per leaf shape)."""
+    import jax.numpy as jnp
+    from jax import monitoring
+
+    trees = [
+        {
+            "w": jnp.full((3, 2), i, jnp.float32),
+            "h": jnp.full((2,), i, jnp.bfloat16),
+            "n": jnp.asarray(i, jnp.int32),
+            "k": jax.random.PRNGKey(i),
+        }
+        for i in range(3)
+    ]
+    compiles = []
+
+    def listen(event, duration, **kw):
+        if event == "/jax/core/compile/backend_compile_duration":
+            compiles.append(duration)
+
+    monitoring.register_event_duration_secs_listener(listen)
+    try:
+        stacked = sweep.stack(trees)
+        back = [sweep.unstack(stacked, i) for i in range(3)]
+    finally:
+        monitoring.unregister_event_duration_listener(listen)
+    assert compiles == []  # checked: jnp.stack in `stack` fails here
+    assert stacked["w"].shape == (3, 3, 2) and stacked["h"].dtype == jnp.bfloat16
+    for a, b in zip(trees, back, strict=True):
+        for k in a:
+            assert a[k].dtype == b[k].dtype and a[k].shape == b[k].shape, k
+            np.testing.assert_array_equal(np.asarray(a[k]), np.asarray(b[k]))
