@@ -73,12 +73,15 @@ def check_divisible(num_envs: int, mesh: Mesh) -> None:
 
 
 def on_host(x: Any) -> Any:
-    """A leaf as numpy, or `x` itself for typed PRNG keys (numpy has no dtype for them).
+    """A leaf as numpy; `x` itself (a jax array) for typed PRNG keys, which numpy has no
+    dtype for, and for arrays spread over other hosts' devices, which no one host holds.
 
     Host-side stacking, slicing and placing go through numpy: on a jax array each would
     compile one tiny XLA program per leaf shape (a device-to-sharded `device_put` is a
     compiled slice: 46 of them for the tiny model's carry)."""
-    if isinstance(x, jax.Array) and jnp.issubdtype(x.dtype, jax.dtypes.prng_key):
+    if isinstance(x, jax.Array) and (
+        jnp.issubdtype(x.dtype, jax.dtypes.prng_key) or not x.is_fully_addressable
+    ):
         return x
     return np.asarray(x)
 
