@@ -310,7 +310,8 @@ def make_loss_fn(
             variables["batch_stats"] = batch_stats
         args = (batch["obs"], batch["goal"], batch["prev_action"], batch["action"])
         kwargs = dict(next_obs=batch.get("next_obs"), train=train, sample=sample_latent)
-        rngs = {"latent": k_model}
+        # "dropout": the feature-dropout regulariser of models on precomputed features
+        rngs = {"latent": k_model, "dropout": jax.random.fold_in(k_model, 1)}
         if train:
             outputs, updates = model.apply(
                 variables, *args, **kwargs, rngs=rngs, mutable=["batch_stats"]

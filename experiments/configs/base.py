@@ -84,6 +84,25 @@ def get_config() -> ml_collections.ConfigDict:
     # pixels, no ray casting per step); an error names the size if over the limit (MiB).
     c.view_table = True
     c.view_table_max_mb = 4096.0
+    # The frozen-feature path (docs/learning.md): an encoder made once on this world turns the
+    # view table into a feature table, and training steps gather features and train the heads
+    # only (the generator then makes the next view's feature: model.kwargs.generator "feature").
+    c.features = ml_collections.ConfigDict(
+        dict(
+            frozen=False,  # False: the backbone trains with the heads on pixels (end to end)
+            encoder="dense",  # random | imitation (an end-to-end phase) | dense (depth+semantic)
+            pretrain_steps=600,  # optimizer steps of the imitation or dense phase
+            pretrain_envs=64,  # the imitation phase's envs
+            pretrain_batch=128,  # the dense phase's views per step
+            pretrain_views=16384,  # the dense phase's fixed sample of training views
+            pretrain_lr=1e-3,
+            dense_grid=8,  # the dense targets' G x G cells (G divides the image side)
+            dtype="float16",  # storage of the table: float16 | float32
+            max_mb=2048.0,  # the table's memory budget (MiB); an error names the size if over
+            encode_batch=1024,  # views per encoder call while building the table
+            dropout=0.0,  # dropout on the input features while training the heads
+        )
+    )
 
     c.log_every = 100
     c.eval_every = 5_000  # 0 = only at the end

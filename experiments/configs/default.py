@@ -1,12 +1,14 @@
-"""What `make train` runs: the improved model, CPU-sized, on the bundled iTHOR rooms.
+"""What `make train` runs: the improved model on a frozen encoder's features, CPU-sized.
 
-The paper's structure (the NeoNav CVAE with a CSP-ResNeSt backbone, the pixel generator and
-the Sinkhorn term at the paper's weights) at the width a 2-core CPU trains in about ten
-minutes, the paper's split (80 training rooms, 40 held-out test rooms), 32x32 views (the GPU
-configs use 64x64), every training view looked up in the view table (rendered once, 224 MiB).
-The training recipe (docs/learning.md has the experiments behind each
-choice): image-goal episodes (the goal is the displayed pose), 64 envs, DAgger, the previous
-action dropped half the time, a start-distance curriculum and a cosine learning-rate decay.
+Three phases (docs/learning.md has the experiments behind each choice):
+1. the encoder: the improved variant's CSP-ResNeSt backbone at CPU width, pretrained on the
+   training rooms' views to predict coarse depth and semantic categories (`features.encoder`
+   "dense"; no ImageNet weights can be fetched, so this world makes its own);
+2. the feature tables: every view of the 80 training and 40 held-out rooms encoded once;
+3. the heads: the NeoNav CVAE with the Sinkhorn term at the paper's weights, its generator
+   making the next view's feature (as NeoNav's public code does), trained by imitation on
+   5,120,000 frames, DAgger, a start-distance curriculum and a cosine learning-rate decay.
+The end-to-end path (the backbone trained with the heads on pixels) is `end_to_end.py`.
 """
 
 from experiments.configs import base
@@ -17,31 +19,33 @@ def get_config():
     c.model.variant = "improved"
     c.env.image_size = 32
     c.model.backbone_kwargs = dict(width=8, stage_sizes=(1, 1, 1, 1), stem_width=8)
+    c.features.frozen = True
+    c.features.encoder = "dense"
+    c.features.pretrain_steps = 600
     c.model.kwargs = dict(
-        generator="pixel",
+        generator="feature",
         latent_dim=64,
         hidden_dim=256,
         classifier_dims=(256, 128, 64),
-        deconv_channels=(64, 32, 32, 16, 16),
-        classifier_goal=False,  # the paper's classifier inputs (True: the goal embedding too)
+        classifier_goal=True,
     )
     c.loss.kwargs.num_samples = 8
     c.optimizer.learning_rate = 1e-3
-    c.num_envs = 64
-    c.total_steps = 3000  # 192,000 frames; about 6 min of training on 2 idle cores
+    c.num_envs = 256
+    c.total_steps = 20_000  # 5,120,000 frames
     c.optimizer.decay_steps = c.total_steps
-    # On-policy imitation (DAgger-style, as Enhanced-NeoNav): half the envs follow the learner,
-    # so it sees, and gets expert labels for, the states its own mistakes lead to.
     c.dagger_prob = 0.5
     c.prev_action_dropout = 0.5
     c.curriculum.start = 5
     c.curriculum.final = 30
-    c.curriculum.steps = 1500
-    c.steps_per_chunk = 50
-    c.checkpoint_every = 500
-    c.eval_every = 1000
-    c.eval.episodes_during_training = 100
+    c.curriculum.steps = 10_000
+    c.steps_per_chunk = 500
+    c.chunk_loop = "scan"  # no convolution in the step: one lax.scan per chunk
+    c.checkpoint_every = 2_500
+    c.eval_every = 5_000
+    c.eval.episodes_during_training = 200
     c.eval.episodes = 400
     c.eval.train_episodes = 200
     c.eval.max_steps = 100
+    c.log_every = 500
     return c

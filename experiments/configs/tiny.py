@@ -1,10 +1,10 @@
 """Tests and notebooks: a few scenes, 32x32 images, a tiny backbone; a run takes seconds."""
 
-from experiments.configs import default
+from experiments.configs import end_to_end
 
 
 def get_config():
-    c = default.get_config()
+    c = end_to_end.get_config()
     # NeoNav (KL) compiles fastest; the improved variant has its own one-step tests.
     c.model.variant = "neonav"
     c.env.image_size = 32

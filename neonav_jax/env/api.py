@@ -19,7 +19,7 @@ from neonav_jax.env import core, expert, render, render_cache
 from neonav_jax.env.core import EnvConfig, EnvParams, EnvState
 from neonav_jax.scenes.bank import CELL_SIZE, SceneBank
 
-__all__ = ["NavEnv", "AutoReset", "EnvConfig", "EnvParams", "EnvState"]
+__all__ = ["NavEnv", "AutoReset", "EnvConfig", "EnvParams", "EnvState", "uniform_cell"]
 
 
 def _scene_name(bank: SceneBank, n: int) -> str:
@@ -50,6 +50,22 @@ def validate_bank(bank: SceneBank, n_headings: int) -> None:
         if not free[s, r, c]:
             raise ValueError(f"{where}: the goal pose lies in a wall or object (cell not free)")
 
+
+
+def uniform_cell(key: jax.Array, mask: jax.Array) -> jax.Array:
+    """A uniform draw among the True entries of ``mask [L, W] bool`` (at least one), as the
+    flat index ``line * W + column`` (int32).
+
+    Two levels: a line weighted by its count of True entries, then a column among that
+    line's, so ``P(line, col) = (n_line / n) * (1 / n_line) = 1 / n``, the distribution of
+    one categorical over all ``L * W`` entries from ``L + W`` random numbers instead of
+    ``L * W`` (a start draw over 4 headings x a room's cells took 7,396 a reset).
+    """
+    k_line, k_col = jax.random.split(key)
+    counts = mask.sum(-1)
+    line = jax.random.categorical(k_line, jnp.where(counts > 0, jnp.log(counts), -jnp.inf))
+    col = jax.random.categorical(k_col, jnp.where(mask[line], 0.0, -jnp.inf))
+    return (line * mask.shape[1] + col).astype(jnp.int32)
 
 class NavEnv:
     """The batched navigation world over a `SceneBank`.
@@ -209,8 +225,8 @@ class NavEnv:
         base = (d != self.unreachable) & (d >= 1)
         within = base & (d >= params.min_start_distance) & (d <= params.max_start_distance)
         mask = jnp.where(jnp.any(within), within, base)
-        s = jax.random.categorical(k_start, jnp.where(mask, 0.0, neg))
         h_cells, w_cells = self.dist.shape[-2:]
+        s = uniform_cell(k_start, mask.reshape(-1, w_cells))
         heading, rc = jnp.divmod(s, h_cells * w_cells)
         row, col = jnp.divmod(rc, w_cells)
         pos = jnp.stack([row, col]).astype(jnp.int32)

@@ -81,7 +81,11 @@ VARIANTS: dict[str, Variant] = {
 }
 
 
-def _resolve_backbone(backbone: str | nn.Module, backbone_kwargs: Mapping[str, Any] | None):
+def _resolve_backbone(
+    backbone: str | nn.Module | None, backbone_kwargs: Mapping[str, Any] | None
+) -> nn.Module | None:
+    if backbone is None:  # the model takes precomputed features (a frozen encoder's table)
+        return None
     if isinstance(backbone, nn.Module):
         if backbone_kwargs:
             raise ValueError("backbone_kwargs only apply to a backbone given by name")
@@ -113,10 +117,13 @@ def build_variant(
     *,
     backbone: nn.Module | None = None,
     backbone_kwargs: Mapping[str, Any] | None = None,
+    features: bool = False,
     **kwargs: Any,
 ) -> tuple[nn.Module, dict[str, Any]]:
     """``(model, loss_kwargs)`` of a named variant; ``loss_kwargs`` go to `make_loss_fn`.
 
+    ``features=True``: the variant's heads without a backbone, over precomputed features
+    (the frozen-encoder path; the encoder is built apart, `train/encoder.py`).
     ``backbone`` (a module) overrides the variant's named backbone (tests); ``kwargs`` go to
     the model (a `PlainNav` ignores the generative options: generator, latent_dim,
     deconv_channels, min_sigma).
@@ -127,6 +134,8 @@ def build_variant(
     if v.model == "plain":
         for k in ("generator", "latent_dim", "deconv_channels", "min_sigma", "classifier_goal"):
             kwargs.pop(k, None)
+    if features:
+        return MODELS[v.model](backbone=None, **kwargs), v.loss_kwargs()
     model = build_model(
         v.model,
         backbone=backbone if backbone is not None else v.backbone,
@@ -136,9 +145,15 @@ def build_variant(
     return model, v.loss_kwargs()
 
 
-def dummy_batch(batch_size: int = 2, image_size: int = 64) -> dict[str, jax.Array]:
-    """A zero training batch of the contract's shapes and dtypes (for init and tracing)."""
-    img = jnp.zeros((batch_size, image_size, image_size, 3), jnp.uint8)
+def dummy_batch(
+    batch_size: int = 2, image_size: int = 64, feature_dim: int | None = None
+) -> dict[str, jax.Array]:
+    """A zero training batch of the contract's shapes and dtypes (for init and tracing):
+    images ``[B, S, S, 3] uint8``, or with `feature_dim` features ``[B, D] float32``."""
+    if feature_dim is not None:
+        img = jnp.zeros((batch_size, feature_dim), jnp.float32)
+    else:
+        img = jnp.zeros((batch_size, image_size, image_size, 3), jnp.uint8)
     act = jnp.zeros((batch_size,), jnp.int32)
     return dict(
         obs=img,
@@ -151,9 +166,14 @@ def dummy_batch(batch_size: int = 2, image_size: int = 64) -> dict[str, jax.Arra
 
 
 def init_variables(
-    model: nn.Module, key: jax.Array, image_size: int = 64, batch_size: int = 2
+    model: nn.Module,
+    key: jax.Array,
+    image_size: int = 64,
+    batch_size: int = 2,
+    feature_dim: int | None = None,
 ) -> dict[str, Any]:
-    """``{"params": ..., "batch_stats": ...}`` (batch_stats only if the backbone has any).
+    """``{"params": ..., "batch_stats": ...}`` (batch_stats only if the backbone has any);
+    `feature_dim` for a model on precomputed features (``backbone=None``).
 
     Jitted: run eagerly, init dispatches every initializer and layer as its own tiny program
     (hundreds of compilations, each too small for the persistent cache), which cost every
@@ -161,7 +181,7 @@ def init_variables(
 
     @jax.jit
     def init(key):
-        b = dummy_batch(batch_size, image_size)
+        b = dummy_batch(batch_size, image_size, feature_dim)
         kp, kl = jax.random.split(key)
         return model.init(
             {"params": kp, "latent": kl},

@@ -161,11 +161,23 @@ class _BackboneMixin:
     def _encode(self, images: Sequence[jax.Array], train: bool) -> list[jax.Array]:
         sizes = {tuple(im.shape[1:]) for im in images}
         if len(sizes) != 1:
-            raise ValueError(f"all image batches must share one shape, got {sorted(sizes)}")
+            raise ValueError(f"all input batches must share one shape, got {sorted(sizes)}")
         b = images[0].shape[0]
-        x = normalize_images(jnp.concatenate(images, axis=0), self.pixel_mean, self.pixel_std)
-        feats, _ = self.backbone(x, train=train)
-        feats = feats.astype(jnp.float32)
+        if self.backbone is None:  # precomputed features [B, D] (a frozen encoder's table)
+            if images[0].ndim != 2:
+                raise ValueError(
+                    "a model without a backbone takes features [B, D], got inputs of shape "
+                    f"{images[0].shape}; pass a backbone to train on images"
+                )
+            feats = jnp.concatenate(images, axis=0).astype(jnp.float32)
+            if train and self.feature_dropout > 0.0:
+                feats = nn.Dropout(self.feature_dropout, deterministic=False)(
+                    feats, rng=self.make_rng("dropout")
+                )
+        else:
+            x = normalize_images(jnp.concatenate(images, axis=0), self.pixel_mean, self.pixel_std)
+            feats, _ = self.backbone(x, train=train)
+            feats = feats.astype(jnp.float32)
         return [feats[i * b : (i + 1) * b] for i in range(len(images))]
 
 
@@ -186,7 +198,13 @@ class NeoNav(_BackboneMixin, nn.Module):
         classifier_goal: also feed the classifier the goal view's embedding (the q_embed of
             f(g)), a direct route from the goal to the action beside the one through z (the
             paper's classifier sees only x_hat, f(x) and the previous action: False).
+        feature_dropout: with ``backbone=None``, dropout on the input features while training
+            (RNG stream ``"dropout"``), a regulariser of the frozen-feature path.
         dtype: compute dtype of the heads (outputs are float32).
+
+    With ``backbone=None`` the model takes precomputed features ``[B, D] float32`` (a frozen
+    encoder's `env.features.FeatureTable`) wherever it takes images below, and only the
+    heads train; the pixel generator then has no image to make, so use ``"feature"``.
 
     ``__call__(obs, goal, prev_action, action, next_obs=None, *, train, sample=True)`` returns a
     dict of float32 arrays:
@@ -199,7 +217,7 @@ class NeoNav(_BackboneMixin, nn.Module):
     ``"latent"``), else the mean of q.
     """
 
-    backbone: nn.Module
+    backbone: nn.Module | None
     generator: Literal["pixel", "feature"] = "pixel"
     latent_dim: int = 400
     hidden_dim: int = 1024
@@ -210,11 +228,17 @@ class NeoNav(_BackboneMixin, nn.Module):
     pixel_mean: Sequence[float] = IMAGENET_MEAN
     pixel_std: Sequence[float] = IMAGENET_STD
     classifier_goal: bool = False
+    feature_dropout: float = 0.0
     dtype: Any = jnp.float32
 
     def setup(self):
         if self.generator not in ("pixel", "feature"):
             raise ValueError(f"generator must be 'pixel' or 'feature', got {self.generator!r}")
+        if self.backbone is None and self.generator == "pixel":
+            raise ValueError(
+                "a model on precomputed features (backbone=None) has no image to generate: "
+                "use generator='feature' (the next view's feature, as NeoNav's public code)"
+            )
         dense = lambda name: nn.Dense(self.hidden_dim, dtype=self.dtype, name=name)
         # q(z|x,g): a shared 2048 -> 1024 embedding of both views, concat, fuse, heads.
         self.q_embed = dense("q_embed")
@@ -335,12 +359,13 @@ class PlainNav(_BackboneMixin, nn.Module):
     ignored); ``__call__`` returns ``{"logits": [B, 7], "features": [B, D]}``.
     """
 
-    backbone: nn.Module
+    backbone: nn.Module | None
     hidden_dim: int = 1024
     classifier_dims: Sequence[int] = (2048, 1024, 512)
     num_actions: int = NUM_ACTIONS
     pixel_mean: Sequence[float] = IMAGENET_MEAN
     pixel_std: Sequence[float] = IMAGENET_STD
+    feature_dropout: float = 0.0
     dtype: Any = jnp.float32
 
     def setup(self):

@@ -15,8 +15,11 @@ import jax.numpy as jnp
 
 from neonav_jax import losses
 from neonav_jax.env import EnvConfig, EnvParams, NavEnv
+from neonav_jax.env.features import FEATURE_KEYS, FeatureTableEnv, FeatureTableTooLarge
+from neonav_jax.env.features import build_feature_table
 from neonav_jax.env.views import ViewTableEnv, ViewTableTooLarge
-from neonav_jax.models import build_variant, init_variables
+from neonav_jax.models import VARIANTS, build_variant, init_variables
+from neonav_jax.models.backbones import num_features
 from neonav_jax.scenes import ROOM_TYPES, compile_bank, concat_banks, load_ithor
 from neonav_jax.scenes.procedural import sample_rooms
 from neonav_jax.train.config import ConfigError
@@ -25,6 +28,9 @@ from neonav_jax.train.state import TrainState, make_optimizer
 __all__ = [
     "build_bank",
     "build_world",
+    "build_feature_env",
+    "frozen_features",
+    "feature_dim",
     "with_view_table",
     "build_learner",
     "create_train_state",
@@ -82,6 +88,34 @@ def build_env(config, split: str):
     return with_view_table(env, config, EnvParams(**config.env_params.to_dict()))
 
 
+def frozen_features(config) -> bool:
+    """Whether `config` trains heads on a frozen encoder's feature table."""
+    return bool(config.get("features", {}).get("frozen", False))
+
+
+def build_feature_env(config, split: str, encoder, params: EnvParams | None = None):
+    """One split's `FeatureTableEnv`: its views encoded once by `encoder`
+    (`train.encoder.Encoder`), loaded from the render cache when the same encoder made them
+    before. A table over ``config.features.max_mb`` is a `ConfigError` naming its size."""
+    params = params or EnvParams(**config.env_params.to_dict())
+    env = NavEnv(build_bank(config.data, split, config.seed), EnvConfig(**config.env.to_dict()))
+    f = config.features
+    try:
+        table = build_feature_table(
+            env,
+            params,
+            encoder.encode,
+            encoder.digest(f.dtype),
+            dim=encoder.dim,
+            dtype=f.dtype,
+            max_bytes=int(f.max_mb * 2**20),
+            batch_size=f.encode_batch,
+        )
+    except FeatureTableTooLarge as e:
+        raise ConfigError(f"config.features: {e}") from e
+    return FeatureTableEnv(env, table)
+
+
 def build_world(config):
     """Train and test environments (same config, different banks) and their shared params.
 
@@ -106,16 +140,22 @@ def build_learner(config):
     """Model, pure `loss_fn` and `act_fn` closures, and the config's loss weights.
 
     `loss_fn(params, batch_stats, batch, key, weights) -> (J, (metrics, new_batch_stats))`;
-    `act_fn(params, batch_stats, obs, prev_action) -> logits [B, 7]` (greedy inference path).
+    `act_fn(params, batch_stats, obs, prev_action) -> logits [B, 7]` (greedy inference path)
+    reads ``obs["rgb"], obs["goal_rgb"]``, or on the frozen-feature path (`frozen_features`:
+    the variant's heads without a backbone) ``obs["feat"], obs["goal_feat"]``.
     """
     model_kwargs = config.model.kwargs.to_dict()
     backbone_kwargs = config.model.backbone_kwargs.to_dict()
     if config.precision == "bfloat16":
         model_kwargs["dtype"] = jnp.bfloat16
         backbone_kwargs["dtype"] = jnp.bfloat16
+    frozen = frozen_features(config)
+    if frozen:
+        model_kwargs["feature_dropout"] = float(config.features.dropout)
     model, loss_kwargs = build_variant(
-        config.model.variant, backbone_kwargs=backbone_kwargs, **model_kwargs
+        config.model.variant, backbone_kwargs=backbone_kwargs, features=frozen, **model_kwargs
     )
+    x_key, g_key = FEATURE_KEYS if frozen else ("rgb", "goal_rgb")
     objective = losses.make_loss_fn(model, **loss_kwargs, **config.loss.kwargs.to_dict())
     weights = losses.LossWeights.create(**config.loss.weights.to_dict())
 
@@ -127,7 +167,7 @@ def build_learner(config):
         variables = {"params": params}
         if batch_stats:
             variables["batch_stats"] = batch_stats
-        return model.apply(variables, obs["rgb"], obs["goal_rgb"], prev_action, method="act")
+        return model.apply(variables, obs[x_key], obs[g_key], prev_action, method="act")
 
     return model, loss_fn, act_fn, weights
 
@@ -137,7 +177,9 @@ def create_train_state(model, config, key) -> TrainState:
 
     @jax.jit  # one program for init and the optimizer state, not hundreds of eager ones
     def create(key):
-        variables = init_variables(model, key, image_size=config.env.image_size)
+        variables = init_variables(
+            model, key, image_size=config.env.image_size, feature_dim=feature_dim(config)
+        )
         return TrainState.create(
             apply_fn=model.apply,
             params=variables["params"],
@@ -146,6 +188,15 @@ def create_train_state(model, config, key) -> TrainState:
         )
 
     return create(key)
+
+
+def feature_dim(config) -> int | None:
+    """D of the frozen encoder's features on the frozen path (the variant's backbone at the
+    config's width), None end to end."""
+    if not frozen_features(config):
+        return None
+    name = VARIANTS[config.model.variant].backbone
+    return num_features(name, **config.model.backbone_kwargs.to_dict())
 
 
 def curriculum_of(config) -> tuple[int, int, int] | None:

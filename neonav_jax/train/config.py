@@ -168,6 +168,18 @@ RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "precision": _one_of("float32", "bfloat16"),
     "view_table": (lambda v: isinstance(v, bool), "true or false"),
     "view_table_max_mb": _positive,
+    "features.frozen": (lambda v: isinstance(v, bool), "true or false"),
+    "features.encoder": _one_of("random", "imitation", "dense"),
+    "features.pretrain_steps": _positive_int,
+    "features.pretrain_envs": _positive_int,
+    "features.pretrain_batch": _positive_int,
+    "features.pretrain_views": _positive_int,
+    "features.pretrain_lr": _positive,
+    "features.dense_grid": _positive_int,
+    "features.dtype": _one_of("float16", "float32"),
+    "features.max_mb": _positive,
+    "features.encode_batch": _positive_int,
+    "features.dropout": (lambda v: isinstance(v, int | float) and 0 <= v < 1, "a number in [0, 1)"),
 }
 
 
@@ -177,6 +189,12 @@ def validate(config: ml_collections.ConfigDict, rules=None) -> ml_collections.Co
     for key, (ok, allowed) in (rules or RULES).items():
         if key in flat and not ok(flat[key]):
             raise ConfigError(f"config.{key}={flat[key]!r}: must be {allowed}")
+    gen = flat.get("model.kwargs.generator")
+    if flat.get("features.frozen") and gen == "pixel" and flat.get("model.variant") != "ablation_a":
+        raise ConfigError(
+            "config.model.kwargs.generator='pixel': the frozen-feature path (features.frozen) "
+            "has no image to generate; set --config.model.kwargs.generator=feature"
+        )
     return config
 
 

@@ -45,8 +45,8 @@ def make_policy(act_fn, train_state, greedy: bool = True, probe: str | None = No
         raise ValueError(f"probe must be one of {PROBES}, got {probe!r}")
 
     def policy(policy_state, obs, prev_action, key):
-        if probe == "goal_shuffle":
-            obs = dict(obs, goal_rgb=jnp.roll(obs["goal_rgb"], 1, axis=0))
+        if probe == "goal_shuffle":  # the goal's view or its features (goal_rgb, goal_feat)
+            obs = {k: jnp.roll(v, 1, axis=0) if k.startswith("goal") else v for k, v in obs.items()}
         elif probe == "no_prev_action":
             prev_action = jnp.full_like(prev_action, -1)
         logits = act_fn(train_state.params, train_state.batch_stats, obs, prev_action)

@@ -22,6 +22,7 @@ from flax import struct
 
 from neonav_jax import losses
 from neonav_jax.env.core import NUM_ACTIONS
+from neonav_jax.env.features import FeatureTableEnv
 from neonav_jax.env.views import ViewTableEnv, ViewTableTooLarge, build_view_table
 from neonav_jax.train import build, evaluation, loop, parallel
 from neonav_jax.train.config import ConfigError
@@ -68,8 +69,8 @@ def init_carry(env, env_params, train_state: TrainState, key: jax.Array, num_env
     def reset(keys, env_params):
         obs, env_state = jax.vmap(env.reset, in_axes=(0, None))(keys, env_params)
         labels = jax.vmap(env.optimal_actions)(env_state)
-        # The learner sees RGB only (the goal view is also in env_state).
-        return {k: obs[k] for k in ("rgb", "goal_rgb")}, env_state, labels
+        # The learner sees RGB only (the goal view is also in env_state), or features.
+        return {k: obs[k] for k in obs_keys(env)}, env_state, labels
 
     obs, env_state, labels = reset(jax.random.split(key, num_envs), env_params)
     return Carry(
@@ -79,6 +80,11 @@ def init_carry(env, env_params, train_state: TrainState, key: jax.Array, num_env
         labels=labels,
         prev_action=jnp.full((num_envs,), -1, jnp.int32),
     )
+
+
+def obs_keys(env) -> tuple[str, str]:
+    """The learner's two observation keys in `env`'s obs: the view's and the goal's."""
+    return getattr(env, "obs_keys", ("rgb", "goal_rgb"))
 
 
 def expert_action(key: jax.Array, labels: jax.Array) -> jax.Array:
@@ -145,6 +151,9 @@ def make_one_step(
         from the goal at step 0, a bound that grows linearly to `final` at step `steps`, after
         which `env_params`' own bound applies. None: `env_params` throughout. Only the
         training resets change; the world's rules and the evaluation do not.
+      With `env` a `features.FeatureTableEnv` (the frozen-encoder path) the observations
+      are the table's features of the view and the goal: nothing is rendered or looked up
+      in a view table, and the options below are ignored.
       view_table: look every observation up in a `views.ViewTable` of the training bank
         (every (scene, free cell, heading) view rendered here, once; the same pixels)
         instead of ray casting it; `view_table_max_mb` bounds its size (an error names the
@@ -160,8 +169,12 @@ def make_one_step(
     optimal = jax.vmap(env.optimal_actions)
     reset_state = jax.vmap(env.reset_state, in_axes=(0, None))
     goal_view = jax.vmap(env.goal_view, in_axes=(0, None))
-    views = env.goal_view_table(env_params) if goal_table else None
-    if view_table:
+    features = isinstance(env, FeatureTableEnv)  # the frozen-encoder path: no image at all
+    views = env.goal_view_table(env_params) if goal_table and not features else None
+    x_key, g_key = obs_keys(env)
+    if features:
+        observe = jax.vmap(env.observe)
+    elif view_table:
         limit = None if view_table_max_mb is None else int(view_table_max_mb * 2**20)
         try:  # the world's own table when it has one (`build.with_view_table`)
             if isinstance(env, ViewTableEnv):
@@ -195,24 +208,27 @@ def make_one_step(
         fresh = reset_state(jax.random.split(k_reset, b), reset_params)
         pick = lambda r, s: jnp.where(done.reshape(done.shape + (1,) * (r.ndim - 1)), r, s)
         env_state = jax.tree_util.tree_map(pick, fresh, stepped)
-        new_goal = (
-            views[env_state.scene, env_state.target, env_state.goal]
-            if goal_table
-            else (goal_view(env_state, env_params))
-        )
-        env_state = env_state.replace(goal_rgb=pick(new_goal, stepped.goal_rgb))
-        obs = {"rgb": render_rgb(env_state), "goal_rgb": env_state.goal_rgb}
+        if features:
+            obs = observe(env_state)
+        else:
+            new_goal = (
+                views[env_state.scene, env_state.target, env_state.goal]
+                if goal_table
+                else (goal_view(env_state, env_params))
+            )
+            env_state = env_state.replace(goal_rgb=pick(new_goal, stepped.goal_rgb))
+            obs = {"rgb": render_rgb(env_state), "goal_rgb": env_state.goal_rgb}
         prev_in = carry.prev_action
         if prev_action_dropout > 0.0:
             drop = jax.random.bernoulli(k_drop, prev_action_dropout, (b,))
             prev_in = jnp.where(drop, -1, prev_in)
         batch = {
-            "obs": carry.obs["rgb"],
-            "goal": carry.obs["goal_rgb"],
+            "obs": carry.obs[x_key],
+            "goal": carry.obs[g_key],
             "prev_action": prev_in,
             "action": action,
             "labels": carry.labels,
-            "next_obs": obs["rgb"],
+            "next_obs": obs[x_key],
             "next_valid": ~done,
         }
         train_state, metrics = train_step(carry.train_state, batch, k_loss, weights)

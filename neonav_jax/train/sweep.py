@@ -26,6 +26,7 @@ sweep as they read a single run.
 
 from __future__ import annotations
 
+import hashlib
 import itertools
 import json
 import time
@@ -433,7 +434,23 @@ def _world_key(config) -> str:
     """What `build.build_world` reads: groups that agree on it share one world."""
     keys = ("data", "env", "env_params", "seed", "view_table", "view_table_max_mb")
     plain = lambda v: v.to_dict() if hasattr(v, "to_dict") else v
-    return json.dumps({k: plain(config.get(k)) for k in keys}, default=str, sort_keys=True)
+    world = {k: plain(config.get(k)) for k in keys}
+    if build.frozen_features(config):  # the encoder is part of the world: its backbone too
+        world.update(features=plain(config.features), variant=config.model.variant)
+        world.update(backbone=plain(config.model.backbone_kwargs))
+    return json.dumps(world, default=str, sort_keys=True)
+
+
+def _build_world(config, workdir: Path, key: str):
+    """`build.build_world`, or on the frozen-feature path the encoder (made once per world
+    under ``W/encoders/<digest>/``, resumable) and its feature tables."""
+    if not build.frozen_features(config):
+        return build.build_world(config)
+    from neonav_jax.train.trainer import feature_world
+
+    folder = workdir / "encoders" / hashlib.sha256(key.encode()).hexdigest()[:12]
+    folder.mkdir(parents=True, exist_ok=True)
+    return feature_world(config, folder)
 
 
 def run_group(
@@ -450,7 +467,7 @@ def run_group(
     worlds = {} if worlds is None else worlds
     key = _world_key(cfg0)
     if key not in worlds:
-        worlds[key] = build.build_world(cfg0)
+        worlds[key] = _build_world(cfg0, workdir, key)
     world = worlds[key]
     learner = build.build_learner(cfg0)
     # The run axis split over the local devices: each device trains whole runs (identity on one).

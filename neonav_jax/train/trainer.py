@@ -9,11 +9,30 @@ imitation config; `imitation.algorithm` builds the world, the learner and the ji
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
-from neonav_jax.train import imitation, loop
+from neonav_jax.env import EnvParams
+from neonav_jax.train import build, encoder, imitation, loop
 
-__all__ = ["train_and_evaluate"]
+__all__ = ["feature_world", "train_and_evaluate"]
+
+
+def feature_world(config, workdir: Path, resume: bool = True):
+    """The frozen-feature path's world: phase one makes the encoder (or loads the one this
+    workdir made), then every training and held-out view is encoded once.
+    Returns ``(train_env, test_env, env_params)`` as `build.build_world` does."""
+    if not resume:  # a new config in this workdir: its encoder is not ours
+        (workdir / encoder.ENCODER_FILE).unlink(missing_ok=True)
+        shutil.rmtree(workdir / "encoder_phase", ignore_errors=True)
+    params = EnvParams(**config.env_params.to_dict())
+    pixels = None
+    if config.features.encoder == "dense" and not (workdir / encoder.ENCODER_FILE).exists():
+        pixels = build.build_env(config, config.data.train_split)
+    enc = encoder.make_encoder(config, workdir, pixels, params)
+    train_env = build.build_feature_env(config, config.data.train_split, enc, params)
+    test_env = build.build_feature_env(config, config.data.test_split, enc, params)
+    return train_env, test_env, params
 
 
 def train_and_evaluate(config, workdir: str | Path, force: bool = False, *, world=None) -> dict:
@@ -26,5 +45,7 @@ def train_and_evaluate(config, workdir: str | Path, force: bool = False, *, worl
     workdir = Path(workdir)
     loop.check_chunking(config)  # before the workdir is touched
     resume = loop.prepare_workdir(config, workdir, force)
+    if world is None and build.frozen_features(config):
+        world = feature_world(config, workdir, resume)
     algo = imitation.algorithm(config, world)
     return loop.run(algo, config, loop.Paths.single(workdir), resume)

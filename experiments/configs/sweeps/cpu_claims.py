@@ -15,12 +15,12 @@ the paper's full-size numbers (sweeps/reproduce.py is the GPU version).
 
 import ml_collections
 
-from experiments.configs import default
+from experiments.configs import end_to_end
 
 
 def get_config() -> ml_collections.ConfigDict:
     c = ml_collections.ConfigDict()
-    c.base = default.get_config()
+    c.base = end_to_end.get_config()
     c.base.total_steps = 1500  # half of make train's, so three models x two seeds fit
     c.base.optimizer.decay_steps = c.base.total_steps
     c.base.curriculum.steps = c.base.total_steps // 2  # as default.py: half the run

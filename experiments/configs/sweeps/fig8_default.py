@@ -14,12 +14,12 @@ one GPU (`SWEEP=fig8_default bash scripts/device_run.sh sweep pack`).
 
 import ml_collections
 
-from experiments.configs import default
+from experiments.configs import end_to_end
 
 
 def get_config() -> ml_collections.ConfigDict:
     c = ml_collections.ConfigDict()
-    c.base = default.get_config()
+    c.base = end_to_end.get_config()
     c.base.eval_every = 1000  # Figure 8(b)'s curve: held-out SR at 1k, 2k and 3k steps
     c.axes = ml_collections.ConfigDict(dict(seed=[0, 1, 2]))
     c.combine = "product"

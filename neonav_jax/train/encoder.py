@@ -1,0 +1,308 @@
+"""The frozen encoder of the feature-table path: made once on this world, then only looked up.
+
+No ImageNet weights can be fetched, so the encoder that turns views into features is made
+here, by one of three recipes (``config.features.encoder``):
+
+- ``"random"``: the backbone at its initialisation (a random-features baseline);
+- ``"imitation"``: a short end-to-end imitation phase of the same variant (the backbone
+  trained with the heads on pixels, `train/trainer.py`'s path), then frozen;
+- ``"dense"``: the backbone pretrained on the training rooms' views to predict what the
+  renderer gives for free, a coarse depth map and the semantic category of each cell of a
+  ``G x G`` grid over the view, from its global feature (a dense task, as ImageNet
+  classification was for ResNet-50; the features must then encode the room's layout).
+
+Every recipe keeps the variant's backbone (ResNet-50, ResNeSt-50, CSP-ResNeSt-50 at the
+config's width), so the ablations of Figure 8 still compare backbones. The encoder is saved
+to ``<workdir>/encoder.msgpack`` once made; a resumed run or `experiments.evaluate` loads it
+(a corrupt or foreign file is an `EncoderError` naming it and what to do).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from flax import serialization
+from tqdm.auto import tqdm
+
+from neonav_jax.env.features import encoder_digest
+from neonav_jax.models import VARIANTS
+from neonav_jax.models.backbones import get_backbone
+from neonav_jax.models.neonav import normalize_images
+from neonav_jax.scenes.categories import CATEGORIES
+
+__all__ = [
+    "ENCODER_FILE",
+    "RECIPES",
+    "Encoder",
+    "EncoderError",
+    "backbone_of",
+    "dense_targets",
+    "load_encoder",
+    "make_encoder",
+    "pretrain_dense",
+    "save_encoder",
+]
+
+RECIPES = ("random", "imitation", "dense")
+ENCODER_FILE = "encoder.msgpack"
+_FORMAT = 1  # bump when the file layout changes
+
+
+class EncoderError(RuntimeError):
+    """An encoder file that cannot be used; the message names it and what to do."""
+
+
+class Encoder(NamedTuple):
+    """A frozen backbone: `module` (Flax) and its `variables` (params, batch_stats)."""
+
+    module: nn.Module
+    variables: dict
+
+    def encode(self, images: jax.Array) -> jax.Array:
+        """``[n, S, S, 3] uint8 -> [n, D] float32``, BatchNorm in inference mode."""
+        feats, _ = self.module.apply(self.variables, normalize_images(images), train=False)
+        return feats.astype(jnp.float32)
+
+    @property
+    def dim(self) -> int:
+        return int(self.module.num_features)
+
+    def digest(self, dtype: str) -> str:
+        return encoder_digest(self.module, self.variables, dtype)
+
+
+def backbone_of(config) -> nn.Module:
+    """The config's variant's backbone at ``config.model.backbone_kwargs``."""
+    kwargs = config.model.backbone_kwargs.to_dict()
+    if config.get("precision", "float32") == "bfloat16":
+        kwargs["dtype"] = jnp.bfloat16
+    return get_backbone(VARIANTS[config.model.variant].backbone, **kwargs)
+
+
+def _init(module: nn.Module, key: jax.Array, image_size: int) -> dict:
+    x = jnp.zeros((2, image_size, image_size, 3), jnp.float32)
+    return dict(jax.jit(lambda k: module.init(k, x, train=False))(key))
+
+
+# ----------------------------------------------------------------------------- files
+def save_encoder(path: Path, encoder: Encoder, meta: dict) -> None:
+    """Write `encoder`'s variables and `meta` (the recipe, its time) atomically."""
+    payload = {
+        "format": _FORMAT,
+        "meta": json.dumps(meta),
+        "variables": serialization.to_state_dict(jax.device_get(encoder.variables)),
+    }
+    tmp = path.with_suffix(f".tmp{os.getpid()}")
+    tmp.write_bytes(serialization.msgpack_serialize(payload))
+    os.replace(tmp, path)
+
+
+def load_encoder(path: Path, module: nn.Module, image_size: int) -> tuple[Encoder, dict]:
+    """``(encoder, meta)`` from `path`, checked against `module`'s variable structure."""
+    try:
+        payload = serialization.msgpack_restore(Path(path).read_bytes())
+        fmt = payload.get("format")
+    except Exception as e:  # msgpack raises several types on a torn file
+        raise EncoderError(
+            f"{path} is not a readable encoder file ({type(e).__name__}: {e}); delete it and "
+            "rerun to make the encoder again"
+        ) from None
+    if fmt != _FORMAT:
+        raise EncoderError(
+            f"{path} has encoder format {fmt}, this code reads format {_FORMAT}; delete it "
+            "and rerun to make the encoder again"
+        )
+    like = _init(module, jax.random.PRNGKey(0), image_size)
+    try:
+        variables = serialization.from_state_dict(like, payload["variables"])
+        same = jax.tree_util.tree_map(lambda a, b: a.shape == np.shape(b), like, variables)
+        if not all(jax.tree_util.tree_leaves(same)):
+            raise ValueError("parameter shapes differ")
+    except (ValueError, KeyError, TypeError) as e:
+        raise EncoderError(
+            f"{path} holds another encoder than the config's backbone ({e}); use the run's "
+            "own config, or delete the file to make the encoder again"
+        ) from None
+    variables = jax.tree_util.tree_map(jnp.asarray, variables)
+    return Encoder(module, variables), json.loads(payload["meta"])
+
+
+# ----------------------------------------------------------------------------- recipes
+def make_encoder(config, workdir: Path | None, train_env=None, env_params=None) -> Encoder:
+    """The run's frozen encoder: loaded from ``<workdir>/encoder.msgpack`` when a previous
+    run of this workdir made it, else made by ``config.features.encoder`` and saved there."""
+    module = backbone_of(config)
+    size = config.env.image_size
+    path = Path(workdir) / ENCODER_FILE if workdir is not None else None
+    if path is not None and path.exists():
+        enc, meta = load_encoder(path, module, size)
+        print(f"encoder: {meta['recipe']} (loaded from {path})", flush=True)
+        return enc
+    recipe = config.features.encoder
+    if recipe not in RECIPES:
+        raise ValueError(f"features.encoder must be one of {RECIPES}, got {recipe!r}")
+    key = jax.random.fold_in(jax.random.PRNGKey(config.seed), 0xE0C)
+    t0 = time.perf_counter()
+    if recipe == "random":
+        enc = Encoder(module, _init(module, key, size))
+    elif recipe == "imitation":
+        enc = _imitation_encoder(config, module, Path(workdir) / "encoder_phase")
+    else:
+        if train_env is None:
+            from neonav_jax.train import build
+
+            train_env = build.build_env(config.copy_and_resolve_references(), "train")
+        enc = pretrain_dense(config, module, train_env, env_params, key)
+    meta = {"recipe": recipe, "seconds": round(time.perf_counter() - t0, 1)}
+    if path is not None:
+        save_encoder(path, enc, meta)
+    return enc
+
+
+def _imitation_encoder(config, module: nn.Module, phase_dir: Path) -> Encoder:
+    """Train the variant end to end for ``features.pretrain_steps`` steps in `phase_dir`
+    (its own checkpoints: a killed phase resumes), then keep its backbone."""
+    from neonav_jax.train import imitation, loop
+
+    e2e = config.copy_and_resolve_references()
+    with e2e.unlocked():
+        e2e.features.frozen = False
+        e2e.total_steps = config.features.pretrain_steps
+        e2e.num_envs = config.features.pretrain_envs
+        e2e.optimizer.decay_steps = 0
+        e2e.eval_every = 0
+        e2e.checkpoint_every = config.features.pretrain_steps
+        e2e.eval.at_end = False
+        e2e.curriculum.steps = min(e2e.curriculum.steps, e2e.total_steps)
+    loop.check_chunking(e2e)
+    resume = loop.prepare_workdir(e2e, phase_dir, force=True)
+    algo = imitation.algorithm(e2e)
+    state = {}
+    algo = algo._replace(
+        name="encoder (imitation)",
+        finish=lambda c, *_: state.setdefault("ts", c.train_state),
+    )
+    loop.run(algo, e2e, loop.Paths.single(phase_dir), resume)
+    ts = state["ts"]
+    variables = {"params": ts.params["backbone"]}
+    if ts.batch_stats:
+        variables["batch_stats"] = ts.batch_stats["backbone"]
+    return Encoder(module, jax.device_get(variables))
+
+
+class DenseHead(nn.Module):
+    """Global feature ``[B, D]`` -> coarse depth ``[B, G, G]`` and category logits
+    ``[B, G, G, C]`` (an MLP: the feature alone must carry the layout)."""
+
+    grid: int
+    num_classes: int
+    hidden: int = 512
+
+    @nn.compact
+    def __call__(self, f: jax.Array) -> tuple[jax.Array, jax.Array]:
+        g, c = self.grid, self.num_classes
+        h = nn.relu(nn.Dense(self.hidden)(f))
+        out = nn.Dense(g * g * (1 + c))(h).reshape(-1, g, g, 1 + c)
+        return out[..., 0], out[..., 1:]
+
+
+def dense_targets(depth: jax.Array, semantic: jax.Array, grid: int, max_depth: float):
+    """Per-cell targets of a ``grid x grid`` split of the view: depth ``[..., S, S]`` metres
+    -> block means / max_depth ``[..., G, G]`` in [0, 1]; semantic ``[..., S, S]`` ids (-1:
+    miss) -> the id at each block's centre, shifted by one (0: miss) ``[..., G, G] int32``."""
+    s = depth.shape[-1]
+    if s % grid:
+        raise ValueError(f"features.dense_grid={grid} must divide the image side {s}")
+    k = s // grid
+    d = depth.reshape(*depth.shape[:-2], grid, k, grid, k).mean((-3, -1)) / max_depth
+    c = semantic[..., k // 2 :: k, k // 2 :: k] + 1
+    return d.astype(jnp.float32), c.astype(jnp.int32)
+
+
+def _dense_data(config, env, env_params, key):
+    """A fixed sample of training views (uniform over free cells and headings): ``(rgb [n,
+    S, S, 3] uint8, depth [n, G, G] f32, classes [n, G, G] int32)``."""
+    n = config.features.pretrain_views
+    free = np.asarray(env.bank.free)
+    scene, row, col = (a.astype(np.int32) for a in np.nonzero(free))
+    rng = np.random.default_rng(int(jax.random.randint(key, (), 0, 2**31 - 1)))
+    pick = rng.integers(0, scene.size, n)
+    heading = rng.integers(0, env.n_headings, n).astype(np.int32)
+    idx = jnp.asarray(np.stack([scene[pick], row[pick], col[pick], heading], -1))
+    grid, max_depth = config.features.dense_grid, float(env_params.max_depth)
+
+    def one(i):
+        rgb, depth, sem = env.render_pose(i[0], i[1:3], i[3], env_params)
+        d, c = dense_targets(depth, sem, grid, max_depth)
+        return rgb, d, c
+
+    return jax.jit(lambda ix: jax.lax.map(one, ix, batch_size=256))(idx)
+
+
+def pretrain_dense(config, module: nn.Module, env, env_params, key) -> Encoder:
+    """Pretrain `module` on ``features.pretrain_views`` training views for
+    ``features.pretrain_steps`` Adam steps of ``features.pretrain_batch`` views: MSE on the
+    coarse depth plus cross-entropy on the cell categories (`dense_targets`)."""
+    from neonav_jax.env import EnvParams
+
+    f = config.features
+    params_env = env_params or EnvParams(**config.env_params.to_dict())
+    k_data, k_init, k_head, k_steps = jax.random.split(key, 4)
+    t0 = time.perf_counter()
+    rgb, depth, cls = _dense_data(config, env, params_env, k_data)
+    print(f"encoder (dense): {rgb.shape[0]:,} training views rendered in "
+          f"{time.perf_counter() - t0:.1f} s", flush=True)  # fmt: skip
+    head = DenseHead(f.dense_grid, len(CATEGORIES) + 1)
+    backbone_vars = _init(module, k_init, config.env.image_size)
+    head_params = jax.jit(head.init)(k_head, jnp.zeros((1, module.num_features)))["params"]
+    params = {"backbone": backbone_vars["params"], "head": head_params}
+    stats = backbone_vars.get("batch_stats", {})
+    tx = optax.adam(optax.cosine_decay_schedule(f.pretrain_lr, f.pretrain_steps, 0.05))
+    opt = tx.init(params)
+
+    def loss_fn(params, stats, x, d, c):
+        variables = {"params": params["backbone"]}
+        if stats:
+            variables["batch_stats"] = stats
+        (feat, _), upd = module.apply(
+            variables, normalize_images(x), train=True, mutable=["batch_stats"]
+        )
+        d_hat, logits = head.apply({"params": params["head"]}, feat.astype(jnp.float32))
+        mse = jnp.mean((d_hat - d) ** 2)
+        ce = optax.softmax_cross_entropy_with_integer_labels(logits, c).mean()
+        acc = jnp.mean(jnp.argmax(logits, -1) == c)
+        return mse + ce, (upd.get("batch_stats", {}), dict(depth_mse=mse, ce=ce, acc=acc))
+
+    @jax.jit
+    def step(params, stats, opt, k):
+        i = jax.random.randint(k, (f.pretrain_batch,), 0, rgb.shape[0])
+        (_, (stats, m)), g = jax.value_and_grad(loss_fn, has_aux=True)(
+            params, stats, rgb[i], depth[i], cls[i]
+        )
+        upd, opt = tx.update(g, opt, params)
+        return optax.apply_updates(params, upd), stats, opt, m
+
+    bar = tqdm(range(f.pretrain_steps), desc="encoder (dense)", unit="step", dynamic_ncols=True)
+    for s in bar:
+        params, stats, opt, m = step(params, stats, opt, jax.random.fold_in(k_steps, s))
+        if s % 50 == 0 or s == f.pretrain_steps - 1:
+            m = jax.device_get(m)
+            bar.set_postfix(
+                depth_mse=f"{m['depth_mse']:.4f}",
+                cell_acc=f"{m['acc']:.2f}",
+                img_s=f"{f.pretrain_batch * bar.format_dict['n'] / max(bar.format_dict['elapsed'], 1e-9):,.0f}",
+            )
+    bar.close()
+    variables: dict[str, Any] = {"params": params["backbone"]}
+    if stats:
+        variables["batch_stats"] = stats
+    return Encoder(module, jax.device_get(variables))
