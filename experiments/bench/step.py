@@ -1,7 +1,7 @@
 """The main job's training step on this device: what each change bought, and where time goes.
 
-    python -m experiments.benchmark step [--config default] [--steps 20] [--repeats 3]
-        [--num-envs 64] [--no-components]
+    python -m experiments.benchmark step [--config end_to_end] [--frozen-config default]
+        [--steps 20] [--repeats 3] [--num-envs 64] [--frozen-num-envs 512] [--no-components]
 
 ``rows``: frames/s of the real training chunk (`imitation.make_chunk`: env stepping, rendering
 or view lookup, DAgger forward and update) of one config, under settings that differ in one
@@ -17,6 +17,11 @@ knob at a time, all in this one process, so each ratio is against a row of the s
   (`neonav_jax.env.views`; built once before the timed calls, its size in ``view_table_mb``).
 - ``view_table, num_envs=N``: plus the batch size N (``--num-envs``).
 - ``<config>.py as it is``: the config's own settings.
+
+``frozen_rows``: the frozen-feature path (`--frozen-config`, default.py: every view's feature
+computed once, the heads trained on lookups), as it is, at other batch sizes and with other
+heads, each with ``vs_end_to_end``: its frames/s over the end-to-end config's last row
+(``<config>.py as it is``) of the same run.
 
 Every row carries its roofline (`_roofline`): FLOPs and bytes accessed per frame from XLA's
 cost analysis of the compiled step (divided by the frames it consumes), the achieved GFLOP/s
@@ -43,7 +48,13 @@ from experiments.bench import _roofline, common
 
 
 def add_args(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--config", default="default", help="a module of experiments/configs")
+    parser.add_argument(
+        "--config", default="end_to_end", help="a module of experiments/configs (end to end)"
+    )
+    parser.add_argument(
+        "--frozen-config", default="default", help="the frozen-feature config of `frozen` rows"
+    )
+    parser.add_argument("--frozen-num-envs", default="512", help="extra frozen batch sizes")
     parser.add_argument("--steps", type=int, default=20, help="env steps per timed chunk")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--num-envs", default="64", help="batch sizes of the extra rows")
@@ -261,6 +272,53 @@ def components(cfg, world) -> dict[str, float]:
     return out
 
 
+#: The frozen rows' variants beside the config as it is: one knob each (the heads only).
+FROZEN_VARIANTS = (
+    ("KL (neonav heads)", ("model.variant=neonav",)),
+    ("no generative part (ablation_a heads)", ("model.variant=ablation_a",)),
+)
+
+
+def frozen_rows(args, e2e_row: dict | None, ceil) -> list[dict[str, Any]]:
+    """The frozen-feature path's training chunk (`features.frozen`: feature lookups, heads
+    only): the config as it is, other batch sizes and head variants, each with its frames/s
+    and ``vs_end_to_end``, the ratio to the end-to-end config's row of this same run. The
+    encoder is a random one (its values do not change the step's cost)."""
+    import tempfile
+    from pathlib import Path
+
+    from neonav_jax.train import build, trainer
+    from neonav_jax.train.config import apply_overrides
+
+    name = args.frozen_config
+    cfg = _config(name, False)
+    if args.quick:
+        cfg = apply_overrides(
+            _config("tiny", False),
+            ["features.frozen=True", "model.kwargs.generator=feature", "steps_per_chunk=2"],
+        )
+    cfg = apply_overrides(cfg, ["features.encoder=random"])
+    with tempfile.TemporaryDirectory() as tmp:
+        train_env, _, params = trainer.feature_world(cfg, Path(tmp))
+    sizes = [int(b) for b in args.frozen_num_envs.split(",") if b and not args.quick]
+    plan = [(f"frozen: {name}.py as it is", ())]
+    plan += [(f"frozen: num_envs={b}", (f"num_envs={b}",)) for b in sizes if b != cfg.num_envs]
+    plan += [(f"frozen: {n}", o) for n, o in FROZEN_VARIANTS] if not args.quick else []
+    out = []
+    for row_name, overrides in plan:
+        c = apply_overrides(cfg, list(overrides))
+        learner = build.build_learner(c)
+        row = _time_chunk(c, (train_env, params), learner, args.steps, args.repeats, False, ceil)
+        row = {"name": row_name, "variant": c.model.variant, **row}
+        row["feature_table_mb"] = train_env.table.nbytes / 2**20
+        if e2e_row is not None:
+            row["vs_end_to_end"] = row["frames_per_s"] / e2e_row["frames_per_s"]
+        out.append(row)
+        ratio = f", x{row['vs_end_to_end']:.1f} the end-to-end row" if e2e_row else ""
+        print(f"[step] {row_name}: {row['frames_per_s']:,.0f} frames/s{ratio}")
+    return out
+
+
 def run(args) -> dict[str, Any]:
     from neonav_jax.train import build
 
@@ -274,10 +332,12 @@ def run(args) -> dict[str, Any]:
         f"[step] ceilings: matmul {ceil['matmul_gflops']:.1f} GFLOP/s, bandwidth "
         f"{ceil['bandwidth_gbs']:.1f} GB/s"
     )
+    e2e = rows(args, cfg, world, ceil)
     result = {
         "config": args.config if not args.quick else "tiny",
         "ceilings": ceil,
-        "rows": rows(args, cfg, world, ceil),
+        "rows": e2e,
+        "frozen_rows": frozen_rows(args, e2e[-1], ceil),
         "backbone": backbone_roofline(cfg, ceil),
     }
     if not args.no_components:

@@ -170,10 +170,10 @@ class _BackboneMixin:
                     f"{images[0].shape}; pass a backbone to train on images"
                 )
             feats = jnp.concatenate(images, axis=0).astype(jnp.float32)
-            if train and self.feature_dropout > 0.0:
-                feats = nn.Dropout(self.feature_dropout, deterministic=False)(
-                    feats, rng=self.make_rng("dropout")
-                )
+            if train and self.feature_dropout > 0.0:  # inverted dropout (a setup module)
+                keep = 1.0 - self.feature_dropout
+                mask = jax.random.bernoulli(self.make_rng("dropout"), keep, feats.shape)
+                feats = jnp.where(mask, feats / keep, 0.0)
         else:
             x = normalize_images(jnp.concatenate(images, axis=0), self.pixel_mean, self.pixel_std)
             feats, _ = self.backbone(x, train=train)
@@ -310,7 +310,8 @@ class NeoNav(_BackboneMixin, nn.Module):
         if self.generator == "feature":
             if next_obs is None:
                 raise ValueError("generator='feature' needs next_obs (its feature is the target)")
-            images.append(next_obs)
+            if self.backbone is not None:  # else next_obs is the feature (never dropped out)
+                images.append(next_obs)
         feats = self._encode(images, train)
         fx, fg = feats[0], feats[1]
         q_mean, q_sigma = self.posterior(fx, fg)
@@ -328,7 +329,8 @@ class NeoNav(_BackboneMixin, nn.Module):
             features=fx,
         )
         if self.generator == "feature":
-            out["target"] = jax.lax.stop_gradient(feats[2])
+            target = feats[2] if self.backbone is not None else next_obs.astype(jnp.float32)
+            out["target"] = jax.lax.stop_gradient(target)
         elif next_obs is not None:
             target = normalize_images(next_obs, self.pixel_mean, self.pixel_std)
             out["target"] = jax.lax.stop_gradient(target)

@@ -20,6 +20,7 @@ to ``<workdir>/encoder.msgpack`` once made; a resumed run or `experiments.evalua
 from __future__ import annotations
 
 import json
+import math
 import os
 import time
 from pathlib import Path
@@ -182,6 +183,8 @@ def _imitation_encoder(config, module: nn.Module, phase_dir: Path) -> Encoder:
         e2e.eval_every = 0
         e2e.checkpoint_every = config.features.pretrain_steps
         e2e.eval.at_end = False
+        e2e.chunk_loop = "host"  # XLA CPU runs conv gradients in a scan slowly
+        e2e.steps_per_chunk = math.gcd(config.features.pretrain_steps, 50)
         e2e.curriculum.steps = min(e2e.curriculum.steps, e2e.total_steps)
     loop.check_chunking(e2e)
     resume = loop.prepare_workdir(e2e, phase_dir, force=True)
@@ -291,7 +294,9 @@ def pretrain_dense(config, module: nn.Module, env, env_params, key) -> Encoder:
         upd, opt = tx.update(g, opt, params)
         return optax.apply_updates(params, upd), stats, opt, m
 
-    bar = tqdm(range(f.pretrain_steps), desc="encoder (dense)", unit="step", dynamic_ncols=True)
+    bar = tqdm(
+        range(f.pretrain_steps), desc="encoder (dense)", unit="step", dynamic_ncols=True, mininterval=1
+    )
     for s in bar:
         params, stats, opt, m = step(params, stats, opt, jax.random.fold_in(k_steps, s))
         if s % 50 == 0 or s == f.pretrain_steps - 1:

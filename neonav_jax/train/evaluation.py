@@ -227,7 +227,10 @@ def rollout_trace(
     obs, state = reset(jax.random.split(k_reset, num_episodes), params)
     first = state
     prev = jnp.full((num_episodes,), -1, jnp.int32)
-    frames, poses, actions = [np.asarray(obs["rgb"])], [_pose(state)], []
+    # A feature env (`features.FeatureTableEnv`) has no image in its obs: render the frames.
+    render = jax.jit(jax.vmap(lambda s: env.render_pose(s.scene, s.pos, s.heading, params)[0]))
+    view = lambda obs, st: np.asarray(obs["rgb"] if "rgb" in obs else render(st))
+    frames, poses, actions = [view(obs, state)], [_pose(state)], []
     done_at = np.full(num_episodes, -1)
     success = np.zeros(num_episodes, bool)
     pstate = policy_state
@@ -237,7 +240,7 @@ def rollout_trace(
         obs, state, _, term, trunc, info = step(
             jax.random.split(k_step, num_episodes), state, action, params
         )
-        frames.append(np.asarray(obs["rgb"]))
+        frames.append(view(obs, state))
         poses.append(_pose(state))
         actions.append(np.asarray(action))
         done = np.asarray(term | trunc)
@@ -248,7 +251,9 @@ def rollout_trace(
         if (done_at >= 0).all():
             break
     frames, poses, actions = (np.stack(x, 1) for x in (frames, poses, actions))
-    goal_rgb = np.asarray(first.goal_rgb)
+    goal_rgb = np.asarray(
+        first.goal_rgb if "rgb" in obs else jax.vmap(lambda s: env.goal_view(s, params))(first)
+    )
     out = []
     for i in range(num_episodes):
         end = done_at[i] if done_at[i] >= 0 else frames.shape[1] - 1

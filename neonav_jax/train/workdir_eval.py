@@ -12,7 +12,7 @@ from pathlib import Path
 import jax
 
 from neonav_jax.env import EnvConfig, EnvParams, NavEnv
-from neonav_jax.train import baselines, build, evaluation, rl
+from neonav_jax.train import baselines, build, encoder, evaluation, rl
 from neonav_jax.train.checkpoint import Checkpointer
 from neonav_jax.train.config import from_json
 
@@ -46,8 +46,12 @@ def evaluate_workdir(
     like = build.create_train_state(model, config, jax.random.PRNGKey(0))
     step, items = ckpt.restore({"train_state": like}, step=checkpoint)
     train_state = items["train_state"]
-    env = build.build_env(config, split)
     env_params = EnvParams(**config.env_params.to_dict())
+    if build.frozen_features(config):  # the run's own encoder, its features of `split`
+        enc = encoder.make_encoder(config, workdir)  # loads <workdir>/encoder.msgpack
+        env = build.build_feature_env(config, split, enc, env_params)
+    else:
+        env = build.build_env(config, split)
     max_steps = int(max_steps or config.eval.max_steps)
     out = Path(workdir) / "eval" / f"{split}-step{step}-max{max_steps}"
     evaluation.final_evaluation(

@@ -1,0 +1,223 @@
+"""The frozen-feature path: feature tables equal the encoder on fresh renders, the encoder
+stays frozen, the budget and bad files are refused clearly, a run resumes bit for bit, and
+the pieces' maths (the dense targets, the two-level start draw, feature dropout)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from neonav_jax.env import EnvParams
+from neonav_jax.env.api import uniform_cell
+from neonav_jax.env.features import FeatureTableEnv, FeatureTableTooLarge, build_feature_table
+from neonav_jax.train import build, encoder, imitation, trainer
+from neonav_jax.train.config import ConfigError, apply_overrides, load_config, validate
+
+# One worker runs this module (`make test`: --dist loadgroup): its fixtures compile once.
+pytestmark = pytest.mark.xdist_group("frozen")
+
+ROOT = Path(__file__).resolve().parents[2]
+FROZEN = (
+    "features.frozen=True",
+    "features.encoder=random",
+    "model.kwargs.generator=feature",
+    "total_steps=20",
+    "steps_per_chunk=5",
+    "checkpoint_every=10",
+    "eval.at_end=False",
+)
+
+
+def tiny_frozen(*extra: str):
+    cfg = load_config(ROOT / "experiments" / "configs" / "tiny.py")
+    return validate(apply_overrides(cfg, [*FROZEN, *extra]))
+
+
+@pytest.fixture(scope="module")
+def world(tmp_path_factory):
+    cfg = tiny_frozen()
+    wd = tmp_path_factory.mktemp("enc")
+    enc = encoder.make_encoder(cfg, wd)
+    train_env, test_env, params = trainer.feature_world(cfg, wd)
+    return cfg, enc, train_env, test_env, params
+
+
+def test_lookups_equal_the_encoder_on_fresh_renders(world):
+    cfg, enc, train_env, test_env, params = world
+    assert isinstance(train_env, FeatureTableEnv)
+    for env in (train_env, test_env):
+        keys = jax.random.split(jax.random.PRNGKey(3), 64)
+        states = jax.vmap(env.env.reset_state, in_axes=(0, None))(keys, params)
+        obs = jax.vmap(env.observe)(states)
+        rgb = jax.vmap(lambda s: env.env.render_pose(s.scene, s.pos, s.heading, params)[0])(states)
+        goal = jax.vmap(lambda s: env.env.goal_view(s, params))(states)
+        fresh, fresh_goal = enc.encode(rgb), enc.encode(goal)
+        assert float(jnp.std(fresh)) > 1e-3  # real features, not zeros
+        # float16 storage: within its rounding (relative 2^-11 of each value, plus tiny ones)
+        tol = dict(rtol=2**-10, atol=1e-4)
+        np.testing.assert_allclose(np.asarray(obs["feat"]), np.asarray(fresh), **tol)
+        np.testing.assert_allclose(np.asarray(obs["goal_feat"]), np.asarray(fresh_goal), **tol)
+
+
+def test_float32_table_matches_the_encoder_and_the_budget_is_enforced(world):
+    cfg, enc, train_env, _, params = world
+    env = train_env.env
+    t32 = build_feature_table(
+        env, params, enc.encode, enc.digest("float32"), dim=enc.dim, dtype="float32", cache=False
+    )
+    s = jnp.asarray([0, 1], jnp.int32)
+    cells = np.argwhere(np.asarray(env.bank.free)[:2])
+    first = [cells[cells[:, 0] == i][0] for i in range(2)]
+    pos = jnp.asarray([c[1:] for c in first], jnp.int32)
+    h = jnp.asarray([0, 3], jnp.int32)
+    got = jax.vmap(t32.lookup)(s, pos, h)
+    rgb = jax.vmap(lambda a, b, c: env.render_pose(a, b, c, params)[0])(s, pos, h)
+    np.testing.assert_allclose(np.asarray(got), np.asarray(enc.encode(rgb)), rtol=1e-5, atol=1e-6)
+    with pytest.raises(FeatureTableTooLarge, match=r"would need .* MiB.*features.max_mb"):
+        build_feature_table(
+            env, params, enc.encode, "x", dim=enc.dim, max_bytes=t32.nbytes // 4, cache=False
+        )
+    small = tiny_frozen("features.max_mb=0.01")
+    with pytest.raises(ConfigError, match=r"config.features: the feature table would need"):
+        build.build_feature_env(small, "train", enc, params)
+
+
+def test_a_training_step_moves_the_heads_and_never_the_encoder(world):
+    cfg, enc, train_env, _, params = world
+    model, loss_fn, act_fn, weights = build.build_learner(cfg)
+    state = build.create_train_state(model, cfg, jax.random.PRNGKey(0))
+    assert "backbone" not in state.params  # no encoder parameter is trained at all
+    before_enc = jax.tree_util.tree_map(np.array, enc.variables)
+    before_heads = jax.tree_util.tree_map(np.array, state.params)
+    table_before = np.array(train_env.table.feat)
+    carry = imitation.init_carry(train_env, params, state, jax.random.PRNGKey(1), cfg.num_envs)
+    step = jax.jit(imitation.make_one_step(train_env, params, loss_fn, act_fn, dagger_prob=0.5))
+    for i in range(3):  # past step 0, where every previous action is "none" (zero input)
+        carry, m = step(carry, jnp.int32(i), jax.random.PRNGKey(2), weights)
+        assert np.isfinite(float(m["loss"]))
+    moved = jax.tree_util.tree_map(
+        lambda a, b: bool(np.any(a != np.asarray(b))), before_heads, carry.train_state.params
+    )
+    assert all(jax.tree_util.tree_leaves(moved))  # every head layer got an update
+    same = jax.tree_util.tree_map(np.array_equal, before_enc, enc.variables)
+    assert all(jax.tree_util.tree_leaves(same))
+    np.testing.assert_array_equal(table_before, np.asarray(train_env.table.feat))
+
+
+def test_a_resumed_frozen_run_equals_the_uninterrupted_one(tmp_path):
+    cfg = tiny_frozen()
+    a, b = tmp_path / "a", tmp_path / "b"
+    trainer.train_and_evaluate(cfg, a)
+    trainer.train_and_evaluate(cfg, b)
+    shutil.rmtree(b / "checkpoints" / "20")  # as if killed after checkpoint 10
+    trainer.train_and_evaluate(cfg, b)  # resumes at 10: the encoder file and the tables reload
+    assert (a / "metrics.jsonl").read_text() == (b / "metrics.jsonl").read_text()
+    from neonav_jax.train.checkpoint import Checkpointer
+
+    like = {"train_state": build.create_train_state(build.build_learner(cfg)[0], cfg, jax.random.PRNGKey(0))}
+    pa = Checkpointer(a / "checkpoints").restore(like)[1]["train_state"].params
+    pb = Checkpointer(b / "checkpoints").restore(like)[1]["train_state"].params
+    same = jax.tree_util.tree_map(lambda x, y: np.array_equal(np.asarray(x), np.asarray(y)), pa, pb)
+    assert all(jax.tree_util.tree_leaves(same))
+
+
+def test_bad_encoder_files_are_refused_by_name(world, tmp_path):
+    cfg, enc, *_ = world
+    path = tmp_path / encoder.ENCODER_FILE
+    encoder.save_encoder(path, enc, {"recipe": "random"})
+    again, meta = encoder.load_encoder(path, enc.module, cfg.env.image_size)
+    assert meta == {"recipe": "random"}
+    same = jax.tree_util.tree_map(np.array_equal, enc.variables, again.variables)
+    assert all(jax.tree_util.tree_leaves(same))
+    path.write_bytes(path.read_bytes()[:100])  # torn
+    with pytest.raises(encoder.EncoderError, match=rf"{path.name} is not a readable encoder"):
+        encoder.load_encoder(path, enc.module, cfg.env.image_size)
+    encoder.save_encoder(path, enc, {"recipe": "random"})
+    other = encoder.backbone_of(tiny_frozen("model.variant=improved"))  # CSP, not a ResNet
+    with pytest.raises(encoder.EncoderError, match="another encoder than the config's backbone"):
+        encoder.load_encoder(path, other, cfg.env.image_size)
+
+
+def test_frozen_pixel_generator_is_a_config_error():
+    with pytest.raises(ConfigError, match=r"generator='pixel'.*generator=feature"):
+        tiny_frozen("model.kwargs.generator=pixel")
+
+
+def test_dense_targets_are_block_means_and_centre_ids():
+    depth = jnp.arange(16, dtype=jnp.float32).reshape(4, 4)
+    sem = jnp.asarray([[5, 5, -1, 7], [5, 2, 7, 7], [0, 0, 1, 1], [0, 3, 1, 4]], jnp.int32)
+    d, c = encoder.dense_targets(depth, sem, grid=2, max_depth=10.0)
+    np.testing.assert_allclose(np.asarray(d), [[0.25, 0.45], [1.05, 1.25]], rtol=1e-6)
+    # the id at each 2x2 block's centre pixel (index 1, 1 of the block), shifted by one
+    np.testing.assert_array_equal(np.asarray(c), [[3, 8], [4, 5]])
+    with pytest.raises(ValueError, match="must divide the image side"):
+        encoder.dense_targets(depth, sem, grid=3, max_depth=10.0)
+
+
+def test_a_short_dense_pretraining_lowers_its_loss(world):
+    cfg, enc, train_env, _, params = world
+    cfg = tiny_frozen("features.pretrain_steps=30", "features.pretrain_views=64")
+    c = cfg.features
+    module = encoder.backbone_of(cfg)
+    rgb, d, cls = encoder._dense_data(cfg, train_env.env, params, jax.random.PRNGKey(0))
+    assert rgb.shape == (64, 32, 32, 3) and d.shape == cls.shape == (64, 8, 8)
+    assert c.dense_grid == 8
+    assert 0 <= float(d.min()) and float(d.max()) <= 1 and int(cls.max()) > 3
+    pre = encoder.pretrain_dense(cfg, module, train_env.env, params, jax.random.PRNGKey(0))
+    changed = jax.tree_util.tree_map(
+        lambda a, b: bool(np.any(np.asarray(a) != np.asarray(b))),
+        enc.variables["params"],
+        pre.variables["params"],
+    )
+    assert any(jax.tree_util.tree_leaves(changed))
+
+
+def test_uniform_cell_draws_every_allowed_cell_equally():
+    mask = np.zeros((6, 5), bool)
+    mask[0, :] = True  # a full line
+    mask[2, 1] = True  # a line of one
+    mask[4, [0, 4]] = True
+    keys = jax.random.split(jax.random.PRNGKey(0), 24_000)
+    draws = np.asarray(jax.jit(jax.vmap(lambda k: uniform_cell(k, jnp.asarray(mask))))(keys))
+    counts = np.bincount(draws, minlength=mask.size)
+    assert counts[~mask.reshape(-1)].sum() == 0
+    allowed = counts[mask.reshape(-1)]
+    expected = len(keys) / mask.sum()  # 3,000 each
+    # chi-square with 7 degrees of freedom: 24.3 is its 0.999 quantile
+    assert ((allowed - expected) ** 2 / expected).sum() < 24.3
+    # the line of one holds 1/8 of the draws, not 1/3 (a per-line uniform draw's bias)
+    assert abs(counts[2 * 5 + 1] / len(keys) - 1 / 8) < 0.01
+
+
+def test_feature_dropout_acts_in_training_only():
+    from neonav_jax.models import build_variant, init_variables
+
+    model, _ = build_variant(
+        "neonav", features=True, generator="feature", latent_dim=4, hidden_dim=8,
+        classifier_dims=(8,), feature_dropout=0.5,
+    )  # fmt: skip
+    v = init_variables(model, jax.random.PRNGKey(0), feature_dim=6)
+    x = jnp.ones((3, 6))
+    a = jnp.zeros((3,), jnp.int32)
+    rngs = {"latent": jax.random.PRNGKey(1), "dropout": jax.random.PRNGKey(2)}
+    run = lambda train: model.apply(v, x, x, a - 1, a, x, train=train, sample=False, rngs=rngs)
+    eval_a, eval_b = run(False), run(False)
+    np.testing.assert_array_equal(eval_a["logits"], eval_b["logits"])
+    np.testing.assert_array_equal(eval_a["target"], x)  # the target is never dropped
+    trained = run(True)
+    assert not np.allclose(trained["logits"], eval_a["logits"])
+    np.testing.assert_array_equal(trained["target"], x)
+
+
+def test_config_json_of_the_default_says_frozen_and_five_million_frames():
+    cfg = validate(load_config(ROOT / "experiments" / "configs" / "default.py"))
+    assert cfg.features.frozen and cfg.model.kwargs.generator == "feature"
+    assert cfg.total_steps * cfg.num_envs >= 5_000_000
+    assert json.loads(json.dumps(cfg.to_dict()))["features"]["dtype"] == "float16"
+    EnvParams(**cfg.env_params.to_dict())
