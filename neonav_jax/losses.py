@@ -110,12 +110,15 @@ def sinkhorn_divergence(
     relative_epsilon: Literal["mean", "std"] | None = None,
     threshold: float = 1e-3,
     max_iterations: int = 2000,
+    use_danskin: bool = True,
 ) -> jax.Array:
     """Debiased Sinkhorn divergence between two uniform point clouds ``[K, L]``, ``[M, L]``.
 
     Squared-Euclidean cost (no 1/2); equals POT's ``ot.solve_sample(x, y, reg=epsilon,
-    debias=True).value``. Differentiable in x and y (ott-jax's implicit differentiation);
-    epsilon may be traced. ``relative_epsilon="mean"|"std"`` multiplies epsilon by the mean /
+    debias=True).value``. Differentiable in x and y: by Danskin's theorem by default (the
+    converged potentials held fixed, exact for the value's gradient at the optimum and half
+    the cost of a 256-example step's term here), or ``use_danskin=False`` by ott-jax's
+    implicit differentiation; epsilon may be traced. ``relative_epsilon="mean"|"std"`` multiplies epsilon by the mean /
     std of the x-y cost matrix (shared by the x-x and y-y terms). Returns a scalar.
     """
     # Imported here: ott-jax takes ~2 s to import (jaxopt, scipy.stats), which every process
@@ -123,7 +126,7 @@ def sinkhorn_divergence(
     from ott.geometry import pointcloud
     from ott.tools import sinkhorn_divergence as ott_sd
 
-    solve_kwargs = dict(threshold=threshold, max_iterations=max_iterations)
+    solve_kwargs = dict(threshold=threshold, max_iterations=max_iterations, use_danskin=use_danskin)
     geom_kwargs = {}
     if relative_epsilon is not None:
         geom_kwargs["relative_epsilon"] = relative_epsilon

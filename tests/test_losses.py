@@ -89,6 +89,21 @@ def test_sinkhorn_gradients_match_finite_differences(rng):
     np.testing.assert_allclose(np.sum(g * v), fd, rtol=1e-4)
 
 
+def test_danskin_gradients_equal_implicit_differentiation(rng):
+    """The default gradient (Danskin: potentials held fixed) against ott-jax's implicit
+    differentiation at the loss's own tolerance, on clouds of the latent's scale."""
+    x = jnp.asarray(rng.normal(size=(8, 16)))
+    y = jnp.asarray(0.7 * rng.normal(size=(8, 16)) + 0.3)
+    grad = lambda d: jax.jit(
+        jax.grad(lambda a: losses.sinkhorn_divergence(a, y, 10.0, use_danskin=d))
+    )
+    g_danskin, g_implicit = np.asarray(grad(True)(x)), np.asarray(grad(False)(x))
+    assert np.abs(g_implicit).max() > 1e-2  # a gradient worth comparing
+    np.testing.assert_allclose(
+        g_danskin, g_implicit, rtol=1e-2, atol=1e-3 * np.abs(g_implicit).max()
+    )
+
+
 def test_latent_sinkhorn_grads_finite_and_gaussian_w2(key):
     # Debiased Sinkhorn -> W2^2 as eps -> 0 and K grows; for diagonal Gaussians
     # W2^2 = |mu1 - mu2|^2 + sum (s1 - s2)^2 (squared Euclidean cost, no 1/2).

@@ -51,7 +51,6 @@ def validate_bank(bank: SceneBank, n_headings: int) -> None:
             raise ValueError(f"{where}: the goal pose lies in a wall or object (cell not free)")
 
 
-
 def uniform_cell(key: jax.Array, mask: jax.Array) -> jax.Array:
     """A uniform draw among the True entries of ``mask [L, W] bool`` (at least one), as the
     flat index ``line * W + column`` (int32).
@@ -66,6 +65,7 @@ def uniform_cell(key: jax.Array, mask: jax.Array) -> jax.Array:
     line = jax.random.categorical(k_line, jnp.where(counts > 0, jnp.log(counts), -jnp.inf))
     col = jax.random.categorical(k_col, jnp.where(mask[line], 0.0, -jnp.inf))
     return (line * mask.shape[1] + col).astype(jnp.int32)
+
 
 class NavEnv:
     """The batched navigation world over a `SceneBank`.

@@ -15,8 +15,12 @@ import jax.numpy as jnp
 
 from neonav_jax import losses
 from neonav_jax.env import EnvConfig, EnvParams, NavEnv
-from neonav_jax.env.features import FEATURE_KEYS, FeatureTableEnv, FeatureTableTooLarge
-from neonav_jax.env.features import build_feature_table
+from neonav_jax.env.features import (
+    FEATURE_KEYS,
+    FeatureTableEnv,
+    FeatureTableTooLarge,
+    build_feature_table,
+)
 from neonav_jax.env.views import ViewTableEnv, ViewTableTooLarge
 from neonav_jax.models import VARIANTS, build_variant, init_variables
 from neonav_jax.models.backbones import num_features

@@ -295,7 +295,11 @@ def pretrain_dense(config, module: nn.Module, env, env_params, key) -> Encoder:
         return optax.apply_updates(params, upd), stats, opt, m
 
     bar = tqdm(
-        range(f.pretrain_steps), desc="encoder (dense)", unit="step", dynamic_ncols=True, mininterval=1
+        range(f.pretrain_steps),
+        desc="encoder (dense)",
+        unit="step",
+        dynamic_ncols=True,
+        mininterval=1,
     )
     for s in bar:
         params, stats, opt, m = step(params, stats, opt, jax.random.fold_in(k_steps, s))

@@ -436,7 +436,8 @@ def _world_key(config) -> str:
     plain = lambda v: v.to_dict() if hasattr(v, "to_dict") else v
     world = {k: plain(config.get(k)) for k in keys}
     if build.frozen_features(config):  # the encoder is part of the world: its backbone too
-        world.update(features=plain(config.features), variant=config.model.variant)
+        feats = {k: v for k, v in plain(config.features).items() if k != "dropout"}  # heads'
+        world.update(features=feats, variant=config.model.variant)
         world.update(backbone=plain(config.model.backbone_kwargs))
     return json.dumps(world, default=str, sort_keys=True)
 

@@ -48,6 +48,11 @@ def evaluate_workdir(
     train_state = items["train_state"]
     env_params = EnvParams(**config.env_params.to_dict())
     if build.frozen_features(config):  # the run's own encoder, its features of `split`
+        if not (Path(workdir) / encoder.ENCODER_FILE).exists():
+            raise encoder.EncoderError(
+                f"{Path(workdir) / encoder.ENCODER_FILE} is missing: this frozen-feature run's "
+                "encoder is gone; rerun the training command on this workdir to make it again"
+            )
         enc = encoder.make_encoder(config, workdir)  # loads <workdir>/encoder.msgpack
         env = build.build_feature_env(config, split, enc, env_params)
     else:

@@ -120,7 +120,11 @@ def test_a_resumed_frozen_run_equals_the_uninterrupted_one(tmp_path):
     assert (a / "metrics.jsonl").read_text() == (b / "metrics.jsonl").read_text()
     from neonav_jax.train.checkpoint import Checkpointer
 
-    like = {"train_state": build.create_train_state(build.build_learner(cfg)[0], cfg, jax.random.PRNGKey(0))}
+    like = {
+        "train_state": build.create_train_state(
+            build.build_learner(cfg)[0], cfg, jax.random.PRNGKey(0)
+        )
+    }
     pa = Checkpointer(a / "checkpoints").restore(like)[1]["train_state"].params
     pb = Checkpointer(b / "checkpoints").restore(like)[1]["train_state"].params
     same = jax.tree_util.tree_map(lambda x, y: np.array_equal(np.asarray(x), np.asarray(y)), pa, pb)

@@ -1,0 +1,47 @@
+"""Which encoder to freeze (docs/learning.md): the recipes of `features.encoder` on the
+frozen-feature default, three seeds each, the same held-out and training-room episodes.
+
+- ``random``: the backbone at its initialisation;
+- ``imitation``: a short end-to-end imitation phase (600 steps of 64 envs), then frozen;
+- ``dense``: 600 steps of depth and semantic-category pretraining on training views;
+- ``dense_dropout``: the same encoder, dropout 0.3 on the heads' input features (a
+  regulariser against the held-out gap).
+
+The two trained recipes take about the same wall time here (about a minute and a half each on
+2 cores). Each group's encoder is made once (seed 0) and its three seeds train heads on it,
+vmapped in one program; the heads train on half of `default.py`'s frames (2,560,000 a run).
+
+    python -m experiments.sweep --config experiments/configs/sweeps/frozen_encoders.py \
+        --workdir runs/frozen_encoders
+"""
+
+import ml_collections
+
+from experiments.configs import default
+
+
+def base(steps: int = 10_000) -> ml_collections.ConfigDict:
+    c = default.get_config()
+    c.total_steps = steps
+    c.optimizer.decay_steps = steps
+    c.curriculum.steps = steps // 2  # as default.py: half the run
+    c.eval_every = 0
+    c.checkpoint_every = steps // 2
+    return c
+
+
+def get_config() -> ml_collections.ConfigDict:
+    c = ml_collections.ConfigDict()
+    c.base = base()
+    c.axes = ml_collections.ConfigDict(dict(seed=[0, 1, 2]))
+    c.combine = "product"
+    c.run_by_run = False  # no convolution in the step: the three runs vmapped, one scan
+    c.groups = ml_collections.ConfigDict(
+        dict(
+            random=("features.encoder=random",),
+            imitation=("features.encoder=imitation",),
+            dense=("features.encoder=dense",),
+            dense_dropout=("features.encoder=dense", "features.dropout=0.3"),
+        )
+    )
+    return c
