@@ -1,7 +1,8 @@
 """The end-to-end path: the improved model with its backbone trained on pixels, CPU-sized.
 
 What `make train` ran before the frozen-feature recipe (`default.py`), and the GPU path: every
-frame runs the backbone forward and backward with the heads. The paper's structure (the NeoNav CVAE with a CSP-ResNeSt backbone, the pixel generator and
+frame runs the backbone forward and backward with the heads. The paper's structure (the NeoNav
+CVAE with a CSP-ResNeSt backbone, the pixel generator and
 the Sinkhorn term at the paper's weights) at the width a 2-core CPU trains in about ten
 minutes, the paper's split (80 training rooms, 40 held-out test rooms), 32x32 views (the GPU
 configs use 64x64), every training view looked up in the view table (rendered once, 224 MiB).

@@ -308,7 +308,7 @@ def pretrain_dense(config, module: nn.Module, env, env_params, key) -> Encoder:
             bar.set_postfix(
                 depth_mse=f"{m['depth_mse']:.4f}",
                 cell_acc=f"{m['acc']:.2f}",
-                img_s=f"{f.pretrain_batch * bar.format_dict['n'] / max(bar.format_dict['elapsed'], 1e-9):,.0f}",
+                views_s=f"{f.pretrain_batch * bar.n / max(bar.format_dict['elapsed'], 1e-9):,.0f}",
             )
     bar.close()
     variables: dict[str, Any] = {"params": params["backbone"]}

@@ -52,11 +52,12 @@ def test_lookups_equal_the_encoder_on_fresh_renders(world):
     cfg, enc, train_env, test_env, params = world
     assert isinstance(train_env, FeatureTableEnv)
     for env in (train_env, test_env):
+        nav = env.env
         keys = jax.random.split(jax.random.PRNGKey(3), 64)
         states = jax.vmap(env.env.reset_state, in_axes=(0, None))(keys, params)
         obs = jax.vmap(env.observe)(states)
-        rgb = jax.vmap(lambda s: env.env.render_pose(s.scene, s.pos, s.heading, params)[0])(states)
-        goal = jax.vmap(lambda s: env.env.goal_view(s, params))(states)
+        rgb = jax.vmap(lambda s, e=nav: e.render_pose(s.scene, s.pos, s.heading, params)[0])(states)
+        goal = jax.vmap(lambda s, e=nav: e.goal_view(s, params))(states)
         fresh, fresh_goal = enc.encode(rgb), enc.encode(goal)
         assert float(jnp.std(fresh)) > 1e-3  # real features, not zeros
         # float16 storage: within its rounding (relative 2^-11 of each value, plus tiny ones)
