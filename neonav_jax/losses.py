@@ -119,7 +119,8 @@ def sinkhorn_divergence(
     converged potentials held fixed, exact for the value's gradient at the optimum and half
     the cost of a 256-example step's term here), or ``use_danskin=False`` by ott-jax's
     implicit differentiation; epsilon may be traced. ``relative_epsilon="mean"|"std"``
-    multiplies epsilon by the mean / std of the x-y cost matrix (shared by the x-x and y-y terms). Returns a scalar.
+    multiplies epsilon by the mean / std of the x-y cost matrix (shared by the x-x and y-y
+    terms). Returns a scalar.
     """
     # Imported here: ott-jax takes ~2 s to import (jaxopt, scipy.stats), which every process
     # paid, though only the Sinkhorn variants call it.
