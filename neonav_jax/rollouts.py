@@ -42,7 +42,15 @@ __all__ = [
 ]
 
 PolicyFn = Callable[[Any, dict, jax.Array, jax.Array], tuple[jax.Array, Any]]
-TABLE_METRICS = ("sr", "spl", "collision_rate", "path_length")
+TABLE_METRICS = (
+    "sr",
+    "spl",
+    "soft_spl",
+    "dist_to_goal",
+    "dist_to_goal_m",
+    "collision_rate",
+    "path_length",
+)
 
 
 def make_random_policy(include_stop: bool = True, seed: int = 0) -> PolicyFn:
@@ -89,13 +97,23 @@ def _episode_parts(env, policy_fn: PolicyFn, max_steps: int):
     keys)``, ``advance(params, carry, keys, t, t_end) -> (carry, t)`` (steps until `t_end` or
     until every episode is done; step t draws ``keys[t]``) and ``records(first, carry)``."""
     optimal_fn = getattr(env, "optimal_actions", None)
+    geodesic_fn = getattr(env, "geodesic_distance", None)
+    unreachable = getattr(env, "unreachable", None)
     stop_counts = not getattr(getattr(env, "config", None), "success_on_arrival", False)
+
+    def distance(state):  # [E] int32 geodesic distance, metrics.UNREACHABLE where none
+        d = jax.vmap(geodesic_fn)(state).astype(jnp.int32)
+        if unreachable is not None:
+            d = jnp.where(d == unreachable, metrics.UNREACHABLE, d)
+        return d
 
     def start(params, key, policy_state, n: int):
         k_reset, k_run = jax.random.split(key)
         obs, state = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(k_reset, n), params)
         zeros = jnp.zeros(n, jnp.int32)
         rec = {"steps": zeros, "collisions": zeros, "optimal": zeros, "success": zeros > 0}
+        if geodesic_fn is not None:  # the distance where the episode stands (at its end: d_T)
+            rec["final_geodesic"] = distance(state)
         prev = jnp.full(n, -1, jnp.int32)
         carry = (obs, state, prev, policy_state, zeros > 0, rec)
         return carry, state, jax.random.split(k_run, max_steps)
@@ -114,12 +132,15 @@ def _episode_parts(env, policy_fn: PolicyFn, max_steps: int):
         step = jax.vmap(env.step, in_axes=(0, 0, 0, None))
         obs2, state2, _, term, trunc, info = step(jax.random.split(k_env, n), state, action, params)
         live = ~done
-        rec = {
+        new_rec = {
             "steps": rec["steps"] + live,
             "collisions": rec["collisions"] + (live & info["collided"]),
             "optimal": rec["optimal"] + (live & was_optimal),
             "success": rec["success"] | (live & info["success"]),
         }
+        if geodesic_fn is not None:
+            new_rec["final_geodesic"] = jnp.where(live, distance(state2), rec["final_geodesic"])
+        rec = new_rec
 
         def keep(new, old):
             mask = live.reshape(live.shape + (1,) * (new.ndim - 1))
@@ -246,7 +267,10 @@ def run_episodes(
       ``success`` bool, ``geodesic`` (start's distance in moves and turns), ``shortest`` (the
       fewest actions that succeed: geodesic plus the Stop, unless success is on arrival),
       ``steps`` (actions taken, Stop included), ``collisions``, ``optimal`` (actions among the
-      expert's optimal ones), ``finished`` bool; and the scalars ``max_steps`` and
+      expert's optimal ones), ``finished`` bool, ``final_geodesic`` (d_T: the geodesic
+      distance in moves and turns from the episode's last state, where it stopped or ran out
+      of steps, into the success region: 0 inside it, `metrics.UNREACHABLE` where no path is
+      left; only if `env` has ``geodesic_distance``); and the scalars ``max_steps`` and
       ``wall_time_s`` (seconds of the compiled run for all episodes, compilation excluded).
     """
     if num_episodes <= 0:
@@ -286,12 +310,22 @@ def _fmt(v: float, pct: bool) -> str:
     return f"{100 * v:.1f}" if pct else f"{v:.2f}"
 
 
+def _get(m: dict, k: str) -> float:
+    """A metric of a table row; nan (printed "-") where it was not measured."""
+    return m.get(k, float("nan"))
+
+
 def _markdown_table(title: str, rows: dict[str, dict[str, float]]) -> str:
-    head = f"| {title} | episodes | SR % | SPL % | collision % | path length |"
-    lines = [head, "|---|---:|---:|---:|---:|---:|"]
+    head = (
+        f"| {title} | episodes | SR % | SPL % | SoftSPL % | to goal (actions) | to goal (m) | "
+        "collision % | path length |"
+    )
+    lines = [head, "|---|" + "---:|" * 8]
     for name, m in rows.items():
         lines.append(
             f"| {name} | {m['episodes']} | {_fmt(m['sr'], True)} | {_fmt(m['spl'], True)} | "
+            f"{_fmt(_get(m, 'soft_spl'), True)} | {_fmt(_get(m, 'dist_to_goal'), False)} | "
+            f"{_fmt(_get(m, 'dist_to_goal_m'), False)} | "
             f"{_fmt(m['collision_rate'], True)} | {_fmt(m['path_length'], False)} |"
         )
     return "\n".join(lines)
@@ -302,9 +336,11 @@ def summary_tables(records: dict, bank: SceneBank) -> dict[str, Any]:
 
     Returns:
       ``{"overall": {metric: float}, "by_room_type": {name: {...}}, "by_target": {name:
-      {...}}, "markdown": str}``; metrics: episodes, sr, spl, collision_rate, path_length,
-      path_length_success, action_accuracy, auc (success over budgets 1..max_steps),
-      wall_time_per_episode.
+      {...}}, "markdown": str}``; metrics: episodes, sr, spl, soft_spl, dist_to_goal
+      (actions), dist_to_goal_m (metres), collision_rate, path_length, path_length_success,
+      action_accuracy, auc (success over budgets 1..max_steps), wall_time_per_episode
+      (`metrics.summarize`; soft_spl and dist_to_goal* only where ``final_geodesic`` is
+      recorded).
     """
     budget = int(records.get("max_steps", int(np.max(records["steps"]))))
     overall = metrics.summarize(records, max_budget=budget)
@@ -335,6 +371,9 @@ def summary_tables(records: dict, bank: SceneBank) -> dict[str, Any]:
             _markdown_table("room type", by_room),
             _markdown_table("target", by_target),
             f"Overall: SR {_fmt(overall['sr'], True)} %, SPL {_fmt(overall['spl'], True)} %, "
+            f"SoftSPL {_fmt(_get(overall, 'soft_spl'), True)} %, distance to goal at the end "
+            f"{_fmt(_get(overall, 'dist_to_goal'), False)} actions "
+            f"({_fmt(_get(overall, 'dist_to_goal_m'), False)} m), "
             f"collisions {_fmt(overall['collision_rate'], True)} %, path length "
             f"{_fmt(overall['path_length'], False)}, action accuracy "
             f"{_fmt(overall['action_accuracy'], True)} %, AUC {_fmt(overall['auc'], True)} % "
@@ -346,12 +385,17 @@ def summary_tables(records: dict, bank: SceneBank) -> dict[str, Any]:
 
 def comparison_markdown(tables: dict[str, dict]) -> str:
     """One row per method (``{name: summary_tables(...)}``): SR / SPL per room type and the
-    average, collision rate and path length overall."""
+    average, SoftSPL, distance to goal at the end (actions), collision rate and path length
+    overall."""
     rooms = [
         r for r in (*ROOM_TYPES, "average") if any(r in t["by_room_type"] for t in tables.values())
     ]
-    head = "| method | " + " | ".join(f"{r} SR / SPL" for r in rooms) + " | collision % | path |"
-    lines = [head, "|---|" + "---:|" * (len(rooms) + 2)]
+    head = (
+        "| method | "
+        + " | ".join(f"{r} SR / SPL" for r in rooms)
+        + " | SoftSPL % | to goal | collision % | path |"
+    )
+    lines = [head, "|---|" + "---:|" * (len(rooms) + 4)]
     for name, t in tables.items():
         cells = []
         for r in rooms:
@@ -361,14 +405,17 @@ def comparison_markdown(tables: dict[str, dict]) -> str:
         lines.append(
             f"| {name} | "
             + " | ".join(cells)
+            + f" | {_fmt(_get(o, 'soft_spl'), True)} | {_fmt(_get(o, 'dist_to_goal'), False)}"
             + f" | {_fmt(o['collision_rate'], True)} | {_fmt(o['path_length'], False)} |"
         )
     return "\n".join(lines)
 
 
 def records_to_json(records: dict, bank: SceneBank) -> list[dict]:
-    """One JSON-ready dict per episode (scene and target named)."""
+    """One JSON-ready dict per episode (scene and target named; ``geodesic`` and
+    ``final_geodesic``, d_0 and d_T in actions, where recorded)."""
     names = _target_names(records, bank)
+    extra = [k for k in ("geodesic", "final_geodesic") if k in records]
     out = []
     for i in range(int(np.size(records["success"]))):
         s = int(records["scene"][i])
@@ -384,6 +431,7 @@ def records_to_json(records: dict, bank: SceneBank) -> list[dict]:
                 "steps": int(records["steps"][i]),
                 "collisions": int(records["collisions"][i]),
                 "optimal": int(records["optimal"][i]),
+                **{k: int(records[k][i]) for k in extra},
             }
         )
     return out

@@ -50,7 +50,7 @@ def add_args(parser: argparse.ArgumentParser) -> None:
 def _config(model: str, args):
     from neonav_jax.train.config import load_config
 
-    name = {"tiny": "tiny.py", "default": "default.py", "full": "neonav.py"}[model]
+    name = {"tiny": "tiny.py", "default": "end_to_end.py", "full": "neonav.py"}[model]
     cfg = load_config(ROOT / "experiments" / "configs" / name)
     cfg.steps_per_chunk = args.steps_per_chunk
     if model == "full":

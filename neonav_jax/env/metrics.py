@@ -4,16 +4,23 @@ Records (as produced by `neonav_jax.rollouts.run_episodes`): ``success`` bool, `
 (actions taken, the final Stop included), ``shortest`` int (the fewest actions that succeed from
 the start: geodesic distance plus one for the Stop, or without it in the no-stop variant),
 ``collisions`` int, and optionally ``optimal`` int (actions that were among the expert's optimal
-ones). Lengths are counted in actions, as NeoNav counts them.
+ones), ``geodesic`` int (the start's geodesic distance into the success region, Stop excluded:
+the env state's ``shortest``) and ``final_geodesic`` int (the same at the episode's end;
+`UNREACHABLE` where no path is left). Lengths are counted in actions, as NeoNav counts them.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from neonav_jax.scenes.bank import CELL_SIZE
+
 __all__ = [
+    "UNREACHABLE",
     "success_rate",
     "spl",
+    "soft_spl",
+    "distance_to_goal",
     "collision_rate",
     "path_length",
     "action_accuracy",
@@ -22,6 +29,11 @@ __all__ = [
     "wall_time_per_episode",
     "summarize",
 ]
+
+
+#: ``final_geodesic`` of an episode that ended where the success region cannot be reached (the
+#: env's moves are reversible, so a walk from a reachable start never gets there).
+UNREACHABLE = -1
 
 
 def _f(x) -> np.ndarray:
@@ -40,6 +52,35 @@ def spl(success, shortest, steps) -> float:
     if not s.size:
         return float("nan")
     return float(np.mean(s * l_ / np.maximum(np.maximum(l_, p), 1e-12)))
+
+
+def soft_spl(geodesic, final_geodesic, shortest, steps) -> float:
+    """SoftSPL (habitat-lab): SPL with the success weight replaced by the progress made,
+    ``max(0, 1 - d_T / d_0)``: mean of ``max(0, 1 - d_T / d_0) * l / max(l, p)``.
+
+    d_0 = `geodesic` and d_T = `final_geodesic` are geodesic distances into the success region
+    at the start and at the end (actions, Stop excluded; d_T = `UNREACHABLE` (negative) counts
+    as no progress); l = `shortest` and p = `steps` are SPL's (`spl`: the Stop counts in both
+    unless success is on arrival), so SoftSPL equals SPL on every successful episode (d_T = 0)
+    and is 0 on an episode that ends where it started."""
+    d0, dt, l_, p = _f(geodesic), _f(final_geodesic), _f(shortest), _f(steps)
+    if not d0.size:
+        return float("nan")
+    progress = np.clip(1.0 - dt / np.maximum(d0, 1e-12), 0.0, 1.0)
+    progress = np.where(dt < 0, 0.0, progress)
+    return float(np.mean(progress * l_ / np.maximum(np.maximum(l_, p), 1e-12)))
+
+
+def distance_to_goal(final_geodesic, metres: bool = False) -> float:
+    """Mean geodesic distance into the success region at the episodes' end, in actions (moves
+    and turns, Stop excluded; 0 where the episode ended inside the region), or with `metres`
+    in metres at `CELL_SIZE` (0.25 m) per action. Episodes that ended unreachable
+    (`UNREACHABLE`) are left out; nan if none is left."""
+    d = _f(final_geodesic)
+    d = d[d >= 0]
+    if not d.size:
+        return float("nan")
+    return float(np.mean(d) * (CELL_SIZE if metres else 1.0))
 
 
 def collision_rate(collisions, steps) -> float:
@@ -85,7 +126,9 @@ def wall_time_per_episode(total_seconds: float, num_episodes: int) -> float:
 
 def summarize(records: dict, max_budget: int | None = None) -> dict[str, float]:
     """The standard metrics of one set of episodes: SR, SPL, collision rate, path length
-    (all episodes and successful ones), action accuracy (if ``optimal`` is recorded), AUC (if
+    (all episodes and successful ones), action accuracy (if ``optimal`` is recorded), SoftSPL
+    and the distance to goal at the end in actions and metres (``soft_spl``, ``dist_to_goal``,
+    ``dist_to_goal_m``; if ``geodesic`` and ``final_geodesic`` are recorded), AUC (if
     `max_budget` is given) and the episode count."""
     out = {
         "episodes": int(np.size(records["success"])),
@@ -97,6 +140,11 @@ def summarize(records: dict, max_budget: int | None = None) -> dict[str, float]:
     }
     if "optimal" in records:
         out["action_accuracy"] = action_accuracy(records["optimal"], records["steps"])
+    if "geodesic" in records and "final_geodesic" in records:
+        g, g_t = records["geodesic"], records["final_geodesic"]
+        out["soft_spl"] = soft_spl(g, g_t, records["shortest"], records["steps"])
+        out["dist_to_goal"] = distance_to_goal(g_t)
+        out["dist_to_goal_m"] = distance_to_goal(g_t, metres=True)
     if max_budget is not None:
         out["auc"] = success_auc(records["success"], records["steps"], max_budget)
     return out

@@ -198,6 +198,8 @@ class NeoNav(_BackboneMixin, nn.Module):
         classifier_goal: also feed the classifier the goal view's embedding (the q_embed of
             f(g)), a direct route from the goal to the action beside the one through z (the
             paper's classifier sees only x_hat, f(x) and the previous action: False).
+        goal_diff: also feed the classifier f(x) - f(g), the difference of the two views'
+            features (a direct comparison of where the agent is and where it should be).
         feature_dropout: with ``backbone=None``, dropout on the input features while training
             (RNG stream ``"dropout"``), a regulariser of the frozen-feature path.
         dtype: compute dtype of the heads (outputs are float32).
@@ -228,6 +230,7 @@ class NeoNav(_BackboneMixin, nn.Module):
     pixel_mean: Sequence[float] = IMAGENET_MEAN
     pixel_std: Sequence[float] = IMAGENET_STD
     classifier_goal: bool = False
+    goal_diff: bool = False
     feature_dropout: float = 0.0
     dtype: Any = jnp.float32
 
@@ -291,6 +294,8 @@ class NeoNav(_BackboneMixin, nn.Module):
         inputs = [gen_feats, fx]
         if self.classifier_goal:
             inputs.append(nn.relu(self.q_embed(fg)).astype(jnp.float32))
+        if self.goal_diff:
+            inputs.append(fx - fg)
         logits = self.classifier(inputs, prev_action)
         return x_hat, logits
 
@@ -355,7 +360,8 @@ class NeoNav(_BackboneMixin, nn.Module):
 
 
 class PlainNav(_BackboneMixin, nn.Module):
-    """Ablation model A (Figure 8): backbone + classifier over [f(x), f(g), embed(a_prev)].
+    """Ablation model A (Figure 8): backbone + classifier over [f(x), f(g), embed(a_prev)]
+    (and f(x) - f(g) with ``goal_diff``).
 
     Same call signature as `NeoNav` (``action``, ``next_obs`` and ``sample`` are accepted and
     ignored); ``__call__`` returns ``{"logits": [B, 7], "features": [B, D]}``.
@@ -367,6 +373,7 @@ class PlainNav(_BackboneMixin, nn.Module):
     num_actions: int = NUM_ACTIONS
     pixel_mean: Sequence[float] = IMAGENET_MEAN
     pixel_std: Sequence[float] = IMAGENET_STD
+    goal_diff: bool = False
     feature_dropout: float = 0.0
     dtype: Any = jnp.float32
 
@@ -392,10 +399,13 @@ class PlainNav(_BackboneMixin, nn.Module):
     ) -> dict[str, jax.Array]:
         del action, next_obs, sample
         fx, fg = self._encode([obs, goal], train)
-        return dict(logits=self.classifier([fx, fg], prev_action), features=fx)
+        return dict(logits=self.classifier(self._inputs(fx, fg), prev_action), features=fx)
+
+    def _inputs(self, fx, fg):
+        return [fx, fg, fx - fg] if self.goal_diff else [fx, fg]
 
     def act(self, obs, goal, prev_action, *, sample: bool = False) -> jax.Array:
         """``logits [B, 7]`` in inference mode (``sample`` is ignored)."""
         del sample
         fx, fg = self._encode([obs, goal], train=False)
-        return self.classifier([fx, fg], prev_action)
+        return self.classifier(self._inputs(fx, fg), prev_action)

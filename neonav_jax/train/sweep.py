@@ -403,7 +403,7 @@ def algorithm(
             budgets = [int(m) for m in sweep.get("extra_eval_max_steps", ())]
             final_evaluation(
                 cfg0, gdir, world, act_fn, c.train_state, step, budgets, results, writers, mesh,
-                programs,
+                programs, train_episodes=int(sweep.get("train_rooms_episodes", 0)),
             )  # fmt: skip
         return results
 
@@ -537,10 +537,13 @@ def final_evaluation(
     writers,
     mesh,
     programs: dict | None = None,
+    train_episodes: int = 0,
 ) -> None:
     """Each run and the random walk on the same test episodes, at ``config.eval.max_steps``
     and each of `extra_budgets`; tables in each run's ``eval/`` (``eval/test-step<N>-max<M>/``
-    for the extra budgets), the first budget's overall metrics to its metrics.jsonl.
+    for the extra budgets), the first budget's overall metrics to its metrics.jsonl. With
+    `train_episodes` (the sweep's ``train_rooms_episodes``) each run also plays that many
+    episodes in the training rooms: ``tables["train_rooms"]`` (SR, SPL, action accuracy).
     `programs` (a dict shared by a group's calls) keeps the compiled evaluations and the
     random walk's records per budget: the walk's episodes are the same for every run."""
     programs = {} if programs is None else programs
@@ -584,6 +587,20 @@ def final_evaluation(
                 res["eval"] = tables["learner"]["overall"]
             else:
                 res.setdefault("eval_budgets", {})[budget] = tables["learner"]["overall"]
+    if train_episodes:
+        params = evaluation.eval_params(cfg0, env_params, budgets[0])
+        seen = evaluate_group(
+            world[0], params, act_fn, train_states, key, train_episodes, budgets[0],
+            cfg0.eval.get("greedy", True), mesh, programs,
+        )  # fmt: skip
+        for res, rec in zip(results, seen, strict=True):
+            o = rollouts.summary_tables(rec, world[0].bank)["overall"]
+            rooms = {k: float(o[k]) for k in ("sr", "spl", "action_accuracy")}
+            res["train_rooms"] = dict(rooms, episodes=train_episodes)
+            path = gdir / res["run"].name / "eval" / "tables.json"
+            tables = json.loads(path.read_text())
+            tables["train_rooms"] = res["train_rooms"]
+            path.write_text(json.dumps(tables, indent=2, default=float))
 
 
 def _run_record(group: str, res: dict, status: dict) -> dict:

@@ -136,32 +136,49 @@ def plot_curves(records: list[dict[str, Any]], out: str | Path, keys=None) -> Pa
 def plot_eval_curve(
     records: list[dict[str, Any]], out: str | Path, frames_per_step: int
 ) -> Path | None:
-    """Held-out SR and SPL (%) of the evaluations in `records` against training frames
-    (``step * frames_per_step``), saved as PNG; None when no record holds ``eval/sr``."""
-    pts = [
-        (r["step"] * frames_per_step, r["eval/sr"], r.get("eval/spl"))
-        for r in records
-        if isinstance(r.get("eval/sr"), int | float)
-    ]
-    if not pts:
+    """Held-out SR, SPL and SoftSPL (%) and the distance to goal at the episodes' end (actions,
+    right axis) of the evaluations in `records` against training frames (``step *
+    frames_per_step``), saved as PNG; None when no record holds ``eval/sr``. A curve is drawn
+    when every evaluation holds its metric (runs logged before SoftSPL have SR and SPL)."""
+    evals = [r for r in records if isinstance(r.get("eval/sr"), int | float)]
+    if not evals:
         return None
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    frames, sr, spl = zip(*pts, strict=True)
+    frames = [r["step"] * frames_per_step for r in evals]
+
+    def series(key):
+        vals = [r.get(key) for r in evals]
+        return vals if all(isinstance(v, int | float) for v in vals) else None
+
     fig, ax = plt.subplots(figsize=(4.8, 3.2))
-    ax.plot(frames, [100 * v for v in sr], "o-", lw=1.4, label="SR")
-    if all(v is not None for v in spl):
-        ax.plot(frames, [100 * v for v in spl], "s--", lw=1.2, label="SPL")
+    for key, style, lw, label in (
+        ("eval/sr", "o-", 1.4, "SR"),
+        ("eval/spl", "s--", 1.2, "SPL"),
+        ("eval/soft_spl", "^:", 1.2, "SoftSPL"),
+    ):
+        vals = series(key)
+        if vals is not None:
+            ax.plot(frames, [100 * v for v in vals], style, lw=lw, label=label)
+    handles, labels = ax.get_legend_handles_labels()
+    dist = series("eval/dist_to_goal")
+    if dist is not None:
+        right = ax.twinx()
+        (line,) = right.plot(frames, dist, "d-.", lw=1.0, color="0.4", label="to goal")
+        right.set_ylabel("distance to goal at the end (actions)", fontsize=8)
+        right.set_ylim(bottom=0)
+        right.tick_params(labelsize=7)
+        handles, labels = [*handles, line], [*labels, "to goal (actions)"]
     ax.xaxis.set_major_formatter(plt.FuncFormatter(lambda v, _: f"{v / 1e3:,.0f}k"))
     ax.set_xlabel("training frames")
     ax.set_ylabel("% of held-out episodes")
     ax.set_title("held-out rooms during training (means over episodes)", fontsize=9)
     ax.set_ylim(bottom=0)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(handles, labels, fontsize=8)
     fig.tight_layout()
     out = Path(out)
     fig.savefig(out, dpi=110)

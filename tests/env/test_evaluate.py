@@ -1,5 +1,7 @@
 """Closed-loop evaluation: records of scripted policies agree with what the episodes did."""
 
+import types
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -119,3 +121,76 @@ def test_dropping_finished_episodes_keeps_every_record(env, key, monkeypatch):
     assert min(sizes) < n // 2  # the batch shrank
     for k, v in one.items():
         np.testing.assert_array_equal(rec[k], np.asarray(v), err_msg=k)
+
+
+def test_final_geodesic_of_stops_at_the_start(env, key):
+    """Stop at once: the episode ends where it began, so d_T = d_0 and SoftSPL = SR = 0."""
+
+    def stop(ps, obs, prev, k):
+        return jnp.full(prev.shape, core.STOP, jnp.int32), ps
+
+    rec = rollouts.run_episodes(env, env.default_params, stop, key, 16, 20)
+    np.testing.assert_array_equal(rec["final_geodesic"], rec["geodesic"])
+    assert (rec["geodesic"] >= 1).all()
+    o = rollouts.summary_tables(rec, env.bank)["overall"]
+    assert o["sr"] == 0.0 and o["soft_spl"] == 0.0
+    assert o["dist_to_goal"] == pytest.approx(rec["geodesic"].mean())
+    assert o["dist_to_goal_m"] == pytest.approx(0.25 * rec["geodesic"].mean())
+
+
+def test_final_geodesic_of_expert_steps_then_stop(env, key):
+    """The expert for k = 2 actions, then Stop; the policy carries the env state, so d_T is
+    checked against the final state's distance. Starts farther than k end k closer
+    (d_T = d_0 - k, SoftSPL = k / d_0 * (d_0 + 1) / max(d_0 + 1, k + 1) = k / d_0); nearer
+    ones arrive, stop there and succeed (d_T = 0, SoftSPL = SPL = 1)."""
+    n, k_moves = 32, 2
+    params = env.default_params
+    k_reset, _ = jax.random.split(key)
+    _, states = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(
+        jax.random.split(k_reset, n), params
+    )
+
+    def policy(ps, obs, prev, k):
+        states, count = ps
+        opt = jax.vmap(env.optimal_actions)(states)
+        action = jnp.where(count < k_moves, jnp.argmax(opt, axis=1), core.STOP)
+        action = action.astype(jnp.int32)
+        new, *_ = jax.vmap(env.step_state, in_axes=(0, 0, 0, None))(
+            jax.random.split(k, n), states, action, params
+        )
+        return action, (new, count + 1)
+
+    ps = (states, jnp.zeros(n, jnp.int32))
+    rec = rollouts.run_episodes(env, params, policy, key, n, 20, policy_state=ps)
+    d0 = rec["geodesic"]
+    np.testing.assert_array_equal(d0, np.asarray(states.shortest))
+    far = d0 > k_moves
+    assert far.any() and (~far).any()
+    np.testing.assert_array_equal(rec["final_geodesic"], np.maximum(d0 - k_moves, 0))
+    np.testing.assert_array_equal(rec["success"], ~far)
+    np.testing.assert_array_equal(rec["steps"], np.where(far, k_moves + 1, d0 + 1))
+    want = np.where(far, k_moves / d0, 1.0).mean()
+    o = rollouts.summary_tables(rec, env.bank)["overall"]
+    assert o["soft_spl"] == pytest.approx(want)
+    assert o["dist_to_goal"] == pytest.approx(np.maximum(d0 - k_moves, 0).mean())
+
+
+def test_final_geodesic_of_a_random_walk_matches_its_outcome(env, key):
+    """A Stop ends a walk: inside the success region (d_T = 0) exactly when it succeeds."""
+    rec = rollouts.run_episodes(env, env.default_params, rollouts.random_policy, key, 64, 30)
+    d_t = rec["final_geodesic"]
+    assert (d_t >= 0).all()  # moves are reversible: a reachable start never ends unreachable
+    assert (d_t[rec["success"]] == 0).all()
+    assert (d_t[rec["finished"] & ~rec["success"] & (rec["steps"] < 30)] > 0).all()
+    assert not np.array_equal(d_t, rec["geodesic"])  # the walks moved
+
+
+def test_env_without_geodesic_distance(env, key):
+    """A wrapper without ``geodesic_distance``: no d_T recorded, the tables print "-"."""
+    bare = types.SimpleNamespace(reset=env.reset, step=env.step, bank=env.bank)
+    rec = rollouts.run_episodes(bare, env.default_params, rollouts.random_policy, key, 8, 5)
+    assert "final_geodesic" not in rec
+    t = rollouts.summary_tables(rec, env.bank)
+    assert "soft_spl" not in t["overall"]
+    assert "| - | - | - |" in t["markdown"]
+    assert "final_geodesic" not in rollouts.records_to_json(rec, env.bank)[0]

@@ -51,3 +51,110 @@ def test_summarize_and_wall_time():
 def test_empty_is_nan():
     assert np.isnan(metrics.success_rate(np.array([], bool)))
     assert np.isnan(metrics.spl([], [], []))
+
+
+# ------------------------------------------------------------ SoftSPL and distance to goal
+# Hand-worked episodes with Stop counted (success on Stop): the start is d_0 = 4 actions
+# (moves and turns) from the success region, so shortest = l = d_0 + 1 = 5 (SPL's length,
+# the Stop included) and p = steps (the Stop included). SoftSPL per episode:
+# max(0, 1 - d_T / d_0) * l / max(l, p).
+#   stop at the start:          p 1,  d_T 4   -> progress 0,    SoftSPL 0,              SPL 0
+#   stop one step short:        p 4,  d_T 1   -> progress 0.75, SoftSPL 0.75 * 5/5,     SPL 0
+#   one step short, wandering:  p 10, d_T 1   -> progress 0.75, SoftSPL 0.75 * 5/10,    SPL 0
+#   success by a detour:        p 8,  d_T 0   -> progress 1,    SoftSPL 5/8 = SPL 5/8
+#   walked away (d_T > d_0):    p 6,  d_T 6   -> progress clipped to 0, SoftSPL 0
+#   ended unreachable:          p 3,  d_T UNREACHABLE -> no progress, SoftSPL 0
+SOFT = {
+    "success": np.array([False, False, False, True, False, False]),
+    "geodesic": np.array([4, 4, 4, 4, 4, 4]),
+    "final_geodesic": np.array([4, 1, 1, 0, 6, metrics.UNREACHABLE]),
+    "shortest": np.array([5, 5, 5, 5, 5, 5]),
+    "steps": np.array([1, 4, 10, 8, 6, 3]),
+    "collisions": np.zeros(6, int),
+}
+SOFT_PER_EPISODE = [0.0, 0.75, 0.375, 5 / 8, 0.0, 0.0]
+
+
+@pytest.mark.parametrize("i", range(6))
+def test_soft_spl_of_each_hand_worked_episode(i):
+    one = {k: v[i : i + 1] for k, v in SOFT.items()}
+    got = metrics.soft_spl(one["geodesic"], one["final_geodesic"], one["shortest"], one["steps"])
+    assert got == pytest.approx(SOFT_PER_EPISODE[i])
+
+
+def test_soft_spl_averages_like_spl_and_equals_it_on_successes():
+    r = SOFT
+    got = metrics.soft_spl(r["geodesic"], r["final_geodesic"], r["shortest"], r["steps"])
+    assert got == pytest.approx(sum(SOFT_PER_EPISODE) / 6)
+    assert metrics.spl(r["success"], r["shortest"], r["steps"]) == pytest.approx(5 / 8 / 6)
+    ok = r["success"]  # the detour: SoftSPL == SPL == d_0 + 1 over p
+    assert metrics.soft_spl(
+        r["geodesic"][ok], r["final_geodesic"][ok], r["shortest"][ok], r["steps"][ok]
+    ) == pytest.approx(metrics.spl(r["success"][ok], r["shortest"][ok], r["steps"][ok]))
+    assert metrics.success_rate(r["success"][:1]) == 0.0  # the stop at the start fails
+
+
+def test_soft_spl_success_on_arrival():
+    """The no-stop variant: l = d_0 = 4 (no Stop to count). One step short after 6 actions:
+    0.75 * 4 / max(6, 4) = 0.5; one step short after 3 actions: 0.75 * 4 / 4; arriving by
+    the shortest path (p 4, d_T 0): 1."""
+    got = [
+        metrics.soft_spl([4], [1], [4], [6]),
+        metrics.soft_spl([4], [1], [4], [3]),
+        metrics.soft_spl([4], [0], [4], [4]),
+    ]
+    assert got == pytest.approx([0.5, 0.75, 1.0])
+
+
+def test_distance_to_goal():
+    d = SOFT["final_geodesic"]  # 4, 1, 1, 0, 6 and one unreachable (left out)
+    assert metrics.distance_to_goal(d) == pytest.approx(12 / 5)
+    assert metrics.distance_to_goal(d, metres=True) == pytest.approx(12 / 5 * 0.25)
+    assert np.isnan(metrics.distance_to_goal([metrics.UNREACHABLE]))
+    assert np.isnan(metrics.soft_spl([], [], [], []))
+    assert np.isnan(metrics.distance_to_goal([]))
+
+
+def test_summarize_soft_spl_and_distance():
+    s = metrics.summarize(SOFT)
+    assert s["soft_spl"] == pytest.approx(sum(SOFT_PER_EPISODE) / 6)
+    assert s["dist_to_goal"] == pytest.approx(2.4)
+    assert s["dist_to_goal_m"] == pytest.approx(0.6)
+    # records without the final distance (an env without `geodesic_distance`): left out
+    assert not {"soft_spl", "dist_to_goal", "dist_to_goal_m"} & set(metrics.summarize(REC))
+
+
+def test_tables_carry_soft_spl_and_distance(toy_bank):
+    """summary_tables / comparison_markdown / records_to_json on the hand-worked episodes,
+    split over two room types (kitchen: episodes 0-2, living room: 3-5)."""
+    from neonav_jax import rollouts
+
+    n = 6
+    rec = dict(SOFT)
+    rec.update(
+        scene=np.zeros(n, int),
+        target=np.zeros(n, int),
+        room_type=np.array([0, 0, 0, 1, 1, 1]),
+        target_id=np.zeros(n, int),
+        start=np.zeros((n, 3), int),
+        goal=np.zeros((n, 3), int),
+        optimal=np.zeros(n, int),
+        max_steps=10,
+    )
+    t = rollouts.summary_tables(rec, toy_bank)
+    kitchen, living = t["by_room_type"]["kitchen"], t["by_room_type"]["living_room"]
+    assert kitchen["soft_spl"] == pytest.approx((0 + 0.75 + 0.375) / 3)
+    assert kitchen["dist_to_goal"] == pytest.approx(2.0)  # (4 + 1 + 1) / 3
+    assert living["soft_spl"] == pytest.approx(5 / 8 / 3)
+    assert living["dist_to_goal"] == pytest.approx(3.0)  # (0 + 6) / 2, unreachable left out
+    assert t["by_room_type"]["average"]["dist_to_goal_m"] == pytest.approx(2.5 * 0.25)
+    assert t["overall"]["soft_spl"] == pytest.approx(sum(SOFT_PER_EPISODE) / 6)
+    md = t["markdown"]
+    assert "SoftSPL %" in md and "to goal (m)" in md
+    assert "| kitchen | 3 | 0.0 | 0.0 | 37.5 | 2.00 | 0.50 |" in md
+    assert "SoftSPL 29.2 %, distance to goal at the end 2.40 actions (0.60 m)" in md
+    cmp = rollouts.comparison_markdown({"hand": t})
+    assert "| SoftSPL % | to goal |" in cmp and " | 29.2 | 2.40 | " in cmp
+    rows = rollouts.records_to_json(rec, toy_bank)
+    assert [r["final_geodesic"] for r in rows] == [4, 1, 1, 0, 6, -1]
+    assert all(r["geodesic"] == 4 for r in rows)

@@ -226,3 +226,26 @@ def test_config_json_of_the_default_says_frozen_and_five_million_frames():
     assert cfg.total_steps * cfg.num_envs >= 5_000_000
     assert json.loads(json.dumps(cfg.to_dict()))["features"]["dtype"] == "float16"
     EnvParams(**cfg.env_params.to_dict())
+
+
+def test_goal_diff_feeds_the_difference_to_the_classifier():
+    from neonav_jax.models import build_variant, init_variables
+
+    kw = dict(features=True, hidden_dim=8, classifier_dims=(8,))
+    plain, _ = build_variant("ablation_a", goal_diff=True, **kw)
+    v = init_variables(plain, jax.random.PRNGKey(0), feature_dim=6)
+    # [f(x), f(g), f(x) - f(g)] (18) + the previous action's embedding (8)
+    assert v["params"]["classifier"]["mlp_0"]["kernel"].shape == (18 + 8, 8)
+    x = jax.random.normal(jax.random.PRNGKey(1), (4, 6))
+    a = jnp.full((4,), -1, jnp.int32)
+    # the difference enters linearly: its weights applied to x - g, checked against a manual
+    # first layer on the concatenation
+    k = v["params"]["classifier"]["mlp_0"]
+    g = jax.random.normal(jax.random.PRNGKey(2), (4, 6))
+    h = plain.apply(v, x, g, a, method="act")
+    emb = jax.nn.relu(jnp.zeros((4, 7)) @ v["params"]["classifier"]["prev_action"]["kernel"]
+                      + v["params"]["classifier"]["prev_action"]["bias"])  # fmt: skip
+    first = jax.nn.relu(jnp.concatenate([x, g, x - g, emb], -1) @ k["kernel"] + k["bias"])
+    want = first @ v["params"]["classifier"]["logits"]["kernel"]
+    want = want + v["params"]["classifier"]["logits"]["bias"]
+    np.testing.assert_allclose(np.asarray(h), np.asarray(want), rtol=1e-5, atol=1e-6)

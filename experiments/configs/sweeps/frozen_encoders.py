@@ -5,7 +5,10 @@ frozen-feature default, three seeds each, the same held-out and training-room ep
 - ``imitation``: a short end-to-end imitation phase (600 steps of 64 envs), then frozen;
 - ``dense``: 600 steps of depth and semantic-category pretraining on training views;
 - ``dense_dropout``: the same encoder, dropout 0.3 on the heads' input features (a
-  regulariser against the held-out gap).
+  regulariser against the held-out gap);
+- ``dense_procedural``: the same recipe with 25 procedural rooms of each type beside the 80
+  iTHOR training rooms (their views rendered and encoded once too; the encoder pretrains on
+  all of them).
 
 The two trained recipes take about the same wall time here (about a minute and a half each on
 2 cores). Each group's encoder is made once (seed 0) and its three seeds train heads on it,
@@ -36,12 +39,14 @@ def get_config() -> ml_collections.ConfigDict:
     c.axes = ml_collections.ConfigDict(dict(seed=[0, 1, 2]))
     c.combine = "product"
     c.run_by_run = False  # no convolution in the step: the three runs vmapped, one scan
+    c.train_rooms_episodes = 200  # each run in the training rooms too (the held-out gap)
     c.groups = ml_collections.ConfigDict(
         dict(
-            random=("features.encoder=random",),
-            imitation=("features.encoder=imitation",),
             dense=("features.encoder=dense",),
             dense_dropout=("features.encoder=dense", "features.dropout=0.3"),
+            random=("features.encoder=random",),
+            imitation=("features.encoder=imitation",),
+            dense_procedural=("features.encoder=dense", "data.procedural_per_type=25"),
         )
     )
     return c

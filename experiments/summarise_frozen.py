@@ -1,0 +1,73 @@
+"""One table from a frozen-path sweep: each group's held-out and training-room SR / SPL over
+its seeds (room-type averages, as `make train` prints them), mean ± standard deviation.
+
+    python -m experiments.summarise_frozen runs/frozen_encoders [--out table.md]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+
+def room_average(tables: dict, key: str) -> float:
+    """The mean over room types of `key` (as the printed table's "average" column)."""
+    return float(np.mean([v[key] for v in tables["by_room_type"].values()]))
+
+
+def group_rows(sweep_dir: Path) -> list[dict]:
+    rows = []
+    for gdir in sorted(p for p in sweep_dir.iterdir() if (p / "runs.json").exists()):
+        runs = sorted(p for p in gdir.iterdir() if (p / "eval" / "tables.json").exists())
+        if not runs:
+            continue
+        t = [json.loads((r / "eval" / "tables.json").read_text()) for r in runs]
+        row = {"group": gdir.name, "seeds": len(t)}
+        row["sr"] = [100 * room_average(x["learner"], "sr") for x in t]
+        row["spl"] = [100 * room_average(x["learner"], "spl") for x in t]
+        row["rw_sr"] = [100 * room_average(x["random_walk"], "sr") for x in t]
+        if all("train_rooms" in x for x in t):
+            row["train_sr"] = [100 * x["train_rooms"]["sr"] for x in t]
+            row["train_spl"] = [100 * x["train_rooms"]["spl"] for x in t]
+        rows.append(row)
+    return rows
+
+
+def fmt(v) -> str:
+    if v is None:
+        return "-"
+    return f"{np.mean(v):.1f} ± {np.std(v, ddof=1) if len(v) > 1 else 0.0:.1f}"
+
+
+def markdown(rows: list[dict]) -> str:
+    head = (
+        "| group | seeds | held-out SR % | held-out SPL % | training-room SR % "
+        "| training-room SPL % |"
+    )
+    lines = [head, "|---|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        lines.append(
+            f"| {r['group']} | {r['seeds']} | {fmt(r['sr'])} | {fmt(r['spl'])} | "
+            f"{fmt(r.get('train_sr'))} | {fmt(r.get('train_spl'))} |"
+        )
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("sweep_dir", type=Path)
+    parser.add_argument("--out", type=Path)
+    args = parser.parse_args(argv)
+    text = markdown(group_rows(args.sweep_dir))
+    print(text)
+    if args.out:
+        args.out.write_text(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
