@@ -1,6 +1,7 @@
 """The one driver (`neonav_jax.train.loop`): the imitation run and a baseline each write the
-metrics the drivers wrote before they became one (tests/data/golden, commit 7637f72), and each
-resumes bit-exactly from a checkpoint through the same loop. (The sweep: its runs equal the
+metrics of tests/data/golden (its README says which code wrote them; `python
+tests/train/test_driver.py` rewrites them), and each resumes bit-exactly from a checkpoint
+through the same loop. (The sweep: its runs equal the
 imitation runs trained one by one, and it resumes bit-exactly: tests/train/test_sweep.py.)"""
 
 from __future__ import annotations
@@ -69,21 +70,30 @@ def _train_state(ckpt_dir: Path):
     return ocp.StandardCheckpointer().restore(ckpt_dir / str(step) / "train_state")
 
 
+def imitation_config():
+    """The golden imitation run: tiny.py, 10 steps in chunks of 5, an evaluation at step 5,
+    expert-driven data."""
+    overrides = [
+        "total_steps=10",
+        "steps_per_chunk=5",
+        "checkpoint_every=5",
+        "eval_every=5",
+        "dagger_prob=0.0",
+        "eval.at_end=False",
+    ]
+    return validate(apply_overrides(load_config(CONFIGS / "tiny.py"), overrides))
+
+
+def baseline_config():
+    """The golden baseline run: LSTM-Nav at `baselines.common.TINY`."""
+    from experiments.configs.baselines import common
+
+    c = load_config(CONFIGS / "baselines" / "lstm_nav.py")
+    return validate(apply_overrides(c, common.tiny(c)))
+
+
 def test_imitation_matches_golden_and_resumes_exactly(tmp_path):
-    c = load_config(CONFIGS / "tiny.py")
-    c = validate(
-        apply_overrides(
-            c,
-            [
-                "total_steps=10",
-                "steps_per_chunk=5",
-                "checkpoint_every=5",
-                "eval_every=5",
-                "dagger_prob=0.0",
-                "eval.at_end=False",
-            ],
-        )
-    )
+    c = imitation_config()
     a, b = tmp_path / "a", tmp_path / "b"
     trainer.train_and_evaluate(c, a)
     assert_matches_golden(a / "metrics.jsonl", GOLDEN / "imitation.metrics.jsonl")
@@ -95,10 +105,7 @@ def test_imitation_matches_golden_and_resumes_exactly(tmp_path):
 
 
 def test_baseline_matches_golden_and_resumes_exactly(tmp_path):
-    from experiments.configs.baselines import common
-
-    c = load_config(CONFIGS / "baselines" / "lstm_nav.py")
-    c = validate(apply_overrides(c, common.tiny(c)))
+    c = baseline_config()
     a, b = tmp_path / "a", tmp_path / "b"
     result = baselines.train_and_evaluate_rl(c, a)
     assert result["frames"] == c.total_steps * c.num_envs * c.rl.rollout_length
@@ -120,3 +127,20 @@ def test_baseline_matches_golden_and_resumes_exactly(tmp_path):
     assert step == c.total_steps and _same_tree(pa.variables, pb.variables)
     with pytest.raises(WorkdirError):  # another config in the same workdir is refused
         baselines.train_and_evaluate_rl(apply_overrides(c, ["seed=1"]), b)
+
+
+if __name__ == "__main__":  # rewrite the golden files from this code (say why in its README)
+    import os
+    import sys
+    import tempfile
+
+    sys.path.insert(0, str(ROOT / "tests"))
+    import conftest  # noqa: F401  (the tests' XLA flags and precision, before any compile)
+
+    os.chdir(ROOT)
+    with tempfile.TemporaryDirectory() as tmp:
+        trainer.train_and_evaluate(imitation_config(), Path(tmp) / "imitation")
+        baselines.train_and_evaluate_rl(baseline_config(), Path(tmp) / "lstm_nav")
+        for name in ("imitation", "lstm_nav"):
+            shutil.copy(Path(tmp) / name / "metrics.jsonl", GOLDEN / f"{name}.metrics.jsonl")
+    print(f"wrote {GOLDEN}/{{imitation,lstm_nav}}.metrics.jsonl")
