@@ -33,6 +33,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--max-steps", type=int, default=None, help="default: config.eval.max_steps")
     p.add_argument("--strip", type=int, default=4, help="episodes drawn in strip.png (0: none)")
     p.add_argument("--probes", action="store_true", help="goal-shuffle / no-prev-action rows")
+    p.add_argument(
+        "--greedy",
+        action="store_true",
+        help="take the argmax action (default: the run's config.eval.greedy; sampling in "
+        "default.py); the tables go to a folder ending in -greedy",
+    )
     p.add_argument("--video", type=int, default=0, help="episodes written as videos (0: none)")
     p.add_argument("--video-format", default="mp4", choices=["mp4", "gif"])
     p.add_argument("--video-fps", type=float, default=4.0)
@@ -43,6 +49,7 @@ def main(argv: list[str] | None = None) -> int:
     from neonav_jax.train.cache import enable_compilation_cache
     from neonav_jax.train.checkpoint import CheckpointError
     from neonav_jax.train.config import ConfigError
+    from neonav_jax.train.encoder import EncoderError
     from neonav_jax.train.workdir_eval import evaluate_workdir
 
     enable_compilation_cache()
@@ -55,6 +62,7 @@ def main(argv: list[str] | None = None) -> int:
             max_steps=args.max_steps,
             strip=args.strip,
             probes=args.probes,
+            greedy=True if args.greedy else None,
         )
         videos = []
         if args.video:
@@ -70,7 +78,7 @@ def main(argv: list[str] | None = None) -> int:
                 fmt=args.video_format,
                 fps=args.video_fps,
             )
-    except (CheckpointError, ConfigError, FileNotFoundError) as e:
+    except (CheckpointError, ConfigError, FileNotFoundError, EncoderError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     result = {"wrote": str(out)}

@@ -34,11 +34,13 @@ import optax
 from flax import serialization
 from tqdm.auto import tqdm
 
+from neonav_jax.env import EnvParams
 from neonav_jax.env.features import encoder_digest
 from neonav_jax.models import VARIANTS
 from neonav_jax.models.backbones import get_backbone
 from neonav_jax.models.neonav import normalize_images
 from neonav_jax.scenes.categories import CATEGORIES
+from neonav_jax.train import build, imitation, loop
 
 __all__ = [
     "ENCODER_FILE",
@@ -159,8 +161,6 @@ def make_encoder(config, workdir: Path | None, train_env=None, env_params=None) 
         enc = _imitation_encoder(config, module, Path(workdir) / "encoder_phase")
     else:
         if train_env is None:
-            from neonav_jax.train import build
-
             train_env = build.build_env(config.copy_and_resolve_references(), "train")
         enc = pretrain_dense(config, module, train_env, env_params, key)
     meta = {"recipe": recipe, "seconds": round(time.perf_counter() - t0, 1)}
@@ -172,8 +172,6 @@ def make_encoder(config, workdir: Path | None, train_env=None, env_params=None) 
 def _imitation_encoder(config, module: nn.Module, phase_dir: Path) -> Encoder:
     """Train the variant end to end for ``features.pretrain_steps`` steps in `phase_dir`
     (its own checkpoints: a killed phase resumes), then keep its backbone."""
-    from neonav_jax.train import imitation, loop
-
     e2e = config.copy_and_resolve_references()
     with e2e.unlocked():
         e2e.features.frozen = False
@@ -255,8 +253,6 @@ def pretrain_dense(config, module: nn.Module, env, env_params, key) -> Encoder:
     """Pretrain `module` on ``features.pretrain_views`` training views for
     ``features.pretrain_steps`` Adam steps of ``features.pretrain_batch`` views: MSE on the
     coarse depth plus cross-entropy on the cell categories (`dense_targets`)."""
-    from neonav_jax.env import EnvParams
-
     f = config.features
     params_env = env_params or EnvParams(**config.env_params.to_dict())
     k_data, k_init, k_head, k_steps = jax.random.split(key, 4)

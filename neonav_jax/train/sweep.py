@@ -50,6 +50,7 @@ from neonav_jax.train.sweep_summary import (
     summarise_sweep,
     write_summary,
 )
+from neonav_jax.train.trainer import feature_world
 from neonav_jax.train.writer import read_jsonl
 
 __all__ = [
@@ -447,8 +448,6 @@ def _build_world(config, workdir: Path, key: str):
     under ``W/encoders/<digest>/``, resumable) and its feature tables."""
     if not build.frozen_features(config):
         return build.build_world(config)
-    from neonav_jax.train.trainer import feature_world
-
     folder = workdir / "encoders" / hashlib.sha256(key.encode()).hexdigest()[:12]
     folder.mkdir(parents=True, exist_ok=True)
     return feature_world(config, folder)

@@ -35,10 +35,17 @@ def evaluate_workdir(
     max_steps: int | None = None,
     strip: int = 4,
     probes: bool = False,
+    greedy: bool | None = None,
 ) -> Path:
     """Restore the learner of `workdir` (latest or `checkpoint`) and evaluate it on `split`;
-    returns the folder of the tables, ``eval/<split>-step<N>-max<M>/``."""
+    returns the folder of the tables, ``eval/<split>-step<N>-max<M>/`` (``-greedy`` appended
+    when `greedy` overrides the run's ``config.eval.greedy`` with True)."""
     config = read_config(workdir)
+    suffix = ""
+    if greedy is not None and greedy != config.eval.get("greedy", True):
+        with config.unlocked():
+            config.eval.greedy = bool(greedy)
+        suffix = "-greedy" if greedy else "-sampled"
     if config.get("trainer", "imitation") in ("rl", "none"):
         return evaluate_workdir_rl(config, workdir, checkpoint, split, episodes, max_steps)
     ckpt = Checkpointer(Path(workdir) / "checkpoints", keep=config.keep_checkpoints)
@@ -58,7 +65,7 @@ def evaluate_workdir(
     else:
         env = build.build_env(config, split)
     max_steps = int(max_steps or config.eval.max_steps)
-    out = Path(workdir) / "eval" / f"{split}-step{step}-max{max_steps}"
+    out = Path(workdir) / "eval" / f"{split}-step{step}-max{max_steps}{suffix}"
     evaluation.final_evaluation(
         config, env, env_params, train_state, act_fn, out, episodes=episodes, max_steps=max_steps
     )
