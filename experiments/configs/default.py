@@ -28,6 +28,7 @@ def get_config():
         hidden_dim=256,
         classifier_dims=(256, 128, 64),
         classifier_goal=True,
+        goal_diff=False,  # True: the classifier also sees f(x) - f(g)
     )
     c.loss.kwargs.num_samples = 8
     c.optimizer.learning_rate = 1e-3
