@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The GPU measurements of experiments/results/, as run on the lent device machine.
+# The GPU measurements of experiments/results/, as run on a GPU machine.
 #
 #   bash scripts/device_run.sh STAGE [STAGE ...]
 #

@@ -37,7 +37,8 @@ def _close(a, b, rtol: float) -> bool:
 
 # The gradient's norm amplifies another CPU's reduction order more than any other metric: on an
 # AVX-512 host the imitation run's step-10 grad_norm was 1.6e-3 off the golden while its loss
-# agreed to 1e-6 and its KL to 7e-5 (session 14). A behaviour change moves the loss too.
+# agreed to 1e-6 and its KL to 7e-5 (make test at 47a02bf, 2026-12-18). A behaviour change
+# moves the loss too.
 RTOL_OF = {"train/grad_norm": 1e-2}
 
 
