@@ -50,6 +50,7 @@ def main(argv: list[str] | None = None) -> int:
     from neonav_jax.train.checkpoint import CheckpointError
     from neonav_jax.train.config import ConfigError
     from neonav_jax.train.encoder import EncoderError
+    from neonav_jax.train.export import PolicyError
     from neonav_jax.train.workdir_eval import evaluate_workdir
 
     enable_compilation_cache()
@@ -78,7 +79,7 @@ def main(argv: list[str] | None = None) -> int:
                 fmt=args.video_format,
                 fps=args.video_fps,
             )
-    except (CheckpointError, ConfigError, FileNotFoundError, EncoderError) as e:
+    except (CheckpointError, ConfigError, FileNotFoundError, EncoderError, PolicyError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     result = {"wrote": str(out)}

@@ -27,9 +27,8 @@ import numpy as np
 from PIL import Image, ImageDraw, ImageFont, ImageSequence
 
 from neonav_jax.env import EnvConfig, EnvParams, NavEnv, core
-from neonav_jax.train import build, evaluation, rl
-from neonav_jax.train.checkpoint import Checkpointer
-from neonav_jax.train.workdir_eval import read_config
+from neonav_jax.train import build, evaluation, export, rl
+from neonav_jax.train.workdir_eval import learner_env, read_config
 
 __all__ = [
     "record_episodes",
@@ -349,20 +348,13 @@ def workdir_videos(
         init = getattr(policy, "initial_state", None)
         policy_state = None if init is None else init(num_episodes)
     else:
-        ckpt = Checkpointer(workdir / "checkpoints", keep=config.keep_checkpoints)
         model, _, act_fn, _ = build.build_learner(config)
-        # Only shapes and dtypes are needed to restore into: no initialisation run.
-        like = jax.eval_shape(
-            lambda: build.create_train_state(model, config, jax.random.PRNGKey(0))
+        like = build.create_train_state(model, config, jax.random.PRNGKey(0))
+        step, train_state = export.restore_train_state(
+            workdir, like, checkpoint, config.keep_checkpoints
         )
-        try:
-            step, items = ckpt.restore({"train_state": like}, step=checkpoint)
-        finally:
-            ckpt.close()
-        policy = evaluation.make_policy(
-            act_fn, items["train_state"], config.eval.get("greedy", True)
-        )
-        env = build.build_env(config, split)
+        policy = evaluation.make_policy(act_fn, train_state, config.eval.get("greedy", True))
+        env = learner_env(config, workdir, split, env_params)
     if out_dir is None:
         out_dir = workdir / "eval" / f"{split}-step{step}-max{max_steps}" / "videos"
     return write_episode_videos(

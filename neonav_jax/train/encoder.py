@@ -19,9 +19,7 @@ to ``<workdir>/encoder.msgpack`` once made; a resumed run or `experiments.evalua
 
 from __future__ import annotations
 
-import json
 import math
-import os
 import time
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -31,7 +29,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
-from flax import serialization
 from tqdm.auto import tqdm
 
 from neonav_jax.env import EnvParams
@@ -40,7 +37,7 @@ from neonav_jax.models import VARIANTS
 from neonav_jax.models.backbones import get_backbone
 from neonav_jax.models.neonav import normalize_images
 from neonav_jax.scenes.categories import CATEGORIES
-from neonav_jax.train import build, imitation, loop
+from neonav_jax.train import build, imitation, loop, params_file
 
 __all__ = [
     "ENCODER_FILE",
@@ -57,7 +54,7 @@ __all__ = [
 
 RECIPES = ("random", "imitation", "dense")
 ENCODER_FILE = "encoder.msgpack"
-_FORMAT = 1  # bump when the file layout changes
+_FORMAT = 2  # bump when the file layout changes (2: the shared params_file layout)
 
 
 class EncoderError(RuntimeError):
@@ -97,46 +94,19 @@ def _init(module: nn.Module, key: jax.Array, image_size: int) -> dict:
 
 
 # ----------------------------------------------------------------------------- files
+_FIX = "delete it and rerun to make the encoder again (or use the run's own config)"
+
+
 def save_encoder(path: Path, encoder: Encoder, meta: dict) -> None:
     """Write `encoder`'s variables and `meta` (the recipe, its time) atomically."""
-    payload = {
-        "format": _FORMAT,
-        "meta": json.dumps(meta),
-        "variables": serialization.to_state_dict(jax.device_get(encoder.variables)),
-    }
-    tmp = path.with_suffix(f".tmp{os.getpid()}")
-    tmp.write_bytes(serialization.msgpack_serialize(payload))
-    os.replace(tmp, path)
+    params_file.write(path, "encoder", _FORMAT, encoder.variables, meta)
 
 
 def load_encoder(path: Path, module: nn.Module, image_size: int) -> tuple[Encoder, dict]:
     """``(encoder, meta)`` from `path`, checked against `module`'s variable structure."""
-    try:
-        payload = serialization.msgpack_restore(Path(path).read_bytes())
-        fmt = payload.get("format")
-    except Exception as e:  # msgpack raises several types on a torn file
-        raise EncoderError(
-            f"{path} is not a readable encoder file ({type(e).__name__}: {e}); delete it and "
-            "rerun to make the encoder again"
-        ) from None
-    if fmt != _FORMAT:
-        raise EncoderError(
-            f"{path} has encoder format {fmt}, this code reads format {_FORMAT}; delete it "
-            "and rerun to make the encoder again"
-        )
     like = _init(module, jax.random.PRNGKey(0), image_size)
-    try:
-        variables = serialization.from_state_dict(like, payload["variables"])
-        same = jax.tree_util.tree_map(lambda a, b: a.shape == np.shape(b), like, variables)
-        if not all(jax.tree_util.tree_leaves(same)):
-            raise ValueError("parameter shapes differ")
-    except (ValueError, KeyError, TypeError) as e:
-        raise EncoderError(
-            f"{path} holds another encoder than the config's backbone ({e}); use the run's "
-            "own config, or delete the file to make the encoder again"
-        ) from None
-    variables = jax.tree_util.tree_map(jnp.asarray, variables)
-    return Encoder(module, variables), json.loads(payload["meta"])
+    variables, meta = params_file.read(path, "encoder", _FORMAT, like, EncoderError, _FIX)
+    return Encoder(module, variables), meta
 
 
 # ----------------------------------------------------------------------------- recipes

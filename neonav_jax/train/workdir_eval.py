@@ -12,11 +12,10 @@ from pathlib import Path
 import jax
 
 from neonav_jax.env import EnvConfig, EnvParams, NavEnv
-from neonav_jax.train import baselines, build, encoder, evaluation, rl
-from neonav_jax.train.checkpoint import Checkpointer
+from neonav_jax.train import baselines, build, encoder, evaluation, export, rl
 from neonav_jax.train.config import from_json
 
-__all__ = ["evaluate_workdir", "evaluate_workdir_rl", "read_config"]
+__all__ = ["evaluate_workdir", "evaluate_workdir_rl", "learner_env", "read_config"]
 
 
 def read_config(workdir: str | Path):
@@ -25,6 +24,21 @@ def read_config(workdir: str | Path):
     if not path.exists():
         raise FileNotFoundError(f"{path} not found: is {workdir} a training workdir?")
     return from_json(path.read_text())
+
+
+def learner_env(config, workdir: Path, split: str, env_params: EnvParams):
+    """The env an imitation run's learner acts in on `split`: the pixel env end to end; on
+    the frozen path the feature table of the run's own encoder (``<workdir>/encoder.msgpack``,
+    its features of `split` made again, or read from the render cache)."""
+    if not build.frozen_features(config):
+        return build.build_env(config, split)
+    if not (Path(workdir) / encoder.ENCODER_FILE).exists():
+        raise encoder.EncoderError(
+            f"{Path(workdir) / encoder.ENCODER_FILE} is missing: this frozen-feature run's "
+            "encoder is gone; rerun the training command on this workdir to make it again"
+        )
+    enc = encoder.make_encoder(config, workdir)  # loads <workdir>/encoder.msgpack
+    return build.build_feature_env(config, split, enc, env_params)
 
 
 def evaluate_workdir(
@@ -37,7 +51,8 @@ def evaluate_workdir(
     probes: bool = False,
     greedy: bool | None = None,
 ) -> Path:
-    """Restore the learner of `workdir` (latest or `checkpoint`) and evaluate it on `split`;
+    """Restore the learner of `workdir` (latest or `checkpoint`; an exported folder's
+    ``policy.msgpack``) and evaluate it on `split`;
     returns the folder of the tables, ``eval/<split>-step<N>-max<M>/`` (``-greedy`` appended
     when `greedy` overrides the run's ``config.eval.greedy`` with True)."""
     config = read_config(workdir)
@@ -48,22 +63,13 @@ def evaluate_workdir(
         suffix = "-greedy" if greedy else "-sampled"
     if config.get("trainer", "imitation") in ("rl", "none"):
         return evaluate_workdir_rl(config, workdir, checkpoint, split, episodes, max_steps)
-    ckpt = Checkpointer(Path(workdir) / "checkpoints", keep=config.keep_checkpoints)
     model, _, act_fn, _ = build.build_learner(config)
     like = build.create_train_state(model, config, jax.random.PRNGKey(0))
-    step, items = ckpt.restore({"train_state": like}, step=checkpoint)
-    train_state = items["train_state"]
+    step, train_state = export.restore_train_state(
+        workdir, like, checkpoint, config.keep_checkpoints
+    )
     env_params = EnvParams(**config.env_params.to_dict())
-    if build.frozen_features(config):  # the run's own encoder, its features of `split`
-        if not (Path(workdir) / encoder.ENCODER_FILE).exists():
-            raise encoder.EncoderError(
-                f"{Path(workdir) / encoder.ENCODER_FILE} is missing: this frozen-feature run's "
-                "encoder is gone; rerun the training command on this workdir to make it again"
-            )
-        enc = encoder.make_encoder(config, workdir)  # loads <workdir>/encoder.msgpack
-        env = build.build_feature_env(config, split, enc, env_params)
-    else:
-        env = build.build_env(config, split)
+    env = learner_env(config, workdir, split, env_params)
     max_steps = int(max_steps or config.eval.max_steps)
     out = Path(workdir) / "eval" / f"{split}-step{step}-max{max_steps}{suffix}"
     evaluation.final_evaluation(

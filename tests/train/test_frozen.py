@@ -111,10 +111,18 @@ def test_a_training_step_moves_the_heads_and_never_the_encoder(world):
     np.testing.assert_array_equal(table_before, np.asarray(train_env.table.feat))
 
 
-def test_a_resumed_frozen_run_equals_the_uninterrupted_one(tmp_path):
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    """A 20-step tiny frozen run, uninterrupted: ``(config, workdir)``."""
     cfg = tiny_frozen()
-    a, b = tmp_path / "a", tmp_path / "b"
+    a = tmp_path_factory.mktemp("run") / "a"
     trainer.train_and_evaluate(cfg, a)
+    return cfg, a
+
+
+def test_a_resumed_frozen_run_equals_the_uninterrupted_one(tiny_run, tmp_path):
+    cfg, a = tiny_run
+    b = tmp_path / "b"
     trainer.train_and_evaluate(cfg, b)
     shutil.rmtree(b / "checkpoints" / "20")  # as if killed after checkpoint 10
     trainer.train_and_evaluate(cfg, b)  # resumes at 10: the encoder file and the tables reload
@@ -145,8 +153,56 @@ def test_bad_encoder_files_are_refused_by_name(world, tmp_path):
         encoder.load_encoder(path, enc.module, cfg.env.image_size)
     encoder.save_encoder(path, enc, {"recipe": "random"})
     other = encoder.backbone_of(tiny_frozen("model.variant=improved"))  # CSP, not a ResNet
-    with pytest.raises(encoder.EncoderError, match="another encoder than the config's backbone"):
+    with pytest.raises(encoder.EncoderError, match="another encoder than the config's"):
         encoder.load_encoder(path, other, cfg.env.image_size)
+
+
+def test_an_exported_policy_evaluates_as_its_run_and_refuses_other_formats(tiny_run, tmp_path):
+    from experiments import evaluate as evaluate_cli
+    from neonav_jax.train import export, params_file
+    from neonav_jax.train.workdir_eval import evaluate_workdir
+
+    _, run = tiny_run
+    out = export.export_policy(run, tmp_path / "shipped")
+    assert not (out / "checkpoints").exists() and (out / encoder.ENCODER_FILE).exists()
+    assert json.loads((out / "export.json").read_text())["step"] == 20
+    kw = dict(episodes=8, strip=0)
+    t_run = json.loads((evaluate_workdir(run, **kw) / "tables.json").read_text())
+    t_out = json.loads((evaluate_workdir(out, **kw) / "tables.json").read_text())
+    # The same parameters on the same episodes: every metric but the wall time (NaN-safe).
+    assert _metrics(t_run["learner"]) == _metrics(t_out["learner"])
+    # Another format version: one line naming both versions and what to do, exit status 2.
+    policy = out / export.POLICY_FILE
+    tree, meta = params_file.read(policy, "policy", export.FORMAT, _tree_of(policy), Exception, "")
+    params_file.write(policy, "policy", export.FORMAT + 1, tree, meta)
+    with pytest.raises(
+        export.PolicyError,
+        match=rf"policy format {export.FORMAT + 1}, this "
+        rf"code reads format {export.FORMAT}",
+    ):
+        evaluate_workdir(out, **kw)
+    assert evaluate_cli.main(["--workdir", str(out), "--strip", "0"]) == 2
+    params_file.write(policy, "encoder", export.FORMAT, tree, meta)  # not a policy at all
+    with pytest.raises(export.PolicyError, match="holds a 'encoder' file, not a policy file"):
+        evaluate_workdir(out, **kw)
+
+
+def _metrics(table: dict) -> str:
+    """A learner table as text without its wall times, so NaN compares equal to NaN."""
+
+    def drop(x):
+        if isinstance(x, dict):
+            return {k: drop(v) for k, v in x.items() if not k.startswith("wall_time")}
+        return x
+
+    return json.dumps(drop(table), sort_keys=True)
+
+
+def _tree_of(policy: Path):
+    """The raw tree of a params file, as its own template (no model needed)."""
+    from flax import serialization
+
+    return serialization.msgpack_restore(policy.read_bytes())["tree"]
 
 
 def test_frozen_pixel_generator_is_a_config_error():
