@@ -70,6 +70,9 @@ def get_config() -> ml_collections.ConfigDict:
     # The learner drives half the envs (labels stay the expert's): on CPU (default.py) pure
     # expert driving gave 0% greedy SR, DAgger 0.5 beat the random walk (README).
     c.dagger_prob = 0.5
+    # steps > 0: the learner's share held at dagger_prob for `hold` steps, then linearly to
+    # `end` over `steps` steps (a teacher-forcing schedule); steps = 0: constant dagger_prob.
+    c.dagger_schedule = ml_collections.ConfigDict(dict(hold=0, steps=0, end=0.5))
     # Learner's previous-action input replaced by "none" with this probability while training
     # (0 = the paper's classifier input as is).
     c.prev_action_dropout = 0.0

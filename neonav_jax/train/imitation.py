@@ -1,7 +1,8 @@
 """Imitation learning on the batched world: expert rollouts feed the update, step by step.
 
 Each step: B envs act (the expert's optimal action, or with probability `dagger_prob` the
-learner's own greedy action, DAgger-style; the labels always come from the expert), the world
+learner's own greedy action, DAgger-style, a share that `dagger_schedule` may hold and then
+move linearly; the labels always come from the expert), the world
 steps, and the tuple (x, g, previous action, optimal-action labels, action, next observation)
 of those B transitions is one minibatch for one optimizer step. Keys are
 `fold_in(base_key, step)`, so no key is carried and a resumed run repeats the same draws.
@@ -36,6 +37,7 @@ __all__ = [
     "summarise",
     "Carry",
     "init_carry",
+    "dagger_at",
     "expert_action",
     "make_host_chunk",
     "make_one_step",
@@ -100,6 +102,20 @@ def expert_action(key: jax.Array, labels: jax.Array) -> jax.Array:
     return jax.random.categorical(key, logits).astype(jnp.int32)
 
 
+def dagger_at(
+    step: jax.Array, prob: float, schedule: tuple[int, int, float] | None = None
+) -> jax.Array:
+    """The share of envs the learner drives at training step `step`: `prob` throughout
+    (``schedule=None``), or with ``schedule = (hold, steps, end)`` `prob` for the first `hold`
+    steps, then linearly to `end` over `steps` steps, then `end` (AllenAct's imitation recipes
+    hold the teacher, then anneal it). ``step [] int -> [] float32``."""
+    if schedule is None:
+        return jnp.float32(prob)
+    hold, steps, end = schedule
+    frac = jnp.clip((jnp.asarray(step, jnp.float32) - hold) / max(steps, 1), 0.0, 1.0)
+    return jnp.float32(prob) + (jnp.float32(end) - jnp.float32(prob)) * frac
+
+
 def make_train_step(loss_fn: Callable) -> Callable:
     """`loss_fn(params, batch_stats, batch, key, weights) -> (loss, (metrics, new_batch_stats))`
     where `weights` (`losses.LossWeights`) are traced, so sweeps vmap over them."""
@@ -133,6 +149,7 @@ def make_one_step(
     curriculum: tuple[int, int, int] | None = None,
     view_table: bool = False,
     view_table_max_mb: float | None = None,
+    dagger_schedule: tuple[int, int, float] | None = None,
 ) -> Callable:
     """Builds `one_step(carry, step, base_key, weights) -> (carry, metrics)`: the B envs act,
     the world steps, finished envs restart, and the transitions make one optimizer step.
@@ -143,6 +160,8 @@ def make_one_step(
       act_fn: `act_fn(params, batch_stats, obs, prev_action) -> logits [B, 7]`, used for DAgger
         mixing only (may be None when `dagger_prob == 0`).
       dagger_prob: probability that an env follows the learner instead of the expert.
+      dagger_schedule: ``(hold, steps, end)``: that probability held for `hold` steps, then
+        moved linearly to `end` over `steps` steps (`dagger_at`); None: constant.
       goal_table: look new episodes' goal views up in `env.goal_view_table(env_params)`
         (rendered here, once) instead of ray casting them every step.
       prev_action_dropout: probability that the learner's previous-action input is replaced by
@@ -193,11 +212,12 @@ def make_one_step(
         b = carry.prev_action.shape[0]
         action = expert_action(k_act, carry.labels)
         follow = jnp.zeros((b,), bool)
-        if dagger_prob > 0.0:
+        if dagger_prob > 0.0 or (dagger_schedule is not None and dagger_schedule[2] > 0.0):
             ts = carry.train_state
             logits = act_fn(ts.params, ts.batch_stats, carry.obs, carry.prev_action)
             learner = jnp.argmax(logits, -1).astype(jnp.int32)
-            follow = jax.random.bernoulli(k_mix, dagger_prob, (b,))
+            share = dagger_at(step, dagger_prob, dagger_schedule)
+            follow = jax.random.bernoulli(k_mix, share, (b,))
             action = jnp.where(follow, learner, action)
         stepped, _, terminated, truncated, info = step_state(
             jax.random.split(k_env, b), carry.env_state, action, env_params
@@ -260,6 +280,7 @@ def make_train_chunk(
     curriculum: tuple[int, int, int] | None = None,
     view_table: bool = False,
     view_table_max_mb: float | None = None,
+    dagger_schedule: tuple[int, int, float] | None = None,
 ) -> Callable:
     """Builds `chunk(carry, base_key, start_step, weights) -> (carry, metrics)`: `num_steps`
     steps of `make_one_step` in one `lax.scan`. Every argument is an array, so
@@ -282,6 +303,7 @@ def make_train_chunk(
         curriculum,
         view_table,
         view_table_max_mb,
+        dagger_schedule,
     )
 
     def chunk(carry: Carry, base_key: jax.Array, start_step: jax.Array, weights):
@@ -328,11 +350,21 @@ def step_kwargs(config) -> dict:
     """The config's options of `make_one_step` (DAgger, dropout, curriculum, view table)."""
     return dict(
         dagger_prob=config.dagger_prob,
+        dagger_schedule=dagger_schedule_of(config),
         prev_action_dropout=config.get("prev_action_dropout", 0.0),
         curriculum=build.curriculum_of(config),
         view_table=bool(config.get("view_table", False)),
         view_table_max_mb=config.get("view_table_max_mb", None),
     )
+
+
+def dagger_schedule_of(config) -> tuple[int, int, float] | None:
+    """``config.dagger_schedule`` as `make_one_step` takes it: None (constant `dagger_prob`)
+    unless its `steps` > 0."""
+    sched = config.get("dagger_schedule")
+    if sched is None or not sched.get("steps", 0):
+        return None
+    return int(sched.hold), int(sched.steps), float(sched.end)
 
 
 def checkpoint_items(carry: Carry) -> dict:

@@ -147,3 +147,42 @@ def test_curriculum_bounds_the_start_distance_then_lets_go():
     late = reset(keys, build.curriculum_params(params, cur, jnp.int32(100)))
     assert int(early.shortest.max()) <= 2 and int(early.shortest.min()) >= 1
     assert int(late.shortest.max()) > 2  # the bound really constrained the early resets
+
+
+def test_dagger_schedule_sets_the_share_of_envs_the_learner_drives():
+    """Held at `dagger_prob`, then linear to `end`: at 0 and 1 the learner drives no env and
+    every env exactly, and the drawn actions are the learner's argmax where it drives."""
+    sched = (2, 4, 1.0)
+    shares = [float(imitation.dagger_at(jnp.int32(s), 0.0, sched)) for s in range(8)]
+    np.testing.assert_allclose(shares, [0, 0, 0, 0.25, 0.5, 0.75, 1, 1])
+    assert float(imitation.dagger_at(jnp.int32(7), 0.3)) == np.float32(0.3)  # constant
+    config = apply_overrides(
+        load_config(TINY), ["dagger_schedule.hold=2", "dagger_schedule.steps=4"]
+    )
+    assert imitation.dagger_schedule_of(config) == (2, 4, 0.5)
+    config, env, params, _, _, weights, state = _tiny_world_and_learner()
+    greedy = 3  # a learner that always turns: its actions are told apart from the expert's
+
+    def act_fn(p, batch_stats, obs, prev_action):
+        return jax.nn.one_hot(jnp.full(prev_action.shape, greedy), 7)
+
+    def zero_loss(p, batch_stats, batch, key, w):
+        return jnp.float32(0.0) * sum(jnp.sum(x) for x in jax.tree_util.tree_leaves(p)), (
+            {"action": batch["action"]},
+            batch_stats,
+        )
+
+    step = jax.jit(
+        imitation.make_one_step(
+            env, params, zero_loss, act_fn, dagger_prob=0.0, dagger_schedule=sched
+        )
+    )
+    carry = imitation.init_carry(env, params, state, jax.random.PRNGKey(1), config.num_envs)
+    follow = []
+    for s in range(8):
+        carry, m = step(carry, jnp.int32(s), jax.random.PRNGKey(4), weights)
+        follow.append(float(m["dagger_follow"]))
+        if s >= 6:  # every env follows the learner
+            np.testing.assert_array_equal(np.asarray(m["action"]), greedy)
+    assert follow[:3] == [0.0, 0.0, 0.0] and follow[6:] == [1.0, 1.0]
+    assert 0.0 < float(np.mean(follow[3:6])) < 1.0

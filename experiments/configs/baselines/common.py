@@ -106,6 +106,7 @@ def world_only(trainer: str) -> ml_collections.ConfigDict:
     c.trainer = trainer
     del c["loss"]
     del c["dagger_prob"]
+    del c["dagger_schedule"]
     c.eval.train_episodes = 500  # episodes on the train rooms in the final evaluation
     return c
 
