@@ -10,10 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from experiments import paper_numbers, reproduce
-from experiments.reproduce_claims import VERDICTS, claims
-from experiments.reproduce_runs import load_results, returns_by_room
-from experiments.reproduce_tables import build_tables
+from experiments import paper_numbers
+from experiments.reproduce import report
+from experiments.reproduce.claims import VERDICTS, claims
+from experiments.reproduce.runs import load_results, returns_by_room
+from experiments.reproduce.tables import build_tables
 
 ROOMS = ("kitchen", "living_room", "bedroom", "bathroom")
 
@@ -175,7 +176,7 @@ def test_welch_interval_equals_scipy():
     """`difference` is Welch's t interval: the same bounds as scipy's two-sample test."""
     from scipy import stats as st
 
-    from experiments.reproduce_intervals import difference
+    from experiments.reproduce.intervals import difference
 
     a, b = np.array([3.1, 4.0, 5.2, 4.4]), np.array([2.0, 2.9, 2.2])
     s = lambda x: {"mean": x.mean(), "std": x.std(ddof=1), "n": len(x)}  # noqa: E731
@@ -191,7 +192,7 @@ def test_welch_interval_equals_scipy():
 
 def test_empty_results_are_not_measured_and_files_are_written(tmp_path):
     (tmp_path / "empty").mkdir()
-    res = reproduce.reproduce(tmp_path / "empty", tmp_path / "out")
+    res = report.reproduce(tmp_path / "empty", tmp_path / "out")
     verdicts = [r["verdict"] for r in res["claims"]]
     assert set(verdicts) == {"not measured", "no counterpart here"}  # Exit: AVD only
     assert verdicts.count("no counterpart here") == 1
@@ -215,7 +216,7 @@ def test_reward_is_rebuilt_from_the_episodes(tmp_path):
 
 
 def test_cli_refuses_a_missing_folder(tmp_path, capsys):
-    assert reproduce.main(["--results", str(tmp_path / "nope")]) == 2
+    assert report.main(["--results", str(tmp_path / "nope")]) == 2
     assert "not a folder" in capsys.readouterr().err
 
 
@@ -237,7 +238,7 @@ def test_baseline_curves_come_from_the_training_logs(tmp_path):
         ]
         (wd / "metrics.jsonl").write_text("".join(json.dumps(x) + "\n" for x in logs))
         _workdir(root, f"baselines/random_walk/seed_{seed}", "random_walk", 0.01)
-    out = reproduce.reproduce(root, tmp_path / "out")
+    out = report.reproduce(root, tmp_path / "out")
     data = out["tables"]["baseline_curves"]["data"]
     td = data["methods"]["TD-A3C"]
     assert td["curves"][1] == [(10 * 20, 0.07, 6.0), (40 * 20, 0.02, 2.0)]

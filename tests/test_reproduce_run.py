@@ -11,19 +11,20 @@ from pathlib import Path
 
 import pytest
 
-from experiments import reproduce, reproduce_run
 from experiments.configs.baselines import common
-from experiments.reproduce_run import Stage
+from experiments.reproduce import stages as reproduce_stages
+from experiments.reproduce.__main__ import main as reproduce_main
+from experiments.reproduce.stages import Stage
 from neonav_jax.train.config import apply_overrides, load_config
 
 
 def test_plan_loads_every_stage_at_cpu_size(tmp_path):
-    stages = reproduce_run.plan(tmp_path, cpu=True)
-    seeds = reproduce_run.SEEDS
-    want = [f"{b}:{k}" for k in seeds for b in reproduce_run.BASELINES]  # seed by seed
+    stages = reproduce_stages.plan(tmp_path, cpu=True)
+    seeds = reproduce_stages.SEEDS
+    want = [f"{b}:{k}" for k in seeds for b in reproduce_stages.BASELINES]  # seed by seed
     assert [s.name for s in stages] == ["sweep", *want] and len(seeds) >= 3
     assert stages[0].finished == tmp_path / "sweep" / "summary.json"
-    second = 1 + len(reproduce_run.BASELINES)  # td_a3c's second seed
+    second = 1 + len(reproduce_stages.BASELINES)  # td_a3c's second seed
     assert stages[second].workdir == tmp_path / "baselines" / "td_a3c" / f"seed_{seeds[1]}"
 
 
@@ -41,14 +42,14 @@ def test_table4_baselines_are_also_evaluated_within_1000_steps(tmp_path, monkeyp
     def evaluate(cfg, out, max_steps):
         calls.append(("evaluate", max_steps))
 
-    monkeypatch.setattr(reproduce_run.baselines, "train_and_evaluate_rl", train)
-    monkeypatch.setattr(reproduce_run.workdir_eval, "evaluate_workdir_rl", evaluate)
-    stages = {s.name: s for s in reproduce_run.plan(tmp_path, cpu=True)}
-    assert set(reproduce_run.TABLE4) == {"gla3c", "hausr"}
+    monkeypatch.setattr(reproduce_stages.baselines, "train_and_evaluate_rl", train)
+    monkeypatch.setattr(reproduce_stages.workdir_eval, "evaluate_workdir_rl", evaluate)
+    stages = {s.name: s for s in reproduce_stages.plan(tmp_path, cpu=True)}
+    assert set(reproduce_stages.TABLE4) == {"gla3c", "hausr"}
     td, gla = stages["td_a3c:0"], stages["gla3c:1"]
     assert td.finished == td.workdir / "eval" / "tables.json"
     # The folder `experiments.evaluate --max-steps 1000` writes after the final update.
-    cfg = load_config(reproduce_run.CONFIGS / "baselines" / "gla3c.py")
+    cfg = load_config(reproduce_stages.CONFIGS / "baselines" / "gla3c.py")
     final = apply_overrides(cfg, common.cpu(cfg)).total_steps
     assert gla.finished == gla.workdir / "eval" / f"test-step{final}-max1000" / "tables.json"
     gla.start()
@@ -78,46 +79,46 @@ def test_stages_run_in_order_skip_when_done_and_resume(tmp_path, monkeypatch):
     calls, interrupt = [], {"b"}
     written = []
     monkeypatch.setattr(
-        reproduce_run, "reproduce", lambda w, out: written.append(out) or {"claims": []}
+        reproduce_stages, "reproduce", lambda w, out: written.append(out) or {"claims": []}
     )
 
     def stages():
         return [_fake_stage(tmp_path, n, calls, interrupt) for n in ("a", "b", "c")]
 
-    out = reproduce_run.run(tmp_path, stages=stages())
+    out = reproduce_stages.run(tmp_path, stages=stages())
     assert calls == ["a", "b"] and out["interrupted"] == "b" and not written
-    out = reproduce_run.run(tmp_path, stages=stages())  # the rerun: a skipped, b resumed
+    out = reproduce_stages.run(tmp_path, stages=stages())  # the rerun: a skipped, b resumed
     assert calls == ["a", "b", "b", "c"] and "interrupted" not in out
     assert written == [tmp_path / "reproduction"]
     log = json.loads((tmp_path / "stages.json").read_text())
     assert set(log) == {"a", "b", "c"} and all(v["seconds"] >= 0 for v in log.values())
-    reproduce_run.run(tmp_path, stages=stages())  # all done: only the tables again
+    reproduce_stages.run(tmp_path, stages=stages())  # all done: only the tables again
     assert calls == ["a", "b", "b", "c"] and len(written) == 2
     with pytest.raises(ValueError, match="unknown stage"):
-        reproduce_run.run(tmp_path, only=("nope",), stages=stages())
+        reproduce_stages.run(tmp_path, only=("nope",), stages=stages())
 
 
 def test_ctrl_c_while_a_stage_starts_stops_the_command_cleanly(tmp_path, monkeypatch):
-    monkeypatch.setattr(reproduce_run, "reproduce", lambda w, out: pytest.fail("no tables"))
+    monkeypatch.setattr(reproduce_stages, "reproduce", lambda w, out: pytest.fail("no tables"))
 
     def start():
         raise KeyboardInterrupt  # as Ctrl-C lands while a world or view table is built
 
-    out = reproduce_run.run(tmp_path, stages=[Stage("a", tmp_path / "a", tmp_path / "x", start)])
+    out = reproduce_stages.run(tmp_path, stages=[Stage("a", tmp_path / "a", tmp_path / "x", start)])
     assert out["interrupted"] == "a"
     assert "a" in json.loads((tmp_path / "stages.json").read_text())
 
 
 def test_a_baseline_name_picks_its_seeds(tmp_path, monkeypatch):
     calls = []
-    monkeypatch.setattr(reproduce_run, "reproduce", lambda w, out: {"claims": []})
+    monkeypatch.setattr(reproduce_stages, "reproduce", lambda w, out: {"claims": []})
     names = ("sweep", "x:0", "x:1", "y:0")
     stages = [_fake_stage(tmp_path, n, calls, set()) for n in names]
-    reproduce_run.run(tmp_path, only=("x", "y:0"), stages=stages)
+    reproduce_stages.run(tmp_path, only=("x", "y:0"), stages=stages)
     assert calls == ["x:0", "x:1", "y:0"]
 
 
 def test_cli_dispatches_run_and_refuses_unknown_stages(tmp_path, capsys):
-    code = reproduce.main(["run", "--cpu", "--workdir", str(tmp_path), "--stages", "nope"])
+    code = reproduce_main(["run", "--cpu", "--workdir", str(tmp_path), "--stages", "nope"])
     assert code == 2 and "unknown stage" in capsys.readouterr().err
     shutil.rmtree(tmp_path)

@@ -31,13 +31,11 @@ import json
 import sys
 from pathlib import Path
 
-from experiments.reproduce_claims import claims, claims_markdown
-from experiments.reproduce_figures import draw_figures
-from experiments.reproduce_runs import load_results
-from experiments.reproduce_tables import build_tables
+from experiments.reproduce.claims import claims, claims_markdown
+from experiments.reproduce.figures import draw_figures
+from experiments.reproduce.runs import load_results
+from experiments.reproduce.tables import build_tables
 
-# The pieces live in sibling modules, each the one import path of its names: reproduce_runs
-# (reading runs, their statistics), reproduce_tables, reproduce_claims, reproduce_figures.
 __all__ = ["reproduce", "main"]
 
 
@@ -82,11 +80,8 @@ def reproduce(
 
 
 def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
-    if argv[:1] == ["run"]:  # train everything, then the tables (reproduce_run imports us)
-        from experiments.reproduce_run import main as run_main
-
-        return run_main(argv[1:])
+    """``python -m experiments.reproduce --results ...`` (the ``run`` subcommand is
+    `stages.main`; `experiments.reproduce.__main__` picks between them)."""
     p = argparse.ArgumentParser(
         prog="python -m experiments.reproduce",
         description=__doc__,
@@ -112,7 +107,3 @@ def main(argv: list[str] | None = None) -> int:
         + ("" if a.no_figures else ", fig8-fig12.png, baselines.png")
     )
     return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

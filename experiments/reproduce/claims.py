@@ -1,14 +1,14 @@
 """The paper's claims, each checked on our runs: "held" where the 95 % interval of every
 difference it states lies on the paper's side of zero, "did not hold" where one lies on the
-other side, "inconclusive" otherwise (`reproduce_intervals`: Welch t intervals over seeds),
+other side, "inconclusive" otherwise (`intervals`: Welch t intervals over seeds),
 "no counterpart here" where the paper's data has none in this world (what stands in is
 named), and "not measured" where a run is missing."""
 
 from __future__ import annotations
 
 from experiments import paper_numbers as paper
-from experiments.reproduce_intervals import INCONCLUSIVE, difference, fmt_difference, verdict
-from experiments.reproduce_tables import NM, fmt_stat, markdown_table
+from experiments.reproduce.intervals import INCONCLUSIVE, difference, fmt_difference, verdict
+from experiments.reproduce.tables import NM, fmt_stat, markdown_table
 
 __all__ = ["claims", "claims_markdown", "VERDICTS"]
 

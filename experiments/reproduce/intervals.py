@@ -27,7 +27,7 @@ LEVEL = 0.95
 
 
 def difference(a: dict | None, b: dict | None, level: float = LEVEL) -> dict | None:
-    """``a - b`` of two `reproduce_runs.stat` dicts (mean, std, n) with its t interval.
+    """``a - b`` of two `runs.stat` dicts (mean, std, n) with its t interval.
 
     Returns ``{"diff", "low", "high", "df", "n_a", "n_b"}`` (``low``/``high`` None when there
     is no interval: both sides have a single run), or None when a side is missing."""

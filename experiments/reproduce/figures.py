@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 
 from experiments import paper_numbers as paper
-from experiments.reproduce_runs import read_metrics
-from experiments.reproduce_tables import ROOM_COLUMNS
+from experiments.reproduce.runs import read_metrics
+from experiments.reproduce.tables import ROOM_COLUMNS
 
 __all__ = ["draw_figures"]
 

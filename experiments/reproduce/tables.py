@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from experiments import paper_numbers as paper
-from experiments.reproduce_runs import (
+from experiments.reproduce.runs import (
     RunResult,
     by_method,
     eval_curve,

@@ -1,6 +1,6 @@
 """The whole reproduction as one resumable command: the imitation sweep (ablation A, NeoNav,
 the improved model; three seeds each, one after another), the four learned baselines, the
-random walk, then every table, the claims and the figures (`reproduce.reproduce`).
+random walk, then every table, the claims and the figures (`report.reproduce`).
 
     python -m experiments.reproduce run --cpu --workdir runs/cpu_claims [--stages ...]
 
@@ -31,13 +31,13 @@ from typing import Any
 import jax
 
 from experiments.configs.baselines import common
-from experiments.reproduce import reproduce
+from experiments.reproduce.report import reproduce
 from neonav_jax.train import baselines, sweep, workdir_eval
 from neonav_jax.train.config import apply_overrides, load_config
 
 __all__ = ["BASELINES", "SEEDS", "TABLE4", "TABLE4_STEPS", "Stage", "plan", "run", "main"]
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 CONFIGS = ROOT / "experiments" / "configs"
 #: The learned baselines, then the random walk (one evaluation, no training).
 BASELINES = ("td_a3c", "gla3c", "lstm_nav", "hausr", "random_walk")

@@ -1,9 +1,9 @@
 """The run workdirs that `experiments.reproduce` reads, and the statistics over runs of one
 method that its tables are made of.
 
-A workdir is a folder with `config.json` and `eval/tables.json` (the module docstring of
-`experiments/reproduce.py` says more); several workdirs of one variant (seeds) are one method's
-runs, summarised by `stat` as mean, standard deviation (ddof 1) and count.
+A workdir is a folder with `config.json` and `eval/tables.json` (the docstring of `report`
+says more); several workdirs of one variant (seeds) are one method's runs, summarised by `stat`
+as mean, standard deviation (ddof 1) and count.
 """
 
 from __future__ import annotations
@@ -87,7 +87,7 @@ def read_metrics(workdir: str | Path) -> list[dict]:
 
 
 def load_results(root: str | Path) -> list[RunResult]:
-    """Every run workdir below `root` (`experiments/reproduce.py`'s docstring says which),
+    """Every run workdir below `root` (`report`'s docstring says which),
     sorted by path."""
     root = Path(root)
     out = []
