@@ -23,12 +23,12 @@ from experiments.bench import common
 def _suites() -> list[str]:
     import experiments.bench as pkg
 
-    # Suites are the modules that define run(); helpers (common, torch_neonav, and every
-    # module whose name starts with "_", such as the train suite's parts) are skipped by name
-    # so that listing suites imports neither torch nor anything heavy.
-    helpers = ("common", "torch_neonav")
-    names = (m.name for m in pkgutil.iter_modules(pkg.__path__))
-    return sorted(n for n in names if n not in helpers and not n.startswith("_"))
+    # Suites are the modules that define run(); helpers (common, roofline, torch_neonav) are
+    # skipped by name and a suite's parts live in a subpackage (train_parts), so that listing
+    # suites imports neither torch nor anything heavy.
+    helpers = ("common", "roofline", "torch_neonav")
+    mods = pkgutil.iter_modules(pkg.__path__)
+    return sorted(m.name for m in mods if not m.ispkg and m.name not in helpers)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -23,7 +23,7 @@ computed once, the heads trained on lookups), as it is, at other batch sizes and
 heads, each with ``vs_end_to_end``: its frames/s over the end-to-end config's last row
 (``<config>.py as it is``) of the same run.
 
-Every row carries its roofline (`_roofline`): FLOPs and bytes accessed per frame from XLA's
+Every row carries its roofline (`roofline`): FLOPs and bytes accessed per frame from XLA's
 cost analysis of the compiled step (divided by the frames it consumes), the achieved GFLOP/s
 at the measured time, and ``roofline_fraction`` / ``matmul_fraction`` against the two ceilings
 of this device measured in the same run (``ceilings``: float32 matmul rate, memory bandwidth).
@@ -44,7 +44,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from experiments.bench import _roofline, common
+from experiments.bench import common, roofline
 
 
 def add_args(parser: argparse.ArgumentParser) -> None:
@@ -88,10 +88,10 @@ def _time_chunk(cfg, world, learner, steps: int, repeats: int, reference: bool, 
         one = getattr(chunk, "step_fn", None)
         start = jnp.asarray(0, jnp.int32)
         if one is not None:
-            c = _roofline.cost(one.lower(carry, start, key, weights).compile())
+            c = roofline.cost(one.lower(carry, start, key, weights).compile())
             per_frame = {k: v / cfg.num_envs for k, v in c.items()}
         else:  # XLA's cost analysis counts a while loop's body once: one step's cost
-            c = _roofline.cost(chunk.lower(carry, key, start, weights).compile())
+            c = roofline.cost(chunk.lower(carry, key, start, weights).compile())
             per_frame = {k: v / cfg.num_envs for k, v in c.items()}
         t0 = time.perf_counter()
         carry, m = chunk(carry, key, start, weights)
@@ -118,7 +118,7 @@ def _time_chunk(cfg, world, learner, steps: int, repeats: int, reference: bool, 
         "frames_per_s": frames / med,
         "flops_per_frame": per_frame["flops"],
         "bytes_per_frame": per_frame["bytes"],
-        **_roofline.place(per_frame["flops"] * frames, per_frame["bytes"] * frames, med, ceil),
+        **roofline.place(per_frame["flops"] * frames, per_frame["bytes"] * frames, med, ceil),
     }
 
 
@@ -198,14 +198,14 @@ def backbone_roofline(cfg, ceil) -> dict[str, Any]:
 
     fn = jax.jit(jax.grad(loss))
     p = state.params["backbone"]
-    c = _roofline.cost(fn.lower(p, images).compile())
+    c = roofline.cost(fn.lower(p, images).compile())
     t = common.time_fn(lambda: jax.block_until_ready(fn(p, images)), warmup=1, repeats=5)
     return {
         "images": 2 * b,
         "ms": 1e3 * t["median_s"],
         "flops": c["flops"],
         "bytes": c["bytes"],
-        **_roofline.place(c["flops"], c["bytes"], t["median_s"], ceil),
+        **roofline.place(c["flops"], c["bytes"], t["median_s"], ceil),
     }
 
 
@@ -327,7 +327,7 @@ def run(args) -> dict[str, Any]:
         args.steps, args.repeats, args.num_envs = 2, 1, ""  # no extra batch-size row
     env, _, params = build.build_world(cfg)
     world = (env, params)
-    ceil = _roofline.ceilings(args.quick)
+    ceil = roofline.ceilings(args.quick)
     print(
         f"[step] ceilings: matmul {ceil['matmul_gflops']:.1f} GFLOP/s, bandwidth "
         f"{ceil['bandwidth_gbs']:.1f} GB/s"

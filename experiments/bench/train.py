@@ -33,9 +33,9 @@ the lists above split a run. ``--quick``: tiny models (width 8, one block per st
 a 4-scene world, batch 4 (CPU smoke test).
 
 This module is the suite (its flags, the order of the parts, the fractions and the table);
-each part is a helper module beside it: `_train_ceilings` (``ceilings``, the renderer's
-arithmetic), `_train_step` (``step``, ``flops``), `_train_e2e` and `_train_memory`, over
-`_train_common` (the configs, the time budget, one learner and compiled step per config).
+each part is a module of `experiments.bench.train_parts`: `ceilings` (``ceilings``, the
+renderer's arithmetic), `step` (``step``, ``flops``), `e2e` and `memory`, over `common` (the
+configs, the time budget, one learner and compiled step per config).
 """
 
 from __future__ import annotations
@@ -51,38 +51,14 @@ from typing import Any  # noqa: E402
 
 import jax  # noqa: E402
 
-from experiments.bench import _train_common as tc  # noqa: E402
-from experiments.bench._train_ceilings import SLAB_OPS, ceilings, render_ops  # noqa: E402
-from experiments.bench._train_common import (  # noqa: E402
-    BACKBONE_VARIANT,
-    QUICK_BACKBONE,
-    QUICK_MODEL,
-    TORCH_BACKBONE,
-    Budget,
-    random_batch,
-)
-from experiments.bench._train_e2e import IMAGES_PER_CHUNK_STEP, e2e_part  # noqa: E402
-from experiments.bench._train_memory import OOM_MARKERS, memory_part, search_max_batch  # noqa: E402
-from experiments.bench._train_step import flops_part, step_part  # noqa: E402
+from experiments.bench.train_parts import common as tc  # noqa: E402
+from experiments.bench.train_parts.ceilings import ceilings, render_ops  # noqa: E402
+from experiments.bench.train_parts.common import BACKBONE_VARIANT, Budget  # noqa: E402
+from experiments.bench.train_parts.e2e import e2e_part  # noqa: E402
+from experiments.bench.train_parts.memory import memory_part  # noqa: E402
+from experiments.bench.train_parts.step import flops_part, step_part  # noqa: E402
 
-__all__ = [
-    "add_args",
-    "run",
-    "table",
-    # The parts' names, importable from the suite as before the split (tests use them).
-    "BACKBONE_VARIANT",
-    "IMAGES_PER_CHUNK_STEP",
-    "OOM_MARKERS",
-    "QUICK_BACKBONE",
-    "QUICK_MODEL",
-    "SLAB_OPS",
-    "TORCH_BACKBONE",
-    "Budget",
-    "ceilings",
-    "render_ops",
-    "random_batch",
-    "search_max_batch",
-]
+__all__ = ["add_args", "run", "table"]
 
 
 def add_args(parser: argparse.ArgumentParser) -> None:

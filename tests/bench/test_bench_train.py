@@ -14,7 +14,14 @@ import numpy as np
 import pytest
 
 from experiments import benchmark
-from experiments.bench import train as bench
+from experiments.bench.train_parts.ceilings import SLAB_OPS
+from experiments.bench.train_parts.common import (
+    BACKBONE_VARIANT,
+    QUICK_BACKBONE,
+    QUICK_MODEL,
+    random_batch,
+)
+from experiments.bench.train_parts.memory import search_max_batch
 
 HAVE_TORCH = all(importlib.util.find_spec(m) for m in ("torch", "timm"))
 
@@ -32,7 +39,7 @@ def test_quick_run_writes_figures(tmp_path):
     assert res["device"] == env["device"]
 
     ops = res["render_ops"]
-    assert ops["ops_per_pair"] == sum(bench.SLAB_OPS.values())
+    assert ops["ops_per_pair"] == sum(SLAB_OPS.values())
     s, k = ops["image_size"], ops["num_boxes"]
     assert ops["ops_per_image"] == s * s * k * ops["ops_per_pair"] + s * s * 9 + k * 12
 
@@ -80,7 +87,7 @@ def test_max_batch_search_brackets_the_limit(threshold):
     start, limit = 256, 1 << 20
     largest = start * 2 ** int(np.floor(np.log2(threshold / start)))
     bytes_limit = fixed + per * threshold  # the prediction is exact for this memory model
-    res = bench.search_max_batch(
+    res = search_max_batch(
         try_fn,
         start,
         limit,
@@ -97,16 +104,16 @@ def test_max_batch_search_brackets_the_limit(threshold):
     assert len(calls) <= 3  # the prediction saves the doublings in between
     # Without a device limit: plain doubling, same answer.
     try_fn, calls, *_ = _fake_device(threshold)
-    res2 = bench.search_max_batch(try_fn, start, limit, lambda: False)
+    res2 = search_max_batch(try_fn, start, limit, lambda: False)
     assert (res2["largest_ok"], res2["smallest_failed"]) == (largest, 2 * largest)
     assert calls == [start * 2**i for i in range(1, len(calls) + 1)]
 
 
 def test_max_batch_search_stops_at_limit_and_budget():
     try_fn, calls, *_ = _fake_device(10**9)
-    res = bench.search_max_batch(try_fn, 4, 16, lambda: False)
+    res = search_max_batch(try_fn, 4, 16, lambda: False)
     assert res == {**res, "largest_ok": 16, "smallest_failed": None, "stopped_by": "limit"}
-    res = bench.search_max_batch(try_fn, 4, 1 << 20, lambda: True)
+    res = search_max_batch(try_fn, 4, 1 << 20, lambda: True)
     assert res["largest_ok"] == 4 and res["tries"] == [] and res["stopped_by"] == "time budget"
 
 
@@ -116,10 +123,8 @@ def test_torch_peer_has_the_flax_parameter_count(backbone):
     from experiments.bench import torch_neonav as tn
     from neonav_jax.models import build_variant, dummy_batch
 
-    kw = bench.QUICK_BACKBONE[backbone]
-    model, _ = build_variant(
-        bench.BACKBONE_VARIANT[backbone], backbone_kwargs=kw, **bench.QUICK_MODEL
-    )
+    kw = QUICK_BACKBONE[backbone]
+    model, _ = build_variant(BACKBONE_VARIANT[backbone], backbone_kwargs=kw, **QUICK_MODEL)
     b = dummy_batch(2, 32)
     shapes = jax.eval_shape(
         lambda k: model.init(
@@ -133,7 +138,7 @@ def test_torch_peer_has_the_flax_parameter_count(backbone):
         jax.random.key(0),
     )
     n_flax = sum(int(np.prod(x.shape)) for x in jax.tree.leaves(shapes["params"]))
-    peer = tn.TorchNeoNav(tn.make_backbone(backbone, **kw), image_size=32, **bench.QUICK_MODEL)
+    peer = tn.TorchNeoNav(tn.make_backbone(backbone, **kw), image_size=32, **QUICK_MODEL)
     assert tn.num_params(peer) == n_flax
 
 
@@ -145,12 +150,10 @@ def test_torch_peer_loss_falls_on_a_fixed_batch(bf16):
     from experiments.bench import torch_neonav as tn
 
     torch.manual_seed(0)
-    kw = bench.QUICK_BACKBONE["csp_resnest50"]
-    model = tn.TorchNeoNav(
-        tn.make_backbone("csp_resnest50", **kw), image_size=32, **bench.QUICK_MODEL
-    )
+    kw = QUICK_BACKBONE["csp_resnest50"]
+    model = tn.TorchNeoNav(tn.make_backbone("csp_resnest50", **kw), image_size=32, **QUICK_MODEL)
     model = model.to(memory_format=torch.channels_last).train()
-    np_batch = bench.random_batch(np.random.default_rng(0), 8, 32)
+    np_batch = random_batch(np.random.default_rng(0), 8, 32)
     batch = {k: torch.from_numpy(v) for k, v in np_batch.items()}
 
     def loss_now():
@@ -169,7 +172,7 @@ def test_torch_peer_loss_falls_on_a_fixed_batch(bf16):
 
 
 def test_random_batch_has_an_optimal_action_per_row():
-    b = bench.random_batch(np.random.default_rng(0), 16, 32)
+    b = random_batch(np.random.default_rng(0), 16, 32)
     assert b["obs"].dtype == np.uint8 and b["obs"].shape == (16, 32, 32, 3)
     assert b["labels"].any(-1).all() and (b["prev_action"] >= -1).all()
     assert jnp.asarray(b["action"]).dtype == jnp.int32

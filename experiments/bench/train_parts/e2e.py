@@ -17,9 +17,9 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
-from experiments.bench import _train_common as tc
 from experiments.bench import common
-from experiments.bench._train_ceilings import render_ops
+from experiments.bench.train_parts import common as tc
+from experiments.bench.train_parts.ceilings import render_ops
 
 __all__ = ["IMAGES_PER_CHUNK_STEP", "e2e_one", "e2e_part"]
 

@@ -8,6 +8,8 @@
 - `place(cost, seconds, ceilings)`: a compiled program's FLOPs and bytes (XLA's own cost
   analysis) at a measured time -> achieved GFLOP/s, FLOPs per byte, the roofline bound
   ``min(matmul, bandwidth x FLOPs per byte)`` and the fractions of it and of the matmul rate.
+
+A helper of the `step` suite, not a suite (`experiments.benchmark` skips it by name).
 """
 
 from __future__ import annotations

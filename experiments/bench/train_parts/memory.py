@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from experiments.bench import _train_common as tc
+from experiments.bench.train_parts import common as tc
 
 __all__ = ["OOM_MARKERS", "search_max_batch", "maxbatch_one", "memory_part"]
 

@@ -14,8 +14,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from experiments.bench import _train_common as tc
 from experiments.bench import common
+from experiments.bench.train_parts import common as tc
 
 __all__ = ["jax_step", "flops_part", "torch_step", "step_part"]
 

@@ -1,8 +1,8 @@
 """What every part of the `train` suite shares: the configs it times, the time budget, what a
 compiled program says about itself, and one learner and compiled step per config.
 
-A helper of `experiments/bench/train.py`, not a suite (`experiments.benchmark` skips modules
-whose name starts with ``_``).
+A helper of `experiments/bench/train.py`, not a suite (`experiments.benchmark` runs the
+modules of `experiments.bench`, not its subpackages).
 """
 
 from __future__ import annotations
