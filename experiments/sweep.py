@@ -17,10 +17,10 @@ from experiments import cli
 
 
 def _check(config):
-    from neonav_jax.train import sweep
+    from neonav_jax.train.sweep_config import expand_runs, group_names
 
-    for group in sweep.group_names(config):
-        sweep.expand_runs(config, group)
+    for group in group_names(config):
+        expand_runs(config, group)
 
 
 def main(argv: list[str] | None = None) -> int:

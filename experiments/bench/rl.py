@@ -37,7 +37,7 @@ def add_args(parser: argparse.ArgumentParser) -> None:
 def measure(name: str, repeats: int) -> dict[str, Any]:
     from experiments.configs.baselines import common
     from neonav_jax.env import AutoReset
-    from neonav_jax.train import build, rl
+    from neonav_jax.train import build, rl, rl_rollout
     from neonav_jax.train.config import apply_overrides, load_config
 
     cfg = load_config(ROOT / "experiments" / "configs" / "baselines" / f"{name}.py")
@@ -50,7 +50,7 @@ def measure(name: str, repeats: int) -> dict[str, Any]:
     )
     key = jax.random.PRNGKey(0)
     state = rl.create_train_state(model, cfg.optimizer, key, rl.sample_obs(cfg))
-    carry = rl.init_carry(env, env_params, model, state, key, cfg.num_envs)
+    carry = rl_rollout.init_carry(env, env_params, model, state, key, cfg.num_envs)
     cur = build.curriculum_of(cfg)
     out: dict[str, Any] = {"num_envs": cfg.num_envs, "rollout_length": cfg.rl.rollout_length}
     frames = cfg.num_envs * cfg.rl.rollout_length

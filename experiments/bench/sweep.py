@@ -73,19 +73,20 @@ def _compiled(fn, *args):
 
 
 def measure(model: str, args) -> dict[str, Any]:
-    from neonav_jax.train import build, sweep
+    from neonav_jax.train import build, parallel, sweep
+    from neonav_jax.train.sweep_config import expand_runs
 
     cfg = _config(model, args)
     n = args.runs
     sweep_cfg = ml_collections.ConfigDict(
         dict(base=cfg, axes=dict(seed=list(range(n))), combine="product", groups=dict(main=()))
     )
-    runs = sweep.expand_runs(sweep_cfg, "main")
+    runs = expand_runs(sweep_cfg, "main")
     train_env, test_env, env_params = build.build_world(cfg)
     model_, loss_fn, act_fn, _ = build.build_learner(cfg)
     carry, keys, weights = sweep.init_group(runs, train_env, env_params, model_)
-    singles = [sweep.unstack(carry, i) for i in range(n)]
-    single_w = [sweep.unstack(weights, i) for i in range(n)]
+    singles = [parallel.unstack(carry, i) for i in range(n)]
+    single_w = [parallel.unstack(weights, i) for i in range(n)]
     step0 = jnp.asarray(0, jnp.int32)
 
     vm = sweep.make_group_chunk(train_env, env_params, loss_fn, act_fn, cfg, vmapped=True)
@@ -141,16 +142,16 @@ def measure(model: str, args) -> dict[str, Any]:
 
 
 def _time_eval(cfg, runs, carry, test_env, env_params, act_fn, args) -> dict:
-    """The final evaluation of the trained group (`sweep.evaluate_group`, the held-out bank):
+    """The final evaluation of the trained group (`sweep_eval.evaluate_group`, the held-out bank):
     the vmapped program against each run through `rollouts.run_episodes` in turn (one
     program, the learner an argument). Seconds exclude compilation."""
     from neonav_jax import rollouts
-    from neonav_jax.train import evaluation, sweep
+    from neonav_jax.train import evaluation, parallel, sweep_eval
 
     params = evaluation.eval_params(cfg, env_params)
     key = jax.random.PRNGKey(0)
     e, steps = args.eval_episodes, int(cfg.eval.max_steps)
-    vm = sweep.evaluate_group(test_env, params, act_fn, carry.train_state, key, e, steps)
+    vm = sweep_eval.evaluate_group(test_env, params, act_fn, carry.train_state, key, e, steps)
 
     def policy(whole, obs, prev_action, k):
         fn = evaluation.make_policy(act_fn, whole.value, True)
@@ -159,7 +160,7 @@ def _time_eval(cfg, runs, carry, test_env, env_params, act_fn, args) -> dict:
     seq = [
         rollouts.run_episodes(
             test_env, params, policy, key, e, steps,
-            rollouts.Whole(sweep.unstack(carry.train_state, i)),
+            rollouts.Whole(parallel.unstack(carry.train_state, i)),
         )
         for i in range(len(runs))
     ]  # fmt: skip

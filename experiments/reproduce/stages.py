@@ -32,8 +32,10 @@ import jax
 
 from experiments.configs.baselines import common
 from experiments.reproduce.report import reproduce
-from neonav_jax.train import baselines, sweep, workdir_eval
+from neonav_jax.train import baselines, workdir_eval
 from neonav_jax.train.config import apply_overrides, load_config
+from neonav_jax.train.sweep import run_sweep
+from neonav_jax.train.sweep_config import expand_runs, group_names
 
 __all__ = ["BASELINES", "SEEDS", "TABLE4", "TABLE4_STEPS", "Stage", "plan", "run", "main"]
 
@@ -64,10 +66,10 @@ class Stage:
 
 def _sweep_stage(workdir: Path, cpu: bool) -> Stage:
     cfg = load_config(CONFIGS / "sweeps" / ("cpu_claims.py" if cpu else "reproduce.py"))
-    for g in sweep.group_names(cfg):
-        sweep.expand_runs(cfg, g)  # validates every run's config
+    for g in group_names(cfg):
+        expand_runs(cfg, g)  # validates every run's config
     out = workdir / "sweep"
-    return Stage("sweep", out, out / "summary.json", lambda: sweep.run_sweep(cfg, out))
+    return Stage("sweep", out, out / "summary.json", lambda: run_sweep(cfg, out))
 
 
 def _baseline_stage(workdir: Path, name: str, seed: int, cpu: bool) -> Stage:

@@ -18,7 +18,7 @@ import numpy as np
 
 from neonav_jax import rollouts
 from neonav_jax.env import AutoReset
-from neonav_jax.train import build, loop, rl
+from neonav_jax.train import build, loop, rl, rl_rollout
 from neonav_jax.train.config import RULES, ConfigError, validate
 from neonav_jax.train.evaluation import eval_params, write_tables
 
@@ -125,7 +125,7 @@ def final_evaluation(
 
 
 # ----------------------------------------------------------------------------- the run
-def checkpoint_items(carry: rl.RLCarry) -> dict:
+def checkpoint_items(carry: rl_rollout.RLCarry) -> dict:
     """The learner and the world as separate checkpoint items (evaluation reads the first),
     the layout of the main job's checkpoints."""
     world = dict(
@@ -138,8 +138,8 @@ def checkpoint_items(carry: rl.RLCarry) -> dict:
     return {"train_state": carry.train_state, "world": world}
 
 
-def carry_from_items(items: dict) -> rl.RLCarry:
-    return rl.RLCarry(train_state=items["train_state"], **items["world"])
+def carry_from_items(items: dict) -> rl_rollout.RLCarry:
+    return rl_rollout.RLCarry(train_state=items["train_state"], **items["world"])
 
 
 def summarise(metrics: dict) -> dict:
@@ -170,7 +170,7 @@ def algorithm(config, world=None) -> loop.Algorithm:
     )
     k_init, k_env, k_train = jax.random.split(jax.random.PRNGKey(config.seed), 3)
     state = rl.create_train_state(model, config.optimizer, k_init, rl.sample_obs(config))
-    carry = rl.init_carry(env, env_params, model, state, k_env, config.num_envs)
+    carry = rl_rollout.init_carry(env, env_params, model, state, k_env, config.num_envs)
     n = config.steps_per_chunk
     cur = build.curriculum_of(config)  # short episodes first, as the imitation learner's
     if config.get("chunk_loop", "host") == "scan":  # one lax.scan of updates
@@ -180,10 +180,10 @@ def algorithm(config, world=None) -> loop.Algorithm:
     else:  # a host loop over one jitted update: same draws, faster on XLA CPU
         chunk_fn = rl.make_host_chunk(config.rl, env, env_params, model, n, cur)
 
-    def policy_of(c: rl.RLCarry) -> rl.BaselinePolicy:
-        return rl.make_policy(model, rl.variables_of(c.train_state))
+    def policy_of(c: rl_rollout.RLCarry) -> rl.BaselinePolicy:
+        return rl.make_policy(model, rl_rollout.variables_of(c.train_state))
 
-    def evaluate_during(c: rl.RLCarry) -> list[dict]:
+    def evaluate_during(c: rl_rollout.RLCarry) -> list[dict]:
         params = eval_params(config, env_params)
         records = rl.run_policy(
             rl.WithRoomType(test_env),
@@ -197,7 +197,7 @@ def algorithm(config, world=None) -> loop.Algorithm:
 
     frames_per_update = config.num_envs * config.rl.rollout_length
 
-    def finish(c: rl.RLCarry, step: int, writers, summaries) -> dict:
+    def finish(c: rl_rollout.RLCarry, step: int, writers, summaries) -> dict:
         label, workdir = config.model.variant, writers[0].workdir
         frames = step * frames_per_update
         if summaries:

@@ -3,14 +3,15 @@
 The env batch (axis 0 of the world's arrays) is split over a 1-D mesh named "data"; the
 learner is replicated. The jitted chunk then runs SPMD: XLA partitions the env steps, and the
 batch means of the loss and the BatchNorm statistics become all-reduces. A sweep splits its
-vmapped run axis instead (`runs_mesh`, `over_runs`): every device trains whole runs, with no
-communication. With one device every function here is the identity, so the same code runs
-everywhere. Multi-host: call `jax.distributed.initialize()` first; `jax.devices()` then spans
-the hosts.
+vmapped run axis instead (`runs_mesh`, `over_runs`; `stack` and `unstack` put runs on that
+axis and take one off): every device trains whole runs, with no communication. With one
+device every function here is the identity, so the same code runs everywhere. Multi-host:
+call `jax.distributed.initialize()` first; `jax.devices()` then spans the hosts.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import jax
@@ -23,6 +24,8 @@ __all__ = [
     "runs_mesh",
     "over_runs",
     "shard_batch_axis",
+    "stack",
+    "unstack",
     "replicate",
     "check_divisible",
     "initialize_distributed",
@@ -84,6 +87,29 @@ def on_host(x: Any) -> Any:
     ):
         return x
     return np.asarray(x)
+
+
+def stack(trees: Sequence[Any]) -> Any:
+    """R pytrees of one structure (R runs) -> one pytree with a leading ``[R]`` axis (jax
+    arrays)."""
+
+    def one(*xs):  # on the host (`on_host`): no XLA program per leaf shape
+        host = [on_host(x) for x in xs]
+        if any(isinstance(h, jax.Array) for h in host):
+            return jnp.stack(xs)
+        return jax.device_put(np.stack(host))
+
+    return jax.tree_util.tree_map(one, *trees)
+
+
+def unstack(tree: Any, i: int) -> Any:
+    """Run `i` of a stacked pytree (jax arrays on the default device)."""
+
+    def one(x):
+        h = on_host(x)
+        return x[i] if isinstance(h, jax.Array) else jax.device_put(h[i])
+
+    return jax.tree_util.tree_map(one, tree)
 
 
 def _place(tree: Any, sharding: NamedSharding) -> Any:

@@ -4,14 +4,11 @@ One update, jitted whole: B auto-resetting envs (vmapped) act for ``rollout_leng
 (`lax.scan`), GAE runs as a reverse scan, then ``num_epochs`` x ``num_minibatches`` gradient
 steps (minibatches split the env axis, so recurrent models see whole sequences from the
 rollout's initial carry). A2C is the special case ``num_epochs = num_minibatches = 1`` with no
-ratio clipping. ``steps_per_chunk`` updates form one jitted `lax.scan`. The maths (GAE, the
-losses, successor features) is `actor_critic`; the run (config checks, the driver's
-`Algorithm`, final tables) is `baselines`.
-
-Bootstrapping: ``terminated`` (Stop) ends the return (value 0); ``truncated`` (the episode
-limit) bootstraps with the value of the pose where the episode was cut, rendered by
-`AutoReset(keep_final_obs=True)` as ``info["final_obs"]`` and evaluated with the carry the agent
-had there. Timeouts are not terminations.
+ratio clipping. ``steps_per_chunk`` updates form one jitted `lax.scan`. The rollout (the envs
+acting, the learner's reward, bootstrapping) is `rl_rollout`; the maths (GAE, the losses,
+successor features) is `actor_critic`; the run (config checks, the driver's `Algorithm`, final
+tables) is `baselines`. Here: the model and its train state, the update, its chunks and the
+policy of a trained baseline.
 
 Keys: every update's key is ``fold_in(base_key, update_index)``, so no key is carried and a
 resumed run draws exactly what an uninterrupted one would.
@@ -21,15 +18,12 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 import jax
 import jax.numpy as jnp
-from flax import struct
 
 from neonav_jax import rollouts
-from neonav_jax.env import core
-from neonav_jax.models.baselines import ACInputs, build_baseline, head_index
+from neonav_jax.models.baselines import build_baseline
 from neonav_jax.train import build
 from neonav_jax.train.actor_critic import (
     Transition,
@@ -39,47 +33,30 @@ from neonav_jax.train.actor_critic import (
     successor_targets,
 )
 from neonav_jax.train.checkpoint import Checkpointer
+from neonav_jax.train.rl_rollout import (
+    RLCarry,
+    make_rollout,
+    num_heads_of,
+    obs_to_inputs,
+    uses_successor_features,
+    variables_of,
+)
 from neonav_jax.train.state import TrainState, make_optimizer
 
 __all__ = [
-    "RLCarry",
     "WithRoomType",
     "BaselinePolicy",
     "build_model",
     "create_train_state",
-    "init_carry",
     "make_policy",
     "make_host_chunk",
     "make_train_chunk",
     "make_update",
-    "obs_to_inputs",
     "random_walk_of",
     "restore_policy",
     "run_policy",
     "sample_obs",
-    "variables_of",
 ]
-
-
-@struct.dataclass
-class RLCarry:
-    """Everything a resumed run needs, checkpointed as one pytree.
-
-    Attributes:
-      train_state: params, optimizer state, batch stats and the update counter.
-      env_state: the B envs' states.
-      obs: the B envs' current observations (dict of ``[B, ...]``).
-      prev_action: ``[B] int32`` action that led to `obs`, -1 at an episode start.
-      reset: ``[B] bool`` `obs` is an episode's first (the recurrent state is zeroed there).
-      rnn: the model's recurrent state for the B envs (``model.initialize_carry(B)``).
-    """
-
-    train_state: TrainState
-    env_state: Any
-    obs: Any
-    prev_action: jax.Array
-    reset: jax.Array
-    rnn: Any
 
 
 class WithRoomType:
@@ -111,20 +88,6 @@ class WithRoomType:
         return dict(obs, room_type=self._room(new)), new, reward, terminated, truncated, info
 
 
-def obs_to_inputs(obs: dict, prev_action: jax.Array, reset: jax.Array, num_heads: int) -> ACInputs:
-    """One step of B envs as model inputs with T = 1 (``[1, B, ...]``)."""
-    b = prev_action.shape[0]
-    room = obs.get("room_type")
-    head = jnp.zeros((b,), jnp.int32) if room is None else head_index(room, num_heads)
-    return ACInputs(
-        rgb=obs["rgb"][None],
-        goal=obs["goal_rgb"][None],
-        prev_action=prev_action.astype(jnp.int32)[None],
-        reset=reset[None],
-        head=head[None],
-    )
-
-
 # ----------------------------------------------------------------------------- model/state
 def build_model(config):
     """The baseline network of ``config.model``: ``variant`` over ``backbone`` (a name for
@@ -143,10 +106,6 @@ def build_model(config):
     )
 
 
-def _num_heads(model) -> int:
-    return int(getattr(model, "num_heads", 1))
-
-
 def create_train_state(model, optimizer_cfg, key: jax.Array, sample_obs: dict) -> TrainState:
     """Params from a T = 1 call on ``sample_obs`` (dict of ``[B, ...]``)."""
     b = sample_obs["rgb"].shape[0]
@@ -156,7 +115,7 @@ def create_train_state(model, optimizer_cfg, key: jax.Array, sample_obs: dict) -
     @jax.jit  # eager init compiles every layer and optimizer leaf as its own small program
     def create(key, sample_obs):
         inputs = obs_to_inputs(
-            sample_obs, jnp.full((b,), -1, jnp.int32), jnp.ones((b,), bool), _num_heads(model)
+            sample_obs, jnp.full((b,), -1, jnp.int32), jnp.ones((b,), bool), num_heads_of(model)
         )
         variables = model.init(key, model.initialize_carry(b), inputs, train=False)
         return TrainState.create(
@@ -169,30 +128,6 @@ def create_train_state(model, optimizer_cfg, key: jax.Array, sample_obs: dict) -
     return create(key, sample_obs)
 
 
-def variables_of(state: TrainState, params=None) -> dict:
-    v = {"params": state.params if params is None else params}
-    if state.batch_stats:
-        v["batch_stats"] = state.batch_stats
-    return v
-
-
-def init_carry(
-    env, env_params, model, train_state: TrainState, key: jax.Array, num_envs: int
-) -> RLCarry:
-    # Jitted, as eager resets dispatch a few hundred tiny programs; its outputs are distinct
-    # buffers (obs["goal_rgb"] equals env_state.goal_rgb), so the carry can be donated.
-    reset = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))
-    obs, env_state = reset(jax.random.split(key, num_envs), env_params)
-    return RLCarry(
-        train_state=train_state,
-        env_state=env_state,
-        obs=obs,
-        prev_action=jnp.full((num_envs,), -1, jnp.int32),
-        reset=jnp.ones((num_envs,), bool),
-        rnn=model.initialize_carry(num_envs),
-    )
-
-
 # ----------------------------------------------------------------------------- update
 def make_update(
     rl_cfg, env, env_params, model, curriculum=None, *, grad_loop: str | None = None
@@ -202,14 +137,8 @@ def make_update(
     Args:
       rl_cfg: the config's ``rl`` group (algorithm, rollout_length, gamma, gae_lambda,
         ent_coef, vf_coef, clip_eps, num_epochs, num_minibatches, failed_stop_penalty,
-        progress_reward).
-        Two terms change the learner's reward, never the env's (returns are reported as the
-        env gives them): ``failed_stop_penalty`` (default 0) is subtracted when a Stop ends an
-        episode away from the goal (under the env's reward alone a failed Stop costs one step,
-        so a policy that rarely finds the goal learns to stop at once), and
-        ``progress_reward`` (default 0) times the step's fall in geodesic distance to the goal
-        (in actions, so -1, 0 or +1) is added, a potential-based shaping (Ng et al. 1999, as
-        Habitat's PointNav reward) that leaves the best policy unchanged up to discounting.
+        progress_reward). The last two change the learner's reward, never the env's: see
+        `rl_rollout`, which collects the rollout.
       env: an auto-resetting env (`AutoReset`, with ``keep_final_obs=True`` for truncation
         bootstrapping); env_params its params.
       model: a baseline network (see `neonav_jax.models.baselines`).
@@ -235,84 +164,14 @@ def make_update(
     loop = grad_loop or ("unrolled" if jax.default_backend() == "cpu" and one_step else "scan")
     if loop not in ("scan", "unrolled"):
         raise ValueError(f"grad_loop must be 'scan' or 'unrolled'; got {grad_loop!r}")
-    num_heads = _num_heads(model)
-    step_env = jax.vmap(env.step, in_axes=(0, 0, 0, None))
+    num_heads = num_heads_of(model)
+    rollout = make_rollout(rl_cfg, env, model)
     sf_coef = float(rl_cfg.get("sf_coef", 0.0))
     reward_coef = float(rl_cfg.get("reward_coef", 0.0))
-    use_sf = sf_coef > 0.0 or reward_coef > 0.0
-    failed_stop_penalty = float(rl_cfg.get("failed_stop_penalty", 0.0))
-    progress_reward = float(rl_cfg.get("progress_reward", 0.0))
+    use_sf = uses_successor_features(rl_cfg)
 
     def apply(state, params, rnn, inputs):
         return model.apply(variables_of(state, params), rnn, inputs, train=False)
-
-    def env_step(carry: RLCarry, key: jax.Array, env_params):
-        k_act, k_env = jax.random.split(key)
-        state = carry.train_state
-        b = carry.prev_action.shape[0]
-        inputs = obs_to_inputs(carry.obs, carry.prev_action, carry.reset, num_heads)
-        rnn, out = apply(state, state.params, carry.rnn, inputs)
-        logits, value = out.logits[0], out.value[0]
-        psi_now = out.extras["psi"][0] if use_sf else None
-        action = jax.random.categorical(k_act, logits).astype(jnp.int32)
-        log_prob = jnp.take_along_axis(jax.nn.log_softmax(logits), action[:, None], -1)[:, 0]
-        obs, env_state, reward, terminated, truncated, info = step_env(
-            jax.random.split(k_env, b), carry.env_state, action, env_params
-        )
-        failed_stop = (action == core.STOP) & ~info["success"]
-        reward = reward - failed_stop_penalty * failed_stop.astype(jnp.float32)
-        done = terminated | truncated
-        if progress_reward:
-            # Where the step landed, before AutoReset's reset (a Stop does not move).
-            d_before = jax.vmap(env.geodesic_distance)(carry.env_state).astype(jnp.float32)
-            d_after = info["stepped_geodesic_distance"].astype(jnp.float32)
-            progress = jnp.clip(d_before - d_after, -1.0, 1.0)
-            reward = reward + progress_reward * progress
-        cut = truncated & ~terminated
-        if "final_obs" in info:
-
-            def final_value(_):
-                fin = obs_to_inputs(info["final_obs"], action, jnp.zeros((b,), bool), num_heads)
-                o = apply(state, state.params, rnn, fin)[1]
-                return o.value[0], (o.extras["psi"][0] if use_sf else None)
-
-            def no_cut(_):
-                return jnp.zeros((b,), jnp.float32), (jnp.zeros_like(psi_now) if use_sf else None)
-
-            bootstrap, psi_boot = jax.lax.cond(jnp.any(cut), final_value, no_cut, None)
-            bootstrap = jnp.where(cut, bootstrap, 0.0)
-        else:  # bootstrap_truncated=False: a time-limit cut ends the return as a Stop does
-            bootstrap = jnp.zeros((b,), jnp.float32)
-            psi_boot = jnp.zeros_like(psi_now) if use_sf else None
-        sf = {}
-        if use_sf:
-            sf = {
-                "phi": out.extras["phi"][0],
-                "psi": psi_now,
-                "psi_boot": jnp.where(cut[:, None], psi_boot, 0.0),
-            }
-        tr = Transition(
-            inputs=jax.tree_util.tree_map(lambda x: x[0], inputs),
-            action=action,
-            log_prob=log_prob,
-            value=value,
-            reward=reward.astype(jnp.float32),
-            terminated=terminated,
-            truncated=truncated,
-            bootstrap=bootstrap,
-            success=info["success"] & done,
-            episode_return=info["episode_return"],
-            episode_length=info["episode_length"],
-            sf=sf,
-        )
-        carry = carry.replace(
-            env_state=env_state,
-            obs=obs,
-            rnn=rnn,
-            reset=done,
-            prev_action=jnp.where(done, -1, action),
-        )
-        return carry, tr
 
     def loss_fn(params, state, rnn0, traj: Transition, adv, ret, sf_target):
         _, out = apply(state, params, rnn0, traj.inputs)
@@ -345,11 +204,7 @@ def make_update(
         params = build.curriculum_params(
             env_params, curriculum, carry.train_state.step // (epochs * minibatches)
         )
-        carry, traj = jax.lax.scan(
-            lambda c, k: env_step(c, k, params),
-            carry,
-            jax.random.split(k_roll, rl_cfg.rollout_length),
-        )
+        carry, traj = rollout(carry, k_roll, params)
         state = carry.train_state
         last = obs_to_inputs(carry.obs, carry.prev_action, carry.reset, num_heads)
         last_out = apply(state, state.params, carry.rnn, last)[1]
@@ -484,7 +339,7 @@ class BaselinePolicy:
         self.model = model
         self.variables = variables
         self.greedy = greedy
-        self.num_heads = _num_heads(model)
+        self.num_heads = num_heads_of(model)
 
     def initial_state(self, num_envs: int):
         return self.model.initialize_carry(num_envs)

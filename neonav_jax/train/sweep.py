@@ -1,13 +1,13 @@
 """Sweeps: many imitation runs trained together inside one compiled program (PureJaxRL style).
 
-A sweep config (``experiments/configs/sweeps/<name>.py``) holds a run config (`base`), the
-numeric `axes` that are vmapped (seeds, loss weights, learning rate) and the structural `groups`
-(model variant, backbone, generator mode: anything that changes shapes or code), each a tuple of
-``key=value`` overrides. Every group is one compiled program: ``jax.vmap`` of
-`imitation.make_train_chunk` over the stacked carries, keys and `losses.LossWeights` of its R
-runs (the learning rate rides in each run's optimizer state, `optax.inject_hyperparams`).
-Each run starts exactly as `trainer.train_and_evaluate` starts the same single config, so the
-vmapped runs equal the runs made one by one, to float tolerance (tested).
+A sweep config (`sweep_config`: numeric axes, structural groups) expands into groups of R
+runs. Every group is one compiled program: ``jax.vmap`` of `imitation.make_train_chunk` over
+the stacked carries, keys and `losses.LossWeights` of its R runs (the learning rate rides in
+each run's optimizer state, `optax.inject_hyperparams`). Each run starts exactly as
+`trainer.train_and_evaluate` starts the same single config, so the vmapped runs equal the runs
+made one by one, to float tolerance (tested). This module trains the groups one after another
+(`run_sweep`); `sweep_eval` evaluates a group's learners together and writes their tables;
+`sweep_summary` makes the table over settings.
 
 Workdir layout::
 
@@ -27,153 +27,37 @@ sweep as they read a single run.
 from __future__ import annotations
 
 import hashlib
-import itertools
 import json
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import jax
 import jax.numpy as jnp
-import ml_collections
 import numpy as np
 
 from neonav_jax import losses, rollouts
 from neonav_jax.train import build, evaluation, imitation, loop, parallel
 from neonav_jax.train.checkpoint import Checkpointer
-from neonav_jax.train.config import ConfigError, apply_overrides, to_json, validate
-from neonav_jax.train.sweep_summary import (
-    SUMMARY_METRICS,
-    fmt_value,
-    summarise_sweep,
-    write_summary,
-)
+from neonav_jax.train.config import to_json
+from neonav_jax.train.sweep_config import Run, expand_runs, group_names
+from neonav_jax.train.sweep_eval import final_evaluation, make_group_eval
+from neonav_jax.train.sweep_summary import summarise_sweep, write_summary
 from neonav_jax.train.trainer import feature_world
 from neonav_jax.train.writer import read_jsonl
 
 __all__ = [
-    "NUMERIC_AXES",
-    "SUMMARY_METRICS",
-    "Run",
-    "expand_runs",
-    "group_names",
-    "init_group",
-    "stack",
-    "unstack",
     "set_learning_rate",
+    "init_group",
     "make_group_chunk",
-    "make_group_eval",
-    "evaluate_group",
+    "algorithm",
+    "run_group",
     "run_sweep",
-    "summarise_sweep",
 ]
 
-#: The axes a sweep may vmap, and the run-config key each one sets.
-NUMERIC_AXES: dict[str, str] = {
-    "seed": "seed",
-    "alpha": "loss.weights.alpha",
-    "beta": "loss.weights.beta",
-    "gamma": "loss.weights.gamma",
-    "epsilon": "loss.weights.epsilon",
-    "learning_rate": "optimizer.learning_rate",
-}
 
-
-@dataclass(frozen=True)
-class Run:
-    """One run of a group: its name, its axis values and its resolved single-run config."""
-
-    name: str
-    values: dict[str, Any]
-    config: ml_collections.ConfigDict
-
-
-# ----------------------------------------------------------------------------- configs
-def _check_sweep(sweep) -> None:
-    for key in ("base", "axes", "groups", "combine"):
-        if key not in sweep:
-            raise ConfigError(f"sweep config: missing key {key!r} (see experiments/configs/sweeps)")
-    if sweep.combine not in ("product", "zip"):
-        raise ConfigError(f"config.combine={sweep.combine!r}: must be 'product' or 'zip'")
-    for axis, values in sweep.axes.items():
-        if axis not in NUMERIC_AXES:
-            raise ConfigError(
-                f"config.axes.{axis}: not a vmappable axis; allowed: {', '.join(NUMERIC_AXES)} "
-                "(structural options go in config.groups)"
-            )
-        if not isinstance(values, list | tuple) or not values:
-            raise ConfigError(f"config.axes.{axis}: must be a non-empty list of values")
-    if not isinstance(sweep.get("run_by_run", False), bool):
-        raise ConfigError(f"config.run_by_run={sweep.run_by_run!r}: must be True or False")
-    if not sweep.groups:
-        raise ConfigError("config.groups: needs at least one group (e.g. {'neonav': ()})")
-    for name, overrides in sweep.groups.items():
-        if "/" in name or name.startswith("."):
-            raise ConfigError(f"config.groups.{name}: a group name must be a plain folder name")
-        for o in overrides:
-            key = o.split("=", 1)[0]
-            if key in NUMERIC_AXES.values() and any(
-                NUMERIC_AXES[a] == key for a in sweep.axes.keys()
-            ):
-                raise ConfigError(f"config.groups.{name}: {key} is a vmapped axis of this sweep")
-
-
-def group_names(sweep) -> list[str]:
-    _check_sweep(sweep)
-    return list(sweep.groups.keys())
-
-
-def expand_runs(sweep, group: str) -> list[Run]:
-    """The runs of `group`: the base config with the group's overrides and each combination of
-    the axes' values (their product, or zipped), validated."""
-    _check_sweep(sweep)
-    base = apply_overrides(sweep.base, list(sweep.groups[group]))
-    axes = {a: list(v) for a, v in sweep.axes.items()}
-    names = list(axes)
-    if sweep.combine == "product":
-        combos = list(itertools.product(*(axes[a] for a in names)))
-    else:
-        lengths = {len(v) for v in axes.values()}
-        if len(lengths) > 1:
-            raise ConfigError(f"config.combine='zip': axes differ in length {sorted(lengths)}")
-        combos = list(zip(*(axes[a] for a in names), strict=True))
-    runs = []
-    for combo in combos:
-        values = dict(zip(names, combo, strict=True))
-        cfg = apply_overrides(base, [f"{NUMERIC_AXES[a]}={v!r}" for a, v in values.items()])
-        validate(cfg)
-        name = "-".join(f"{a}{fmt_value(v)}" for a, v in values.items()) or "run"
-        runs.append(Run(name=name, values=values, config=cfg))
-    if len({r.name for r in runs}) != len(runs):
-        raise ConfigError("config.axes: two runs have the same values (duplicate axis entries)")
-    return runs
-
-
-# ----------------------------------------------------------------------------- state
-def stack(trees: Sequence[Any]) -> Any:
-    """R pytrees of one structure -> one pytree with a leading ``[R]`` axis (jax arrays)."""
-
-    def one(*xs):  # on the host (`parallel.on_host`): no XLA program per leaf shape
-        host = [parallel.on_host(x) for x in xs]
-        if any(isinstance(h, jax.Array) for h in host):
-            return jnp.stack(xs)
-        return jax.device_put(np.stack(host))
-
-    return jax.tree_util.tree_map(one, *trees)
-
-
-def unstack(tree: Any, i: int) -> Any:
-    """Run `i` of a stacked pytree (jax arrays on the default device)."""
-
-    def one(x):
-        h = parallel.on_host(x)
-        return x[i] if isinstance(h, jax.Array) else jax.device_put(h[i])
-
-    return jax.tree_util.tree_map(one, tree)
-
-
+# ----------------------------------------------------------------------------- a group's program
 def set_learning_rate(opt_state: Any, lr: float) -> Any:
     """`opt_state` with every `inject_hyperparams` learning rate set to `lr` (same dtype)."""
 
@@ -209,7 +93,7 @@ def init_group(runs: Sequence[Run], train_env, env_params, model):
         carries.append(imitation.init_carry(train_env, env_params, state, k_env, cfg.num_envs))
         keys.append(k_train)
         weights.append(losses.LossWeights.create(**cfg.loss.weights.to_dict()))
-    return stack(carries), stack(keys), stack(weights)
+    return parallel.stack(carries), parallel.stack(keys), parallel.stack(weights)
 
 
 def make_group_chunk(
@@ -232,94 +116,6 @@ def make_group_chunk(
     if vmapped:
         chunk = parallel.over_runs(chunk, (0, 0, None, 0), mesh)
     return jax.jit(chunk, donate_argnums=(0,))
-
-
-# ----------------------------------------------------------------------------- evaluation
-def make_group_eval(env, act_fn, episodes: int, max_steps: int, greedy: bool = True, mesh=None):
-    """Evaluation of R learners on the same episodes in one program.
-
-    Returns `fn(params, key, train_states) -> records` with ``[R, E]`` arrays: the jitted
-    episode loop of `rollouts.run_episodes`, vmapped over the stacked train states, which ride
-    in the policy state (`evaluation.make_policy`, greedy or sampling as `config.eval.greedy`).
-    """
-
-    def policy(train_state, obs, prev_action, key):
-        act, _ = evaluation.make_policy(act_fn, train_state, greedy)(None, obs, prev_action, key)
-        return act, train_state
-
-    run = rollouts.episodes_fn(env, policy, int(episodes), int(max_steps))
-    return jax.jit(parallel.over_runs(run, (None, None, 0), mesh))
-
-
-def evaluate_group(
-    env,
-    params,
-    act_fn,
-    train_states,
-    key,
-    episodes: int,
-    max_steps: int,
-    greedy: bool = True,
-    mesh=None,
-    programs: dict | None = None,
-):
-    """Per-run records (numpy dicts, as `rollouts.run_episodes` returns) for R stacked learners.
-    ``wall_time_s`` is each run's share of the vmapped program's time (compilation excluded).
-    Over `rollouts.COMPACT_EVERY` steps (Table 4's 1000) the runs go one by one through
-    `rollouts.run_episodes`, which drops finished episodes from the batch as it goes.
-    `programs` (a dict) keeps the compiled evaluation for the next call with the same sizes
-    (a ``run_by_run`` group's next run: no second trace and compile)."""
-    if max_steps > rollouts.COMPACT_EVERY:
-
-        def policy(whole, obs, prev_action, key):  # the learner an argument: one program
-            act_fn_ = evaluation.make_policy(act_fn, whole.value, greedy)
-            return act_fn_(None, obs, prev_action, key)[0], whole
-
-        n = int(jax.tree_util.tree_leaves(train_states)[0].shape[0])
-        return [
-            rollouts.run_episodes(
-                env, params, policy, key, episodes, max_steps,
-                rollouts.Whole(unstack(train_states, i)),
-            )
-            for i in range(n)
-        ]  # fmt: skip
-    programs = {} if programs is None else programs
-    name = ("eval", int(episodes), int(max_steps), bool(greedy))
-    if name not in programs:
-        fn = make_group_eval(env, act_fn, episodes, max_steps, greedy, mesh)
-        programs[name] = fn.lower(params, key, train_states).compile()
-    compiled = programs[name]
-    t0 = time.perf_counter()
-    out = jax.block_until_ready(compiled(params, key, train_states))
-    wall = time.perf_counter() - t0
-    out = {k: np.asarray(v) for k, v in out.items()}  # sliced on the host, not by XLA
-    n = int(jax.tree_util.tree_leaves(out)[0].shape[0])
-    records = []
-    for i in range(n):
-        r = {k: v[i] for k, v in out.items()}
-        r["max_steps"] = int(max_steps)
-        r["wall_time_s"] = wall / n
-        records.append(r)
-    return records
-
-
-def _write_eval(out: Path, name: str, learner: dict, rw: dict, bank, meta: dict) -> dict:
-    """The files `evaluation.final_evaluation` writes, for one run of a sweep."""
-    tables = {
-        "learner": rollouts.summary_tables(learner, bank),
-        "random_walk": rollouts.summary_tables(rw, bank),
-        "meta": {**meta, "variant": name, "scenes": list(bank.scene_names)},
-    }
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "episodes.json").write_text(json.dumps(rollouts.records_to_json(learner, bank)))
-    (out / "episodes_random_walk.json").write_text(json.dumps(rollouts.records_to_json(rw, bank)))
-    (out / "tables.json").write_text(json.dumps(tables, indent=2, default=float))
-    md = rollouts.comparison_markdown(
-        {name: tables["learner"], "random walk": tables["random_walk"]}
-    )
-    detail = tables["learner"]["markdown"]
-    (out / "tables.md").write_text(f"{md}\n\n## {name}: per room type and per target\n\n{detail}\n")
-    return tables
 
 
 # ----------------------------------------------------------------------------- the run
@@ -395,7 +191,7 @@ def algorithm(
             # Each run's final learner and world as a single-run checkpoint (experiments.evaluate).
             rc = Checkpointer(gdir / run.name / "checkpoints", keep=1)
             if step not in rc.all_steps():  # saved already when an evaluation was cut short
-                rc.save(step, imitation.checkpoint_items(unstack(c, i)))
+                rc.save(step, imitation.checkpoint_items(parallel.unstack(c, i)))
             rc.close()
             records = read_jsonl(gdir / run.name / "metrics.jsonl")
             trained = [r for r in records if any(k.startswith("train/") for k in r)]
@@ -522,84 +318,6 @@ def run_group(
             done.write_text(json.dumps(out[0], indent=2, default=float))
         records.extend(out)
     return records
-
-
-def final_evaluation(
-    cfg0,
-    gdir: Path,
-    world,
-    act_fn,
-    train_states,
-    step: int,
-    extra_budgets,
-    results,
-    writers,
-    mesh,
-    programs: dict | None = None,
-    train_episodes: int = 0,
-) -> None:
-    """Each run and the random walk on the same test episodes, at ``config.eval.max_steps``
-    and each of `extra_budgets`; tables in each run's ``eval/`` (``eval/test-step<N>-max<M>/``
-    for the extra budgets), the first budget's overall metrics to its metrics.jsonl. With
-    `train_episodes` (the sweep's ``train_rooms_episodes``) each run also plays that many
-    episodes in the training rooms: ``tables["train_rooms"]`` (SR, SPL, action accuracy).
-    `programs` (a dict shared by a group's calls) keeps the compiled evaluations and the
-    random walk's records per budget: the walk's episodes are the same for every run."""
-    programs = {} if programs is None else programs
-    _, test_env, env_params = world
-    budgets = [int(cfg0.eval.max_steps), *extra_budgets]
-    key = jax.random.PRNGKey(cfg0.eval.seed)
-    for budget in dict.fromkeys(budgets):
-        params = evaluation.eval_params(cfg0, env_params, budget)
-        per_run = evaluate_group(
-            test_env,
-            params,
-            act_fn,
-            train_states,
-            key,
-            cfg0.eval.episodes,
-            budget,
-            cfg0.eval.get("greedy", True),
-            mesh,
-            programs,
-        )
-        walk = ("random walk", int(cfg0.eval.episodes), budget)
-        if walk not in programs:
-            programs[walk] = rollouts.run_episodes(
-                test_env, params, rollouts.random_policy, key, cfg0.eval.episodes, budget
-            )
-        rw = programs[walk]
-        meta = {
-            "episodes": int(cfg0.eval.episodes),
-            "max_steps": budget,
-            "device": jax.devices()[0].device_kind,
-            "sweep_group": gdir.name,
-        }
-        for res, rec, writer in zip(results, per_run, writers, strict=True):
-            run = res["run"]
-            rdir = gdir / run.name
-            first = budget == budgets[0]
-            out = rdir / "eval" if first else rdir / "eval" / f"test-step{step}-max{budget}"
-            tables = _write_eval(out, run.config.model.variant, rec, rw, test_env.bank, meta)
-            if first:
-                loop.write_eval(writer, step, tables["learner"]["overall"])
-                res["eval"] = tables["learner"]["overall"]
-            else:
-                res.setdefault("eval_budgets", {})[budget] = tables["learner"]["overall"]
-    if train_episodes:
-        params = evaluation.eval_params(cfg0, env_params, budgets[0])
-        seen = evaluate_group(
-            world[0], params, act_fn, train_states, key, train_episodes, budgets[0],
-            cfg0.eval.get("greedy", True), mesh, programs,
-        )  # fmt: skip
-        for res, rec in zip(results, seen, strict=True):
-            o = rollouts.summary_tables(rec, world[0].bank)["overall"]
-            rooms = {k: float(o[k]) for k in ("sr", "spl", "action_accuracy")}
-            res["train_rooms"] = dict(rooms, episodes=train_episodes)
-            path = gdir / res["run"].name / "eval" / "tables.json"
-            tables = json.loads(path.read_text())
-            tables["train_rooms"] = res["train_rooms"]
-            path.write_text(json.dumps(tables, indent=2, default=float))
 
 
 def _run_record(group: str, res: dict, status: dict) -> dict:

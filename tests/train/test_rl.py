@@ -20,7 +20,7 @@ from flax import struct
 
 from neonav_jax.env import AutoReset
 from neonav_jax.models.baselines import ACOutput, build_baseline
-from neonav_jax.train import actor_critic, baselines, rl
+from neonav_jax.train import actor_critic, baselines, rl, rl_rollout
 from neonav_jax.train.checkpoint import Checkpointer
 from neonav_jax.train.config import ConfigError, apply_overrides, load_config, validate
 
@@ -237,7 +237,7 @@ def setup(model, key, *, length=2, max_steps=100, num_envs=8, lr=1e-2, keep_fina
     k_init, k_env = jax.random.split(key)
     obs, _ = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(k_env, 2), params)
     state = rl.create_train_state(model, opt_config(lr), k_init, obs)
-    carry = rl.init_carry(env, params, model, state, k_env, num_envs)
+    carry = rl_rollout.init_carry(env, params, model, state, k_env, num_envs)
     return env, params, carry
 
 

@@ -12,8 +12,9 @@ import numpy as np
 import orbax.checkpoint as ocp
 import pytest
 
-from neonav_jax.train import sweep, trainer
+from neonav_jax.train import parallel, sweep, sweep_summary, trainer
 from neonav_jax.train.config import ConfigError, apply_overrides, load_config
+from neonav_jax.train.sweep_config import expand_runs
 
 # One worker runs this module (`make test`: --dist loadgroup), so its module fixtures are
 # built once, not once per xdist worker.
@@ -55,7 +56,7 @@ def _losses(workdir: Path) -> list[float]:
 
 
 def test_runs_differ_in_seed_weights_and_learning_rate(sweep_cfg):
-    runs = sweep.expand_runs(sweep_cfg, "neonav")
+    runs = expand_runs(sweep_cfg, "neonav")
     assert [r.config.seed for r in runs] == [0, 1]
     assert [r.config.loss.weights.alpha for r in runs] == [0.01, 0.1]
     assert [r.config.optimizer.learning_rate for r in runs] == [3e-4, 1e-3]
@@ -64,7 +65,7 @@ def test_runs_differ_in_seed_weights_and_learning_rate(sweep_cfg):
 @pytest.mark.slow
 def test_vmapped_runs_equal_runs_one_by_one(swept, sweep_cfg, tmp_path):
     workdir, result = swept
-    runs = sweep.expand_runs(sweep_cfg, "neonav")
+    runs = expand_runs(sweep_cfg, "neonav")
     # Every run's injected learning rate first. Then the trainer runs the last run only: its
     # seed, weight and learning rate all differ from the first run's and the vmapped program
     # holds it in the second slot, so a mixed-up slot or a setting lost on the way fails here;
@@ -142,7 +143,7 @@ def test_summary_statistics_over_seeds(tmp_path):
         _record("g", 0, 0.5, 0.5),
         _record("g", 1, 0.5, float("nan"), diverged=3),
     ]
-    table = sweep.summarise_sweep(recs)
+    table = sweep_summary.summarise_sweep(recs)
     by = {r["setting"]["alpha"]: r for r in table["rows"]}
     sr = by[0.1]["metrics"]["eval/sr"]
     assert sr["mean"] == pytest.approx(0.5)
@@ -150,7 +151,7 @@ def test_summary_statistics_over_seeds(tmp_path):
     assert (sr["min"], sr["max"], sr["n"]) == (0.2, 0.9, 3)
     assert by[0.5]["diverged"] == 1 and by[0.5]["metrics"]["eval/sr"]["n"] == 1
     assert "50.0 ± 36.1" in table["markdown"] and "(+1 diverged)" in table["markdown"]
-    sweep.write_summary(table, tmp_path)
+    sweep_summary.write_summary(table, tmp_path)
     rows = list(csv.DictReader((tmp_path / "summary.csv").open()))
     assert any(r["metric"] == "eval/sr" and float(r["mean"]) == pytest.approx(0.5) for r in rows)
 
@@ -159,7 +160,7 @@ def test_non_numeric_axis_is_refused(sweep_cfg):
     bad = apply_overrides(sweep_cfg, [])
     bad.axes.num_envs = [8, 16]
     with pytest.raises(ConfigError, match="num_envs"):
-        sweep.expand_runs(bad, "neonav")
+        expand_runs(bad, "neonav")
 
 
 def test_set_learning_rate_reaches_the_injected_state(sweep_cfg):
@@ -194,7 +195,7 @@ def test_run_axis_sharded_over_two_host_devices_matches_one_device(swept, sweep_
     proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "2 runs over 2 devices" in proc.stdout
-    for run in sweep.expand_runs(sweep_cfg, "neonav"):
+    for run in expand_runs(sweep_cfg, "neonav"):
         _, a = _params(workdir / "neonav" / run.name / "checkpoints")
         _, b = _params(out / "neonav" / run.name / "checkpoints")
         # As in the data-parallel test: reduction-order noise stays a fraction of steps * lr; a
@@ -263,7 +264,7 @@ def test_run_by_run_sweep_equals_the_vmapped_one(swept, sweep_cfg, tmp_path, mon
     # traced once, so the second run traced and compiled nothing of its training again.
     assert len(made) == 1
     assert getattr(made[0], "step_fn", made[0])._cache_size() == 1
-    runs = sweep.expand_runs(sweep_cfg, "neonav")
+    runs = expand_runs(sweep_cfg, "neonav")
     for run in runs:
         assert (out / "neonav" / "checkpoints" / run.name).is_dir()
         _, a = _params(workdir / "neonav" / run.name / "checkpoints")
@@ -297,7 +298,7 @@ def test_a_sweep_cut_mid_training_resumes_to_the_same_runs(swept, sweep_cfg, tmp
     cut = tmp_path / "cut"
     shutil.copytree(workdir, cut, ignore=shutil.ignore_patterns("eval", "*.png", "records.json"))
     shutil.rmtree(cut / "neonav" / "checkpoints" / str(sweep_cfg.base.total_steps))
-    runs = sweep.expand_runs(sweep_cfg, "neonav")
+    runs = expand_runs(sweep_cfg, "neonav")
     for run in runs:
         shutil.rmtree(cut / "neonav" / run.name / "checkpoints")
     again = sweep.run_sweep(sweep_cfg, cut, verbose=False)
@@ -335,8 +336,8 @@ def test_stack_and_unstack_round_trip_on_the_host_without_compiling():
 
     monitoring.register_event_duration_secs_listener(listen)
     try:
-        stacked = sweep.stack(trees)
-        back = [sweep.unstack(stacked, i) for i in range(3)]
+        stacked = parallel.stack(trees)
+        back = [parallel.unstack(stacked, i) for i in range(3)]
     finally:
         monitoring.unregister_event_duration_listener(listen)
     assert compiles == []  # checked: jnp.stack in `stack` fails here
