@@ -26,6 +26,7 @@ __all__ = [
     "validate",
     "to_json",
     "from_json",
+    "read_config",
 ]
 
 
@@ -214,3 +215,12 @@ def to_json(config: ml_collections.ConfigDict) -> str:
 
 def from_json(text: str) -> ml_collections.ConfigDict:
     return ml_collections.ConfigDict(json.loads(text))
+
+
+def read_config(workdir: str | Path) -> ml_collections.ConfigDict:
+    """The run config a workdir was trained with (``config.json``). Here, below the modules
+    that evaluate and export a run, so that both read it without importing each other."""
+    path = Path(workdir) / "config.json"
+    if not path.exists():
+        raise FileNotFoundError(f"{path} not found: is {workdir} a training workdir?")
+    return from_json(path.read_text())

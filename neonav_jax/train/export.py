@@ -20,8 +20,11 @@ import json
 import shutil
 from pathlib import Path
 
-from neonav_jax.train import encoder, params_file
+import jax
+
+from neonav_jax.train import build, encoder, params_file
 from neonav_jax.train.checkpoint import Checkpointer
+from neonav_jax.train.config import read_config
 
 __all__ = ["POLICY_FILE", "PolicyError", "export_policy", "restore_train_state"]
 
@@ -60,11 +63,6 @@ def restore_train_state(workdir: Path, like, checkpoint: int | None, keep: int):
 def export_policy(workdir: Path, out: Path, checkpoint: int | None = None) -> Path:
     """Write the shipped folder `out` from the imitation run in `workdir` (see the module
     docstring); returns `out`."""
-    import jax
-
-    from neonav_jax.train import build
-    from neonav_jax.train.workdir_eval import read_config
-
     workdir, out = Path(workdir), Path(out)
     config = read_config(workdir)
     if config.get("trainer", "imitation") != "imitation":

@@ -13,17 +13,10 @@ import jax
 
 from neonav_jax.env import EnvConfig, EnvParams, NavEnv
 from neonav_jax.train import baselines, build, encoder, evaluation, export, rl
-from neonav_jax.train.config import from_json
+from neonav_jax.train.config import read_config
 
+# read_config lives in train/config (export reads it too); it stays importable from here.
 __all__ = ["evaluate_workdir", "evaluate_workdir_rl", "learner_env", "read_config"]
-
-
-def read_config(workdir: str | Path):
-    """The run config a workdir was trained with (``config.json``)."""
-    path = Path(workdir) / "config.json"
-    if not path.exists():
-        raise FileNotFoundError(f"{path} not found: is {workdir} a training workdir?")
-    return from_json(path.read_text())
 
 
 def learner_env(config, workdir: Path, split: str, env_params: EnvParams):
