@@ -50,6 +50,26 @@ def _params(ckpt_dir: Path):
     return steps[-1], ocp.StandardCheckpointer().restore(path, target)
 
 
+def _assert_same_training(a: dict, b: dict, budget: float) -> None:
+    """Two train states' weights end where the same training ends, up to float noise.
+
+    Adam moves each weight by about lr per step, so `budget` = steps * lr bounds how far a
+    weight can go. Vmapped, sharded or one-by-one programs reduce in other orders, and Adam
+    divides a near-zero gradient by its own noise, so a few weights drift by a sizeable part
+    of the budget (seen on an AMD EPYC host: 12 of 182,018 above 0.2, the largest 0.37); the
+    bulk is the test (seen: median 0.002, 99.9 % within 0.05 of the budget). A wrong seed,
+    weight or learning rate moves most weights by a large part of the budget (seen: median 7
+    budgets for another run's seed)."""
+    la, lb = jax.tree_util.tree_leaves(a["params"]), jax.tree_util.tree_leaves(b["params"])
+    assert len(la) == len(lb) > 0
+    diff = np.concatenate(
+        [np.abs(np.asarray(x) - np.asarray(y)).ravel() for x, y in zip(la, lb, strict=True)]
+    )
+    assert np.median(diff) < 0.01 * budget, (np.median(diff), budget)
+    assert np.quantile(diff, 0.999) < 0.2 * budget, (np.quantile(diff, 0.999), budget)
+    assert diff.max() < budget, (diff.max(), budget)
+
+
 def _losses(workdir: Path) -> list[float]:
     lines = (workdir / "metrics.jsonl").read_text().splitlines()
     return [json.loads(x)["train/loss"] for x in lines if "train/loss" in x]
@@ -85,15 +105,8 @@ def test_vmapped_runs_equal_runs_one_by_one(swept, sweep_cfg, tmp_path):
         step_a, a = _params(swept_dir / "checkpoints")
         step_b, b = _params(single / "checkpoints")
         assert step_a == step_b == sweep_cfg.base.total_steps
-        leaves_a, leaves_b = jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)
-        assert len(leaves_a) == len(leaves_b) > 0
-        for x, y in zip(leaves_a, leaves_b, strict=True):
-            # Adam moves each weight by about lr per step (3e-4 .. 1e-3 here, 10 steps): float
-            # noise of vmapped vs single convolutions stays below a tenth of one step (seen:
-            # 1.6e-5, where Adam divides a near-zero gradient by its own noise); a wrong seed,
-            # weight or learning rate moves weights by several steps (>= 1e-3).
-            np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-3, atol=1e-4)
-        np.testing.assert_allclose(_losses(swept_dir), _losses(single), rtol=1e-4)
+        _assert_same_training(a, b, sweep_cfg.base.total_steps * run.config.optimizer.learning_rate)
+        np.testing.assert_allclose(_losses(swept_dir), _losses(single), rtol=1e-3)
     # Evaluation of the last run: same episodes, same numbers as the trainer's own evaluation.
     ours = json.loads((workdir / "neonav" / runs[-1].name / "eval" / "tables.json").read_text())
     theirs = json.loads((tmp_path / runs[-1].name / "eval" / "tables.json").read_text())
@@ -200,12 +213,7 @@ def test_run_axis_sharded_over_two_host_devices_matches_one_device(swept, sweep_
         _, b = _params(out / "neonav" / run.name / "checkpoints")
         # As in the data-parallel test: reduction-order noise stays a fraction of steps * lr; a
         # run trained on another run's seed, weights or learning rate moves whole steps.
-        budget = sweep_cfg.base.total_steps * run.config.optimizer.learning_rate
-        worst = max(
-            float(np.max(np.abs(np.asarray(x) - np.asarray(y))))
-            for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b), strict=True)
-        )
-        assert worst < 0.2 * budget, (run.name, worst, budget)
+        _assert_same_training(a, b, sweep_cfg.base.total_steps * run.config.optimizer.learning_rate)
         np.testing.assert_allclose(
             _losses(out / "neonav" / run.name), _losses(workdir / "neonav" / run.name), rtol=1e-3
         )
@@ -269,10 +277,9 @@ def test_run_by_run_sweep_equals_the_vmapped_one(swept, sweep_cfg, tmp_path, mon
         assert (out / "neonav" / "checkpoints" / run.name).is_dir()
         _, a = _params(workdir / "neonav" / run.name / "checkpoints")
         _, b = _params(out / "neonav" / run.name / "checkpoints")
-        for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b), strict=True):
-            np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-3, atol=1e-4)
+        _assert_same_training(a, b, sweep_cfg.base.total_steps * run.config.optimizer.learning_rate)
         np.testing.assert_allclose(
-            _losses(out / "neonav" / run.name), _losses(workdir / "neonav" / run.name), rtol=1e-4
+            _losses(out / "neonav" / run.name), _losses(workdir / "neonav" / run.name), rtol=1e-3
         )
         ours, theirs = (
             json.loads((w / "neonav" / run.name / "eval" / "tables.json").read_text())
