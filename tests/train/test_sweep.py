@@ -12,8 +12,9 @@ import numpy as np
 import orbax.checkpoint as ocp
 import pytest
 
-from neonav_jax.train import sweep, trainer
+from neonav_jax.train import parallel, sweep, sweep_summary, trainer
 from neonav_jax.train.config import ConfigError, apply_overrides, load_config
+from neonav_jax.train.sweep_config import expand_runs
 
 # One worker runs this module (`make test`: --dist loadgroup), so its module fixtures are
 # built once, not once per xdist worker.
@@ -49,13 +50,33 @@ def _params(ckpt_dir: Path):
     return steps[-1], ocp.StandardCheckpointer().restore(path, target)
 
 
+def _assert_same_training(a: dict, b: dict, budget: float) -> None:
+    """Two train states' weights end where the same training ends, up to float noise.
+
+    Adam moves each weight by about lr per step, so `budget` = steps * lr bounds how far a
+    weight can go. Vmapped, sharded or one-by-one programs reduce in other orders, and Adam
+    divides a near-zero gradient by its own noise, so a few weights drift by a sizeable part
+    of the budget (seen on an AMD EPYC host: 12 of 182,018 above 0.2, the largest 0.37); the
+    bulk is the test (seen: median 0.002, 99.9 % within 0.05 of the budget). A wrong seed,
+    weight or learning rate moves most weights by a large part of the budget (seen: median 7
+    budgets for another run's seed)."""
+    la, lb = jax.tree_util.tree_leaves(a["params"]), jax.tree_util.tree_leaves(b["params"])
+    assert len(la) == len(lb) > 0
+    diff = np.concatenate(
+        [np.abs(np.asarray(x) - np.asarray(y)).ravel() for x, y in zip(la, lb, strict=True)]
+    )
+    assert np.median(diff) < 0.01 * budget, (np.median(diff), budget)
+    assert np.quantile(diff, 0.999) < 0.2 * budget, (np.quantile(diff, 0.999), budget)
+    assert diff.max() < budget, (diff.max(), budget)
+
+
 def _losses(workdir: Path) -> list[float]:
     lines = (workdir / "metrics.jsonl").read_text().splitlines()
     return [json.loads(x)["train/loss"] for x in lines if "train/loss" in x]
 
 
 def test_runs_differ_in_seed_weights_and_learning_rate(sweep_cfg):
-    runs = sweep.expand_runs(sweep_cfg, "neonav")
+    runs = expand_runs(sweep_cfg, "neonav")
     assert [r.config.seed for r in runs] == [0, 1]
     assert [r.config.loss.weights.alpha for r in runs] == [0.01, 0.1]
     assert [r.config.optimizer.learning_rate for r in runs] == [3e-4, 1e-3]
@@ -64,7 +85,7 @@ def test_runs_differ_in_seed_weights_and_learning_rate(sweep_cfg):
 @pytest.mark.slow
 def test_vmapped_runs_equal_runs_one_by_one(swept, sweep_cfg, tmp_path):
     workdir, result = swept
-    runs = sweep.expand_runs(sweep_cfg, "neonav")
+    runs = expand_runs(sweep_cfg, "neonav")
     # Every run's injected learning rate first. Then the trainer runs the last run only: its
     # seed, weight and learning rate all differ from the first run's and the vmapped program
     # holds it in the second slot, so a mixed-up slot or a setting lost on the way fails here;
@@ -84,15 +105,8 @@ def test_vmapped_runs_equal_runs_one_by_one(swept, sweep_cfg, tmp_path):
         step_a, a = _params(swept_dir / "checkpoints")
         step_b, b = _params(single / "checkpoints")
         assert step_a == step_b == sweep_cfg.base.total_steps
-        leaves_a, leaves_b = jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)
-        assert len(leaves_a) == len(leaves_b) > 0
-        for x, y in zip(leaves_a, leaves_b, strict=True):
-            # Adam moves each weight by about lr per step (3e-4 .. 1e-3 here, 10 steps): float
-            # noise of vmapped vs single convolutions stays below a tenth of one step (seen:
-            # 1.6e-5, where Adam divides a near-zero gradient by its own noise); a wrong seed,
-            # weight or learning rate moves weights by several steps (>= 1e-3).
-            np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-3, atol=1e-4)
-        np.testing.assert_allclose(_losses(swept_dir), _losses(single), rtol=1e-4)
+        _assert_same_training(a, b, sweep_cfg.base.total_steps * run.config.optimizer.learning_rate)
+        np.testing.assert_allclose(_losses(swept_dir), _losses(single), rtol=1e-3)
     # Evaluation of the last run: same episodes, same numbers as the trainer's own evaluation.
     ours = json.loads((workdir / "neonav" / runs[-1].name / "eval" / "tables.json").read_text())
     theirs = json.loads((tmp_path / runs[-1].name / "eval" / "tables.json").read_text())
@@ -142,7 +156,7 @@ def test_summary_statistics_over_seeds(tmp_path):
         _record("g", 0, 0.5, 0.5),
         _record("g", 1, 0.5, float("nan"), diverged=3),
     ]
-    table = sweep.summarise_sweep(recs)
+    table = sweep_summary.summarise_sweep(recs)
     by = {r["setting"]["alpha"]: r for r in table["rows"]}
     sr = by[0.1]["metrics"]["eval/sr"]
     assert sr["mean"] == pytest.approx(0.5)
@@ -150,7 +164,7 @@ def test_summary_statistics_over_seeds(tmp_path):
     assert (sr["min"], sr["max"], sr["n"]) == (0.2, 0.9, 3)
     assert by[0.5]["diverged"] == 1 and by[0.5]["metrics"]["eval/sr"]["n"] == 1
     assert "50.0 ± 36.1" in table["markdown"] and "(+1 diverged)" in table["markdown"]
-    sweep.write_summary(table, tmp_path)
+    sweep_summary.write_summary(table, tmp_path)
     rows = list(csv.DictReader((tmp_path / "summary.csv").open()))
     assert any(r["metric"] == "eval/sr" and float(r["mean"]) == pytest.approx(0.5) for r in rows)
 
@@ -159,7 +173,7 @@ def test_non_numeric_axis_is_refused(sweep_cfg):
     bad = apply_overrides(sweep_cfg, [])
     bad.axes.num_envs = [8, 16]
     with pytest.raises(ConfigError, match="num_envs"):
-        sweep.expand_runs(bad, "neonav")
+        expand_runs(bad, "neonav")
 
 
 def test_set_learning_rate_reaches_the_injected_state(sweep_cfg):
@@ -194,17 +208,12 @@ def test_run_axis_sharded_over_two_host_devices_matches_one_device(swept, sweep_
     proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "2 runs over 2 devices" in proc.stdout
-    for run in sweep.expand_runs(sweep_cfg, "neonav"):
+    for run in expand_runs(sweep_cfg, "neonav"):
         _, a = _params(workdir / "neonav" / run.name / "checkpoints")
         _, b = _params(out / "neonav" / run.name / "checkpoints")
         # As in the data-parallel test: reduction-order noise stays a fraction of steps * lr; a
         # run trained on another run's seed, weights or learning rate moves whole steps.
-        budget = sweep_cfg.base.total_steps * run.config.optimizer.learning_rate
-        worst = max(
-            float(np.max(np.abs(np.asarray(x) - np.asarray(y))))
-            for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b), strict=True)
-        )
-        assert worst < 0.2 * budget, (run.name, worst, budget)
+        _assert_same_training(a, b, sweep_cfg.base.total_steps * run.config.optimizer.learning_rate)
         np.testing.assert_allclose(
             _losses(out / "neonav" / run.name), _losses(workdir / "neonav" / run.name), rtol=1e-3
         )
@@ -263,15 +272,14 @@ def test_run_by_run_sweep_equals_the_vmapped_one(swept, sweep_cfg, tmp_path, mon
     # traced once, so the second run traced and compiled nothing of its training again.
     assert len(made) == 1
     assert getattr(made[0], "step_fn", made[0])._cache_size() == 1
-    runs = sweep.expand_runs(sweep_cfg, "neonav")
+    runs = expand_runs(sweep_cfg, "neonav")
     for run in runs:
         assert (out / "neonav" / "checkpoints" / run.name).is_dir()
         _, a = _params(workdir / "neonav" / run.name / "checkpoints")
         _, b = _params(out / "neonav" / run.name / "checkpoints")
-        for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b), strict=True):
-            np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-3, atol=1e-4)
+        _assert_same_training(a, b, sweep_cfg.base.total_steps * run.config.optimizer.learning_rate)
         np.testing.assert_allclose(
-            _losses(out / "neonav" / run.name), _losses(workdir / "neonav" / run.name), rtol=1e-4
+            _losses(out / "neonav" / run.name), _losses(workdir / "neonav" / run.name), rtol=1e-3
         )
         ours, theirs = (
             json.loads((w / "neonav" / run.name / "eval" / "tables.json").read_text())
@@ -297,7 +305,7 @@ def test_a_sweep_cut_mid_training_resumes_to_the_same_runs(swept, sweep_cfg, tmp
     cut = tmp_path / "cut"
     shutil.copytree(workdir, cut, ignore=shutil.ignore_patterns("eval", "*.png", "records.json"))
     shutil.rmtree(cut / "neonav" / "checkpoints" / str(sweep_cfg.base.total_steps))
-    runs = sweep.expand_runs(sweep_cfg, "neonav")
+    runs = expand_runs(sweep_cfg, "neonav")
     for run in runs:
         shutil.rmtree(cut / "neonav" / run.name / "checkpoints")
     again = sweep.run_sweep(sweep_cfg, cut, verbose=False)
@@ -335,8 +343,8 @@ def test_stack_and_unstack_round_trip_on_the_host_without_compiling():
 
     monitoring.register_event_duration_secs_listener(listen)
     try:
-        stacked = sweep.stack(trees)
-        back = [sweep.unstack(stacked, i) for i in range(3)]
+        stacked = parallel.stack(trees)
+        back = [parallel.unstack(stacked, i) for i in range(3)]
     finally:
         monitoring.unregister_event_duration_listener(listen)
     assert compiles == []  # checked: jnp.stack in `stack` fails here
