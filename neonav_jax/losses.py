@@ -169,7 +169,7 @@ def latent_sinkhorn(
     pure mean shift, and ``-> S_eps(q, p)`` of equation (11) as K grows. With independent
     draws (``False``) two K-point clouds of the SAME Gaussian are far apart in 64-400
     dimensions: the value grows with the sigmas, so descent shrinks both sigmas instead of
-    matching q to p (issue 23; tests/test_losses.py measures it).
+    matching q to p (fixed in 397fe98; tests/test_losses.py measures it).
     """
     kq, kp = jax.random.split(key)
     xs = sample_gaussian(kq, q_mean, q_sigma, num_samples)

@@ -76,7 +76,7 @@ stage_baselines() {
   for p in "${pids[@]}"; do wait "$p"; done
   for c in "${names[@]}"; do echo "--- $c"; tail -n 15 "runs_$c.log"; done
 }
-# The one-command reproduction at CPU sizes (issue 25): REPRO_STAGES (default the baselines
+# The one-command reproduction at CPU sizes: REPRO_STAGES (default the baselines
 # and the random walk, the shorter part; "" = everything). SIGINT at REPRO_S saves what runs;
 # the same command resumes it.
 stage_repro() {

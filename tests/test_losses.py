@@ -238,7 +238,7 @@ def test_reconstruction_mask_averages_over_valid_examples_only(key):
     np.testing.assert_allclose(float(m_all["recon"]), per.mean(), rtol=1e-6)
 
 
-# -- issue 23: the estimators and masks at their fixed points ------------------------------
+# -- the estimators and masks at their fixed points (397fe98) -----------------------------
 def _latent_s(key, mq, sq, mp, sp, k=8, eps=10.0, **kw):
     """The batch mean of the estimate, with the library's defaults unless `kw` says."""
     return jnp.mean(losses.latent_sinkhorn(key, mq, sq, mp, sp, eps, num_samples=k, **kw))

@@ -7,12 +7,12 @@
 or view lookup, DAgger forward and update) of one config, under settings that differ in one
 knob at a time, all in this one process, so each ratio is against a row of the same run:
 
-- ``reference``: the step as it was before the CPU work of issue 16: one ``lax.scan`` per
+- ``reference``: the step as it was before the CPU work of e8040b8: one ``lax.scan`` per
   chunk, XLA's own grouped and transposed convolutions (`layers.reference_ops`), 16 envs,
   the earlier width-16 model (`PREVIOUS_MODEL`). ``speedup`` is against this row.
 - ``default_reference``: today's default model and batch (`default.py`: width 8, 64 envs)
-  as it trained before issue 24: a host loop over one jitted step, every observation ray
-  cast (``view_table=False``). ``speedup_same_model`` is against this row.
+  as it trained before the view table of 6712256: a host loop over one jitted step, every
+  observation ray cast (``view_table=False``). ``speedup_same_model`` is against this row.
 - ``view_table``: the same, every observation looked up in the view table
   (`neonav_jax.env.views`; built once before the timed calls, its size in ``view_table_mb``).
 - ``view_table, num_envs=N``: plus the batch size N (``--num-envs``).
@@ -122,7 +122,7 @@ def _time_chunk(cfg, world, learner, steps: int, repeats: int, reference: bool, 
     }
 
 
-#: The model of `default.py` before issue 16 (the `reference` row and the rows that change one
+#: The model of `default.py` before e8040b8 (the `reference` row and the rows that change one
 #: knob at a time start from it): a width-16 CSP-ResNeSt.
 PREVIOUS_MODEL = ("model.backbone_kwargs.width=16", "model.backbone_kwargs.stem_width=16")
 

@@ -10,8 +10,8 @@ after another (the program `trainer.train_and_evaluate` runs). Reported per size
 seconds of each, wall seconds of the timed chunks (compilation excluded) and
 ``sequential_s / vmapped_s``, the speed-up of vmapping (> 1: the sweep is faster). With several
 local devices also ``sharded_s``, the vmapped program with its runs split over them, and
-``vmapped_s / sharded_s`` (issue 11's sweep scaling; --runs a multiple of the devices). "tiny" is
-`experiments/configs/tiny.py`; "full" is `experiments/configs/neonav.py` (full ResNet-50,
+``vmapped_s / sharded_s`` (the sweep's scaling over devices; --runs a multiple of the devices).
+"tiny" is `experiments/configs/tiny.py`; "full" is `experiments/configs/neonav.py` (full ResNet-50,
 64x64, 400-D latent) with `--full-envs` envs per run.
 """
 

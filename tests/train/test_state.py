@@ -1,4 +1,4 @@
-"""The optimizer's learning-rate schedule acts on the applied update (issue 23): scaling the
+"""The optimizer's learning-rate schedule acts on the applied update (since 397fe98): scaling the
 gradients before Adam, as the code once did, is mostly normalised away."""
 
 from __future__ import annotations
@@ -58,7 +58,7 @@ def _grads(steps, dim=16):
 @pytest.mark.parametrize(
     "warmup, decay, checks",
     [
-        (0, 3000, (0, 1500, 2500, 2999)),  # the numbers of issue 23: default.py's decay
+        (0, 3000, (0, 1500, 2500, 2999)),  # default.py's decay
         (1000, 0, (0, 1, 499, 999, 1500)),  # warm-up: the first update is lr / 1000
         (200, 3000, (0, 100, 1500, 2999)),
     ],

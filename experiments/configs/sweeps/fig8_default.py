@@ -1,4 +1,4 @@
-"""Figure 8 at `make train`'s budget (issue 25): the ablations A (plain network), B (NeoNav),
+"""Figure 8 at `make train`'s budget: the ablations A (plain network), B (NeoNav),
 C (NeoNav + split attention) and D (the improved model), each from `default.py` as it is
 (3,000 steps, 192,000 frames a run), three seeds per model, evaluated on
 the same 400 held-out episodes within 100 steps. Does the paper's order A < B < D appear with
