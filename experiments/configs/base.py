@@ -124,3 +124,27 @@ def get_config() -> ml_collections.ConfigDict:
     # policy that walks into a wall sees the same view again and repeats the move forever.
     c.eval.greedy = False
     return c
+
+
+def cpu_improved() -> ml_collections.ConfigDict:
+    """What `default.py` and `end_to_end.py` share: the improved model at CPU width (32x32
+    views, a width-8 CSP-ResNeSt), 8 latent samples, Adam at 1e-3, DAgger 0.5, the previous
+    action dropped half the time, a start-distance curriculum from 5 to 30 actions and the
+    evaluation on 400 held-out and 200 training-room episodes within 100 steps. Each sets its
+    heads (`model.kwargs`) and its budget."""
+    c = get_config()
+    c.model.variant = "improved"
+    c.env.image_size = 32
+    c.model.backbone_kwargs = dict(width=8, stage_sizes=(1, 1, 1, 1), stem_width=8)
+    c.loss.kwargs.num_samples = 8
+    c.optimizer.learning_rate = 1e-3
+    # On-policy imitation (DAgger-style, as Enhanced-NeoNav): half the envs follow the learner,
+    # so it sees, and gets expert labels for, the states its own mistakes lead to.
+    c.dagger_prob = 0.5
+    c.prev_action_dropout = 0.5
+    c.curriculum.start = 5
+    c.curriculum.final = 30
+    c.eval.episodes = 400
+    c.eval.train_episodes = 200
+    c.eval.max_steps = 100
+    return c

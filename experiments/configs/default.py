@@ -15,10 +15,7 @@ from experiments.configs import base
 
 
 def get_config():
-    c = base.get_config()
-    c.model.variant = "improved"
-    c.env.image_size = 32
-    c.model.backbone_kwargs = dict(width=8, stage_sizes=(1, 1, 1, 1), stem_width=8)
+    c = base.cpu_improved()
     c.features.frozen = True
     c.features.encoder = "dense"
     c.features.pretrain_steps = 600
@@ -30,23 +27,14 @@ def get_config():
         classifier_goal=True,
         goal_diff=False,  # True: the classifier also sees f(x) - f(g)
     )
-    c.loss.kwargs.num_samples = 8
-    c.optimizer.learning_rate = 1e-3
     c.num_envs = 256
     c.total_steps = 20_000  # 5,120,000 frames
     c.optimizer.decay_steps = c.total_steps
-    c.dagger_prob = 0.5
-    c.prev_action_dropout = 0.5
-    c.curriculum.start = 5
-    c.curriculum.final = 30
     c.curriculum.steps = 10_000
     c.steps_per_chunk = 500
     c.chunk_loop = "scan"  # no convolution in the step: one lax.scan per chunk
     c.checkpoint_every = 2_500
     c.eval_every = 5_000
     c.eval.episodes_during_training = 200
-    c.eval.episodes = 400
-    c.eval.train_episodes = 200
-    c.eval.max_steps = 100
     c.log_every = 500
     return c

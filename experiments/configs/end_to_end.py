@@ -15,10 +15,7 @@ from experiments.configs import base
 
 
 def get_config():
-    c = base.get_config()
-    c.model.variant = "improved"
-    c.env.image_size = 32
-    c.model.backbone_kwargs = dict(width=8, stage_sizes=(1, 1, 1, 1), stem_width=8)
+    c = base.cpu_improved()
     c.model.kwargs = dict(
         generator="pixel",
         latent_dim=64,
@@ -27,23 +24,12 @@ def get_config():
         deconv_channels=(64, 32, 32, 16, 16),
         classifier_goal=False,  # the paper's classifier inputs (True: the goal embedding too)
     )
-    c.loss.kwargs.num_samples = 8
-    c.optimizer.learning_rate = 1e-3
     c.num_envs = 64
     c.total_steps = 3000  # 192,000 frames; about 6 min of training on 2 idle cores
     c.optimizer.decay_steps = c.total_steps
-    # On-policy imitation (DAgger-style, as Enhanced-NeoNav): half the envs follow the learner,
-    # so it sees, and gets expert labels for, the states its own mistakes lead to.
-    c.dagger_prob = 0.5
-    c.prev_action_dropout = 0.5
-    c.curriculum.start = 5
-    c.curriculum.final = 30
     c.curriculum.steps = 1500
     c.steps_per_chunk = 50
     c.checkpoint_every = 500
     c.eval_every = 1000
     c.eval.episodes_during_training = 100
-    c.eval.episodes = 400
-    c.eval.train_episodes = 200
-    c.eval.max_steps = 100
     return c

@@ -6,13 +6,12 @@ from experiments.configs import end_to_end
 def get_config():
     c = end_to_end.get_config()
     # NeoNav (KL) compiles fastest; the improved variant has its own one-step tests.
-    c.model.variant = "neonav"
-    c.env.image_size = 32
+    c.model.variant = "neonav"  # 32x32 views and the width-8 backbone of end_to_end.py
     c.data.max_scenes_per_type = 2
     c.data.room_types = ("kitchen", "bathroom")
-    c.model.backbone_kwargs = dict(width=8, stage_sizes=(1, 1, 1, 1), stem_width=8)
-    c.model.kwargs = dict(
-        generator="pixel",
+    # Narrower heads than end_to_end.py's (its pixel generator), the goal embedding in the
+    # classifier.
+    c.model.kwargs.update(
         latent_dim=16,
         hidden_dim=32,
         classifier_dims=(32, 32, 16),
@@ -26,10 +25,7 @@ def get_config():
     c.checkpoint_every = 10
     c.eval_every = 0
     c.tensorboard = False
-    c.eval.episodes = 16
-    c.eval.episodes_during_training = 8
-    c.eval.max_steps = 20
-    c.eval.train_episodes = 8
+    c.eval.update(episodes=16, episodes_during_training=8, max_steps=20, train_episodes=8)
     c.optimizer.decay_steps = 0
     c.curriculum.start = 0
     return c

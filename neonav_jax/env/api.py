@@ -19,7 +19,7 @@ from neonav_jax.env import core, expert, render, render_cache
 from neonav_jax.env.core import EnvConfig, EnvParams, EnvState
 from neonav_jax.scenes.bank import CELL_SIZE, SceneBank
 
-__all__ = ["NavEnv", "AutoReset", "EnvConfig", "EnvParams", "EnvState", "uniform_cell"]
+__all__ = ["NavEnv", "AutoReset", "Wrapper", "EnvConfig", "EnvParams", "EnvState", "uniform_cell"]
 
 
 def _scene_name(bank: SceneBank, n: int) -> str:
@@ -364,7 +364,19 @@ def check_goal_views(env: NavEnv, goal_views, where: str) -> None:
         )
 
 
-class AutoReset:
+class Wrapper:
+    """An env around `env`: whatever the wrapper does not define is `env`'s."""
+
+    def __init__(self, env):
+        self.env = env
+
+    def __getattr__(self, name):
+        if name == "env":  # not set yet (a copy being made): no endless lookup
+            raise AttributeError(name)
+        return getattr(self.env, name)
+
+
+class AutoReset(Wrapper):
     """`env` whose `step` starts a new episode (drawn from `key`) when one ends, by select.
 
     The dynamics and the reset state are both computed, the state picked with `jnp.where`, and
@@ -385,11 +397,6 @@ class AutoReset:
         self.keep_final_obs = keep_final_obs
         check_goal_views(env, goal_views, "AutoReset(goal_views=...)")
         self.goal_views = goal_views
-
-    def __getattr__(self, name):
-        if name == "env":
-            raise AttributeError(name)
-        return getattr(self.env, name)
 
     def reset(self, key: jax.Array, params: EnvParams):
         return self.env.reset(key, params)

@@ -156,7 +156,18 @@ class ActionClassifier(nn.Module):
 
 
 class _BackboneMixin:
-    """One backbone call over several image batches, split back afterwards."""
+    """One backbone call over several image batches, split back afterwards; the classifier
+    both models build from their ``classifier_dims``, ``hidden_dim`` and ``num_actions``."""
+
+    def _classifier(self) -> ActionClassifier:
+        """The action classifier submodule (call it in ``setup``)."""
+        return ActionClassifier(
+            tuple(self.classifier_dims),
+            self.hidden_dim,
+            self.num_actions,
+            self.dtype,
+            name="classifier",
+        )
 
     def _encode(self, images: Sequence[jax.Array], train: bool) -> list[jax.Array]:
         sizes = {tuple(im.shape[1:]) for im in images}
@@ -257,13 +268,7 @@ class NeoNav(_BackboneMixin, nn.Module):
         self.gen = Generator(
             self.generator, self.hidden_dim, tuple(self.deconv_channels), self.dtype, name="gen"
         )
-        self.classifier = ActionClassifier(
-            tuple(self.classifier_dims),
-            self.hidden_dim,
-            self.num_actions,
-            self.dtype,
-            name="classifier",
-        )
+        self.classifier = self._classifier()
 
     # -- pieces -----------------------------------------------------------------------------
     def posterior(self, fx: jax.Array, fg: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -378,13 +383,7 @@ class PlainNav(_BackboneMixin, nn.Module):
     dtype: Any = jnp.float32
 
     def setup(self):
-        self.classifier = ActionClassifier(
-            tuple(self.classifier_dims),
-            self.hidden_dim,
-            self.num_actions,
-            self.dtype,
-            name="classifier",
-        )
+        self.classifier = self._classifier()
 
     def __call__(
         self,

@@ -6,6 +6,8 @@ shapes below (N scenes, H x W cells, K boxes, T targets, G goal poses per target
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -80,6 +82,15 @@ class SceneBank:
     @property
     def max_targets(self) -> int:
         return int(self.target_category.shape[1])
+
+    def scene_arrays(self, index: int) -> dict[str, np.ndarray]:
+        """Scene `index`'s arrays as numpy, by field name (every pytree field: the static
+        `scene_names` and `n_headings` aside)."""
+        return {
+            f.name: np.asarray(getattr(self, f.name)[index])
+            for f in dataclasses.fields(self)
+            if f.metadata.get("pytree_node", True)
+        }
 
     def take(self, ids) -> SceneBank:
         """The sub-bank of scenes `ids` (a sequence of ints), names kept in step."""

@@ -209,7 +209,7 @@ def derive_bank(
         fn = jax.jit(lambda *a: jax.lax.map(one, a, batch_size=batch_size))
     out = fn(*xs)
     return SceneBank(
-        free=out["free"],
+        **out,  # compile_scene's derived arrays: free, box_blocks, the targets and goal poses
         origin=jnp.asarray(origin, jnp.float32),
         shape=jnp.asarray(shape, jnp.int32),
         box_center=jnp.asarray(center, jnp.float32),
@@ -217,12 +217,6 @@ def derive_bank(
         box_category=jnp.asarray(category, jnp.int32),
         box_color=jnp.asarray(color, jnp.float32),
         box_valid=jnp.asarray(valid, bool),
-        box_blocks=out["box_blocks"],
-        target_id=out["target_id"],
-        target_category=out["target_category"],
-        target_box=out["target_box"],
-        goal_pose=out["goal_pose"],
-        goal_valid=out["goal_valid"],
         room_type=jnp.asarray(room_type, jnp.int32),
         wall_height=jnp.asarray(wall_height, jnp.float32),
         scene_names=tuple(names),

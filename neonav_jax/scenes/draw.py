@@ -30,24 +30,7 @@ def draw_scene(bank: SceneBank, index: int, out: str | Path, title: str | None =
     import matplotlib.pyplot as plt
     from matplotlib.patches import Rectangle
 
-    b = {
-        k: np.asarray(getattr(bank, k)[index])
-        for k in (
-            "free",
-            "origin",
-            "shape",
-            "box_center",
-            "box_half",
-            "box_category",
-            "box_color",
-            "box_valid",
-            "box_blocks",
-            "target_id",
-            "target_box",
-            "goal_pose",
-            "goal_valid",
-        )
-    }
+    b = bank.scene_arrays(index)
     rows, cols = (int(v) for v in b["shape"])
     ox, oy = (float(v) for v in b["origin"])
     fig, ax = plt.subplots(figsize=(9, 9 * max(rows, 1) / max(cols, 1) + 0.6), dpi=110)

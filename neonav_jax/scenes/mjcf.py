@@ -34,19 +34,7 @@ def to_mjcf(scene: Room | SceneBank, index: int = 0, options: GridOptions | None
     opts = options or GridOptions()
     bank = compile_bank([scene], options=opts) if isinstance(scene, Room) else scene
     name = bank.scene_names[index] if bank.scene_names else f"scene{index}"
-    b = {
-        k: np.asarray(getattr(bank, k)[index])
-        for k in (
-            "box_center",
-            "box_half",
-            "box_category",
-            "box_color",
-            "box_valid",
-            "box_blocks",
-            "free",
-            "origin",
-        )
-    }
+    b = bank.scene_arrays(index)
     n = int(b["box_valid"].sum())
     if not b["box_valid"][:n].all():
         raise ValueError("bank boxes must be valid first, then padding")

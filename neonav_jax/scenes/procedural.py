@@ -367,7 +367,7 @@ def _sampler(n, hw, k, t, g, opts, n_candidates, narrow_gap, batch_size):
         keys = jax.random.split(key, n)
         b, out = jax.lax.map(one, (keys, rt), batch_size=batch_size)
         return SceneBank(
-            free=out["free"],
+            **out,  # compile_scene's derived arrays, as in compile.derive_bank
             origin=jnp.zeros((n, 2), jnp.float32),
             shape=b["shape"],
             box_center=b["center"],
@@ -375,12 +375,6 @@ def _sampler(n, hw, k, t, g, opts, n_candidates, narrow_gap, batch_size):
             box_category=b["category"],
             box_color=b["color"],
             box_valid=b["valid"],
-            box_blocks=out["box_blocks"],
-            target_id=out["target_id"],
-            target_category=out["target_category"],
-            target_box=out["target_box"],
-            goal_pose=out["goal_pose"],
-            goal_valid=out["goal_valid"],
             room_type=rt,
             wall_height=b["wall_h"],
             n_headings=opts.n_headings,

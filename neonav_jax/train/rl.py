@@ -23,6 +23,7 @@ import jax
 import jax.numpy as jnp
 
 from neonav_jax import rollouts
+from neonav_jax.env.api import Wrapper
 from neonav_jax.models.baselines import build_baseline
 from neonav_jax.train import build
 from neonav_jax.train.actor_critic import (
@@ -59,20 +60,12 @@ __all__ = [
 ]
 
 
-class WithRoomType:
+class WithRoomType(Wrapper):
     """An env whose observations carry ``room_type`` (int32), for TD-A3C's scene heads.
 
     Wraps an auto-resetting env with `bank.room_type` and ``state.scene``; the observation
     after a reset carries the new scene's room type, ``info["final_obs"]`` the old one's.
     """
-
-    def __init__(self, env):
-        self.env = env
-
-    def __getattr__(self, name):
-        if name == "env":
-            raise AttributeError(name)
-        return getattr(self.env, name)
 
     def _room(self, state) -> jax.Array:
         return jnp.asarray(self.env.bank.room_type)[state.scene].astype(jnp.int32)

@@ -19,6 +19,7 @@ import pytest
 from flax import struct
 
 from neonav_jax.env import AutoReset
+from neonav_jax.env.api import Wrapper
 from neonav_jax.models.baselines import ACOutput, build_baseline
 from neonav_jax.train import actor_critic, baselines, rl, rl_rollout
 from neonav_jax.train.checkpoint import Checkpointer
@@ -404,16 +405,8 @@ def test_value_loss_and_entropy_by_hand():
 
 
 # ----------------------------------------------------------------------------- two-state value
-class TimeoutAsTermination:
+class TimeoutAsTermination(Wrapper):
     """The mistake PureJaxRL's STYLE note warns of: a time-out reported as a termination."""
-
-    def __init__(self, env):
-        self.env = env
-
-    def __getattr__(self, name):
-        if name == "env":
-            raise AttributeError(name)
-        return getattr(self.env, name)
 
     def step(self, key, state, action, params):
         obs, state, r, te, tr, info = self.env.step(key, state, action, params)
@@ -542,6 +535,16 @@ def test_chunks_resume_exactly_through_a_checkpoint(key, tmp_path):
     assert all(jax.tree_util.tree_leaves(same))
 
 
+def _assert_same_update(m_a, m_b, params_a, params_b, rtol, atol):
+    """The same metrics and parameters, up to the order of float reductions (`a` the actual
+    values, `b` the desired ones)."""
+    for k in m_b:
+        np.testing.assert_allclose(m_a[k], m_b[k], rtol=rtol, atol=atol, err_msg=k)
+    jax.tree_util.tree_map(
+        lambda a, b: np.testing.assert_allclose(a, b, rtol=rtol, atol=atol), params_a, params_b
+    )
+
+
 def test_host_loop_chunk_equals_the_scan_chunk(key):
     """The host loop over one jitted update draws the same keys as the scan of updates: same
     metrics and parameters (up to the order of float reductions in the two programs)."""
@@ -553,12 +556,8 @@ def test_host_loop_chunk_equals_the_scan_chunk(key):
         carry, key, jnp.int32(5)
     )
     host, m_host = rl.make_host_chunk(cfg, env, params, model, 3)(copy, key, jnp.int32(5))
-    for k in m_scan:
-        np.testing.assert_allclose(m_host[k], m_scan[k], rtol=1e-4, atol=1e-6, err_msg=k)
-    jax.tree_util.tree_map(
-        lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6),
-        host.train_state.params,
-        scan.train_state.params,
+    _assert_same_update(
+        m_host, m_scan, host.train_state.params, scan.train_state.params, rtol=1e-4, atol=1e-6
     )
     np.testing.assert_array_equal(host.env_state.pos, scan.env_state.pos)
 
@@ -578,13 +577,7 @@ def test_unrolled_gradient_steps_are_the_scanned_update(key, algo):
     steps = 1 if algo == "a2c" else cfg.num_epochs * cfg.num_minibatches
     assert int(a.train_state.step) == int(b.train_state.step) == steps
     assert set(m_a) == set(m_b)
-    for k in m_a:
-        np.testing.assert_allclose(m_a[k], m_b[k], rtol=1e-5, atol=1e-7, err_msg=k)
-    jax.tree_util.tree_map(
-        lambda x, y: np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-7),
-        a.train_state.params,
-        b.train_state.params,
-    )
+    _assert_same_update(m_a, m_b, a.train_state.params, b.train_state.params, rtol=1e-5, atol=1e-7)
     moved = jax.tree_util.tree_map(
         lambda x, y: bool(jnp.any(x != y)), carry.train_state.params, a.train_state.params
     )

@@ -75,6 +75,24 @@ def _losses(workdir: Path) -> list[float]:
     return [json.loads(x)["train/loss"] for x in lines if "train/loss" in x]
 
 
+def _same_run(out: Path, workdir: Path, run, total_steps: int) -> tuple[dict, dict]:
+    """Run `run` of group "neonav" trained in `out` as in `workdir`: the same weights (as in the
+    data-parallel test, reduction-order noise stays a fraction of steps * lr; a run trained on
+    another run's seed, weights or learning rate moves whole steps) and losses. Returns the two
+    final evaluations' tables, `out`'s first."""
+    _, a = _params(workdir / "neonav" / run.name / "checkpoints")
+    _, b = _params(out / "neonav" / run.name / "checkpoints")
+    _assert_same_training(a, b, total_steps * run.config.optimizer.learning_rate)
+    np.testing.assert_allclose(
+        _losses(out / "neonav" / run.name), _losses(workdir / "neonav" / run.name), rtol=1e-3
+    )
+    ours, theirs = (
+        json.loads((w / "neonav" / run.name / "eval" / "tables.json").read_text())
+        for w in (out, workdir)
+    )
+    return ours, theirs
+
+
 def test_runs_differ_in_seed_weights_and_learning_rate(sweep_cfg):
     runs = expand_runs(sweep_cfg, "neonav")
     assert [r.config.seed for r in runs] == [0, 1]
@@ -209,19 +227,8 @@ def test_run_axis_sharded_over_two_host_devices_matches_one_device(swept, sweep_
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "2 runs over 2 devices" in proc.stdout
     for run in expand_runs(sweep_cfg, "neonav"):
-        _, a = _params(workdir / "neonav" / run.name / "checkpoints")
-        _, b = _params(out / "neonav" / run.name / "checkpoints")
-        # As in the data-parallel test: reduction-order noise stays a fraction of steps * lr; a
-        # run trained on another run's seed, weights or learning rate moves whole steps.
-        _assert_same_training(a, b, sweep_cfg.base.total_steps * run.config.optimizer.learning_rate)
-        np.testing.assert_allclose(
-            _losses(out / "neonav" / run.name), _losses(workdir / "neonav" / run.name), rtol=1e-3
-        )
+        ours, theirs = _same_run(out, workdir, run, sweep_cfg.base.total_steps)
         # The final evaluation ran sharded too: same episodes, same random walk.
-        ours, theirs = (
-            json.loads((w / "neonav" / run.name / "eval" / "tables.json").read_text())
-            for w in (out, workdir)
-        )
         assert ours["learner"]["overall"]["episodes"] == theirs["learner"]["overall"]["episodes"]
         for k in ("sr", "spl", "path_length", "collision_rate"):
             assert ours["random_walk"]["overall"][k] == theirs["random_walk"]["overall"][k], k
@@ -275,16 +282,7 @@ def test_run_by_run_sweep_equals_the_vmapped_one(swept, sweep_cfg, tmp_path, mon
     runs = expand_runs(sweep_cfg, "neonav")
     for run in runs:
         assert (out / "neonav" / "checkpoints" / run.name).is_dir()
-        _, a = _params(workdir / "neonav" / run.name / "checkpoints")
-        _, b = _params(out / "neonav" / run.name / "checkpoints")
-        _assert_same_training(a, b, sweep_cfg.base.total_steps * run.config.optimizer.learning_rate)
-        np.testing.assert_allclose(
-            _losses(out / "neonav" / run.name), _losses(workdir / "neonav" / run.name), rtol=1e-3
-        )
-        ours, theirs = (
-            json.loads((w / "neonav" / run.name / "eval" / "tables.json").read_text())
-            for w in (out, workdir)
-        )
+        ours, theirs = _same_run(out, workdir, run, sweep_cfg.base.total_steps)
         for k in ("sr", "spl", "path_length", "collision_rate", "episodes"):
             assert ours["learner"]["overall"][k] == pytest.approx(theirs["learner"]["overall"][k])
     assert [r["run"] for r in res["runs"]] == [r["run"] for r in result["runs"]]

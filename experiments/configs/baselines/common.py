@@ -123,17 +123,12 @@ def get_config(variant: str, rollout_length: int = 20, **model_kwargs):
     )
     c.model.kwargs = ml_collections.ConfigDict(model_kwargs)
 
-    # A3C used RMSProp 7e-4; Adam at 3e-4 is steadier for a backbone trained from scratch.
+    # A3C used RMSProp 7e-4; Adam at 3e-4 (base's) is steadier for a backbone trained from
+    # scratch. Gradients clipped at 0.5; no `decay_steps` key (a constant learning rate).
     c.optimizer = ml_collections.ConfigDict(
-        dict(
-            name="adam",
-            learning_rate=3e-4,
-            momentum=0.9,
-            weight_decay=0.0,
-            grad_clip=0.5,
-            warmup_steps=0,
-        )
+        {k: v for k, v in c.optimizer.items() if k != "decay_steps"}
     )
+    c.optimizer.grad_clip = 0.5
     c.rl = ml_collections.ConfigDict()
     c.rl.algorithm = "a2c"  # a2c | ppo
     c.rl.rollout_length = rollout_length  # env steps per env per update (A3C's t_max)

@@ -16,24 +16,16 @@ the paper's full-size numbers (sweeps/reproduce.py is the GPU version).
 import ml_collections
 
 from experiments.configs import end_to_end
+from experiments.configs.sweeps.common import over_seeds, variant_groups
 
 
 def get_config() -> ml_collections.ConfigDict:
-    c = ml_collections.ConfigDict()
-    c.base = end_to_end.get_config()
+    c = over_seeds(end_to_end.get_config())
     c.base.total_steps = 1500  # half of make train's, so three models x two seeds fit
     c.base.optimizer.decay_steps = c.base.total_steps
     c.base.curriculum.steps = c.base.total_steps // 2  # as default.py: half the run
     c.base.eval_every = 0
-    c.axes = ml_collections.ConfigDict(dict(seed=[0, 1, 2]))
-    c.combine = "product"
-    c.groups = ml_collections.ConfigDict(
-        dict(
-            ablation_a=("model.variant=ablation_a",),
-            neonav=("model.variant=neonav",),
-            improved=("model.variant=improved",),
-        )
-    )
+    c.groups = variant_groups("ablation_a", "neonav", "improved")
     c.extra_eval_max_steps = (1000,)  # Table 4: the same episodes within 1000 steps
     # One run after another: on XLA CPU the three runs vmapped train at 0.59x and evaluate at
     # 0.24x the speed of the same runs made one by one (experiments/results/bench/sweep-cpu.json).

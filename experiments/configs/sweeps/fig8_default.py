@@ -15,23 +15,14 @@ one GPU (`SWEEP=fig8_default bash scripts/device_run.sh sweep pack`).
 import ml_collections
 
 from experiments.configs import end_to_end
+from experiments.configs.sweeps.common import over_seeds, variant_groups
 
 
 def get_config() -> ml_collections.ConfigDict:
-    c = ml_collections.ConfigDict()
-    c.base = end_to_end.get_config()
+    c = over_seeds(end_to_end.get_config())
     c.base.eval_every = 1000  # Figure 8(b)'s curve: held-out SR at 1k, 2k and 3k steps
-    c.axes = ml_collections.ConfigDict(dict(seed=[0, 1, 2]))
-    c.combine = "product"
     # One run after another, as cpu_claims.py (faster on a CPU); on a GPU pass
     # --config.run_by_run=False --config.base.chunk_loop=scan (vmapped, one scan per chunk).
     c.run_by_run = True
-    c.groups = ml_collections.ConfigDict(
-        dict(
-            ablation_a=("model.variant=ablation_a",),
-            neonav=("model.variant=neonav",),
-            ablation_c=("model.variant=ablation_c",),
-            improved=("model.variant=improved",),
-        )
-    )
+    c.groups = variant_groups("ablation_a", "neonav", "ablation_c", "improved")
     return c

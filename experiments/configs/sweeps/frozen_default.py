@@ -21,17 +21,11 @@ from experiments.configs.sweeps import dagger_schedules, frozen_encoders, frozen
 
 def get_config() -> ml_collections.ConfigDict:
     c = frozen_encoders.get_config()
-    encoders = frozen_encoders.get_config().groups
-    regularisers = frozen_regularisers.get_config().groups
-    schedules = dagger_schedules.get_config().groups
-    c.groups = ml_collections.ConfigDict(
-        dict(
-            dense=encoders.dense,
-            goal_diff=regularisers.goal_diff,
-            random=encoders.random,
-            dense_procedural=encoders.dense_procedural,
-            teacher_then_half=schedules.teacher_then_half,
-            half_then_on_policy=schedules.half_then_on_policy,
-        )
-    )
+    groups = {
+        name: cfg
+        for sweep in (frozen_encoders, frozen_regularisers, dagger_schedules)
+        for name, cfg in sweep.get_config().groups.items()
+    }
+    picked = "dense goal_diff random dense_procedural teacher_then_half half_then_on_policy"
+    c.groups = ml_collections.ConfigDict({name: groups[name] for name in picked.split()})
     return c

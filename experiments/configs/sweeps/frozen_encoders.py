@@ -21,6 +21,7 @@ vmapped in one program; the heads train on half of `default.py`'s frames (2,560,
 import ml_collections
 
 from experiments.configs import default
+from experiments.configs.sweeps.common import over_seeds
 
 
 def base(steps: int = 10_000) -> ml_collections.ConfigDict:
@@ -34,10 +35,7 @@ def base(steps: int = 10_000) -> ml_collections.ConfigDict:
 
 
 def get_config() -> ml_collections.ConfigDict:
-    c = ml_collections.ConfigDict()
-    c.base = base()
-    c.axes = ml_collections.ConfigDict(dict(seed=[0, 1, 2]))
-    c.combine = "product"
+    c = over_seeds(base())
     c.run_by_run = False  # no convolution in the step: the three runs vmapped, one scan
     c.train_rooms_episodes = 200  # each run in the training rooms too (the held-out gap)
     c.groups = ml_collections.ConfigDict(

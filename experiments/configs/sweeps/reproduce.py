@@ -16,11 +16,11 @@ folder; `python -m experiments.reproduce --results runs/repro` reads them all.
 import ml_collections
 
 from experiments.configs import base
+from experiments.configs.sweeps.common import over_seeds, variant_groups
 
 
 def get_config() -> ml_collections.ConfigDict:
-    c = ml_collections.ConfigDict()
-    c.base = base.get_config()
+    c = over_seeds(base.get_config())
     c.base.num_envs = 128
     c.base.total_steps = 5_000
     c.base.steps_per_chunk = 100
@@ -28,15 +28,6 @@ def get_config() -> ml_collections.ConfigDict:
     c.base.eval_every = 1_000
     c.base.eval.episodes = 1000
     c.base.eval.episodes_during_training = 200
-    c.axes = ml_collections.ConfigDict(dict(seed=[0, 1, 2]))
-    c.combine = "product"
-    c.groups = ml_collections.ConfigDict(
-        dict(
-            neonav=("model.variant=neonav",),
-            improved=("model.variant=improved",),
-            ablation_a=("model.variant=ablation_a",),
-            ablation_c=("model.variant=ablation_c",),
-        )
-    )
+    c.groups = variant_groups("neonav", "improved", "ablation_a", "ablation_c")
     c.extra_eval_max_steps = (1000,)
     return c

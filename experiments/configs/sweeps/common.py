@@ -1,0 +1,18 @@
+"""What the sweep configs share (a helper module, not a sweep of its own)."""
+
+import ml_collections
+
+
+def over_seeds(base: ml_collections.ConfigDict, seeds=(0, 1, 2)) -> ml_collections.ConfigDict:
+    """A sweep of the run config `base` over `seeds` (the one vmapped axis), every group with
+    every seed; the caller adds the groups."""
+    c = ml_collections.ConfigDict()
+    c.base = base
+    c.axes = ml_collections.ConfigDict(dict(seed=list(seeds)))
+    c.combine = "product"
+    return c
+
+
+def variant_groups(*variants: str) -> ml_collections.ConfigDict:
+    """One group per model variant, named after it: ``name -> ("model.variant=name",)``."""
+    return ml_collections.ConfigDict({v: (f"model.variant={v}",) for v in variants})
