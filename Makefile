@@ -8,7 +8,7 @@ PIP    := $(VENV)/bin/pip -q --disable-pip-version-check
 WORKDIR ?= runs/default
 CONFIG  ?= experiments/configs/default.py
 
-.PHONY: train test lint evaluate benchmark clean
+.PHONY: train test lint evaluate evaluate-pretrained benchmark clean
 
 $(VENV)/.base: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -25,6 +25,10 @@ train: $(VENV)/.base
 
 evaluate: $(VENV)/.base
 	$(PY) -m experiments.evaluate --workdir $(WORKDIR)
+
+# The shipped policy (make train's run, exported): its tables without training.
+evaluate-pretrained: $(VENV)/.base
+	$(PY) -m experiments.evaluate --workdir experiments/pretrained/default
 
 test: $(VENV)/.dev
 	$(PY) -m pytest -n 2 --dist loadgroup --durations=15 tests

@@ -1,0 +1,65 @@
+"""The commands README.md shows exist as written: every ``make`` target is a Makefile rule,
+every ``python -m`` module is a module of this tree, every config or folder it names is there,
+and the cheap ones answer ``--help``. (What they print is tested where they are built.)"""
+
+from __future__ import annotations
+
+import importlib.util
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def commands(text: str) -> list[str]:
+    """The shell commands of the Markdown's ``bash`` blocks, continuation lines joined and
+    comments dropped."""
+    out = []
+    for block in re.findall(r"```bash\n(.*?)```", text, flags=re.S):
+        joined = re.sub(r"\\\n\s*", " ", block)
+        for line in joined.splitlines():
+            line = " ".join(line.split("  #")[0].split())
+            if line and not line.startswith("#"):
+                out.append(line)
+    return out
+
+
+def test_the_parser_reads_blocks_continuations_and_comments():
+    text = "x\n```bash\nmake train   # note\n# only a comment\npython -m a.b \\\n    --c d\n```\n"
+    assert commands(text) == ["make train", "python -m a.b --c d"]
+
+
+def test_every_readme_command_names_what_exists():
+    cmds = commands((ROOT / "README.md").read_text())
+    assert any(c.startswith("make train") for c in cmds)
+    assert any(c.startswith("make test") for c in cmds)
+    rules = set(re.findall(r"^([\w-]+):", (ROOT / "Makefile").read_text(), flags=re.M))
+    modules = set()
+    for cmd in cmds:
+        words = cmd.split()
+        if words[0] == "make":
+            assert words[1] in rules, f"README: make {words[1]}: no such Makefile rule"
+        modules.update(words[i + 1] for i, w in enumerate(words[:-1]) if w == "-m")
+        for w in words:
+            if w.startswith("experiments/configs/") and w.endswith(".py"):
+                assert (ROOT / w).is_file(), f"README names {w}: no such file"
+    assert modules, "README shows no python -m command"
+    sys.path.insert(0, str(ROOT))
+    for mod in sorted(modules):
+        if mod in ("venv", "mujoco.viewer"):
+            continue
+        assert importlib.util.find_spec(mod) is not None, f"README: python -m {mod}: no module"
+
+
+def test_the_readme_commands_answer_help():
+    """Each project command's ``--help`` (argparse: no jax import before parsing)."""
+    cmds = commands((ROOT / "README.md").read_text())
+    mods = sorted({w.split()[2] for w in cmds if w.startswith("python -m experiments.")})
+    for mod in mods:
+        proc = subprocess.run(
+            [sys.executable, "-m", mod, "--help"], cwd=ROOT, capture_output=True, text=True
+        )
+        assert proc.returncode == 0, (mod, proc.stderr[-2000:])
+        assert "usage" in proc.stdout.lower(), mod
