@@ -389,7 +389,8 @@ class AutoReset(Wrapper):
     the observation of the pose where the episode ended is rendered too and returned as
     ``info["final_obs"]`` (for bootstrapping, or the last next-observation of an episode).
     With ``goal_views=env.goal_view_table(params)`` the goal view is looked up instead of
-    rendered, one image per step.
+    rendered, one image per step. An env with ``renders_goal = False`` (a feature env, whose
+    observation looks the goal's feature up by the state's target) gets no goal image.
     """
 
     def __init__(self, env: NavEnv, keep_final_obs: bool = False, goal_views=None):
@@ -408,12 +409,12 @@ class AutoReset(Wrapper):
         fresh = env.reset_state(k_reset, params)
         done = terminated | truncated
         new = jax.tree_util.tree_map(lambda a, b: jnp.where(done, a, b), fresh, stepped)
-        if self.goal_views is None:
-            view = env.goal_view(new, params)
-        else:
-            view = self.goal_views[new.scene, new.target, new.goal]
-        goal = jnp.where(done, view, stepped.goal_rgb)
-        new = new.replace(goal_rgb=goal)
+        if getattr(env, "renders_goal", True):  # a feature env looks its goal up instead
+            if self.goal_views is None:
+                view = env.goal_view(new, params)
+            else:
+                view = self.goal_views[new.scene, new.target, new.goal]
+            new = new.replace(goal_rgb=jnp.where(done, view, stepped.goal_rgb))
         # The expert's view refers to the returned state (the new episode's start when done).
         info = dict(
             info,

@@ -208,6 +208,7 @@ class FeatureTableEnv:
     """
 
     obs_keys = FEATURE_KEYS
+    renders_goal = False  # `AutoReset` leaves state.goal_rgb alone: `observe` reads the table
 
     def __init__(self, env, table: FeatureTable):
         self.env = env

@@ -5,7 +5,9 @@ rollout step (T = 1) and a whole trajectory in the update (the PureJaxRL recurre
 
     carry, out = model.apply(variables, carry, inputs, train=False)
 
-- ``inputs``: `ACInputs` of ``rgb, goal [T, B, S, S, 3] uint8``, ``prev_action [T, B] int32``
+- ``inputs``: `ACInputs` of ``rgb, goal [T, B, S, S, 3] uint8`` (or, for a network built
+  with ``backbone=None``, a frozen encoder's features ``[T, B, D] float32``, looked up in a
+  feature table: `neonav_jax.env.features`), ``prev_action [T, B] int32``
   (-1 = none, at an episode's start), ``reset [T, B] bool`` (this step is an episode's first:
   the recurrent state is zeroed before it is used), ``head [T, B] int32`` (which scene-specific
   head; only TD-A3C uses it; `head_index` makes it from a scene's room type).
@@ -65,8 +67,8 @@ __all__ = [
 class ACInputs(NamedTuple):
     """One batch of time steps; every field has leading axes ``[T, B]``."""
 
-    rgb: jax.Array  # [T, B, S, S, 3] uint8, the current view
-    goal: jax.Array  # [T, B, S, S, 3] uint8, the target view
+    rgb: jax.Array  # [T, B, S, S, 3] uint8, the current view (or its features [T, B, D])
+    goal: jax.Array  # [T, B, S, S, 3] uint8, the target view (or its features [T, B, D])
     prev_action: jax.Array  # [T, B] int32, -1 = none
     reset: jax.Array  # [T, B] bool, first step of an episode
     head: jax.Array  # [T, B] int32, scene-specific head (TD-A3C)
@@ -122,8 +124,16 @@ class _ActorCritic(nn.Module):
     """Shared pieces: the siamese backbone pass and the policy/value heads."""
 
     def _features(self, inputs: ACInputs, train: bool) -> tuple[jax.Array, jax.Array]:
-        """``(f(x), f(g))``, each ``[T, B, D] float32`` from one backbone call."""
+        """``(f(x), f(g))``, each ``[T, B, D] float32`` from one backbone call; without a
+        backbone the inputs are the features already (a frozen encoder's table)."""
         t, b = inputs.rgb.shape[:2]
+        if self.backbone is None:
+            if inputs.rgb.ndim != 3:
+                raise ValueError(
+                    "a baseline without a backbone takes features [T, B, D], got inputs of "
+                    f"shape {inputs.rgb.shape}; pass a backbone to train on images"
+                )
+            return inputs.rgb.astype(jnp.float32), inputs.goal.astype(jnp.float32)
         images = jnp.concatenate(
             [
                 inputs.rgb.reshape((t * b,) + inputs.rgb.shape[2:]),
@@ -154,7 +164,7 @@ class _ActorCritic(nn.Module):
 class _RecurrentActorCritic(_ActorCritic):
     """The LSTM baselines' shared attributes, carry and recurrent step."""
 
-    backbone: nn.Module
+    backbone: nn.Module | None
     hidden_dim: int = 512
     lstm_dim: int = 512
     num_actions: int = NUM_ACTIONS
@@ -182,13 +192,15 @@ class TDA3C(_ActorCritic):
       num_heads: number of scene-specific heads; ``inputs.head`` picks one per sample.
       history: frames stacked into the observation (4, Zhu et al.); the backbone must have
         ``num_features`` (the carry's width).
+      feature_dim: D of the input features when ``backbone`` is None (the frozen path).
       dtype: compute dtype of the dense layers (outputs are float32).
     """
 
-    backbone: nn.Module
+    backbone: nn.Module | None
     hidden_dim: int = 512
     num_heads: int = 4
     history: int = 4
+    feature_dim: int = 0
     num_actions: int = NUM_ACTIONS
     pixel_mean: Sequence[float] = IMAGENET_MEAN
     pixel_std: Sequence[float] = IMAGENET_STD
@@ -196,7 +208,10 @@ class TDA3C(_ActorCritic):
 
     def initialize_carry(self, batch_size: int):
         # Never read as is: every episode starts with reset=True, which fills it.
-        shape = (batch_size, self.history - 1, self.backbone.num_features)
+        d = self.feature_dim if self.backbone is None else self.backbone.num_features
+        if d <= 0:
+            raise ValueError("TDA3C without a backbone needs feature_dim > 0 (the features' D)")
+        shape = (batch_size, self.history - 1, d)
         return jnp.zeros(shape, jnp.float32)
 
     @nn.compact
@@ -396,8 +411,9 @@ BASELINES = {
 def build_baseline(
     variant: str,
     *,
-    backbone: str | nn.Module = "resnet50",
+    backbone: str | nn.Module | None = "resnet50",
     backbone_kwargs: dict | None = None,
+    feature_dim: int = 0,
     **kwargs,
 ) -> nn.Module:
     """A baseline by name (a key of `BASELINES`) over a backbone by name or module.
@@ -405,7 +421,9 @@ def build_baseline(
     Args:
       variant: "td_a3c", "gla3c", "lstm_nav", "hausr" or "pixel_mlp" (no backbone).
       backbone: a name for `backbones.get_backbone` (its kwargs in ``backbone_kwargs``, e.g. a
-        tiny ``width``/``stage_sizes`` for CPU), or a ready module.
+        tiny ``width``/``stage_sizes`` for CPU), a ready module, or None: the network reads
+        a frozen encoder's features ``[T, B, feature_dim]`` instead of images.
+      feature_dim: D of those features (TD-A3C's frame history needs it); 0 with a backbone.
       **kwargs: the network's own attributes (hidden_dim, lstm_dim, num_heads, ...).
     """
     if variant not in BASELINES:
@@ -413,6 +431,10 @@ def build_baseline(
     cls = BASELINES[variant]
     if "backbone" not in cls.__dataclass_fields__:  # PixelMLP reads the pixels itself
         return cls(**kwargs)
+    if backbone is None:
+        if "feature_dim" in cls.__dataclass_fields__:
+            kwargs["feature_dim"] = feature_dim
+        return cls(backbone=None, **kwargs)
     if isinstance(backbone, str):
         backbone = get_backbone(backbone, **(backbone_kwargs or {}))
     return cls(backbone=backbone, **kwargs)

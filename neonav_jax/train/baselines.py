@@ -21,6 +21,7 @@ from neonav_jax.env import AutoReset
 from neonav_jax.train import build, loop, rl, rl_rollout
 from neonav_jax.train.config import RULES, ConfigError, validate
 from neonav_jax.train.evaluation import eval_params, write_tables
+from neonav_jax.train.trainer import feature_world
 
 __all__ = [
     "RL_RULES",
@@ -83,6 +84,11 @@ def check(config) -> None:
         raise ConfigError(
             f"config.rl.sf_coef / reward_coef = {sf}: the successor-feature losses need "
             "successor features, which only model.variant='hausr' has; set them to 0"
+        )
+    if build.frozen_features(config) and config.features.encoder == "imitation":
+        raise ConfigError(
+            "config.features.encoder='imitation' trains an imitation variant end to end; a "
+            "baseline's frozen encoder is 'dense' or 'random' (features.backbone names it)"
         )
     loop.check_chunking(config)
     mb = config.rl.num_minibatches if config.rl.algorithm == "ppo" else 1
@@ -160,11 +166,15 @@ def algorithm(config, world=None) -> loop.Algorithm:
 
     The train env auto-resets (`AutoReset`, the goal views looked up in a table, the final
     observation kept for truncation bootstrapping) and carries the room type (`WithRoomType`).
+    On the frozen-feature path `world` is `trainer.feature_world`'s: the envs observe the
+    encoder's features and the network has no backbone.
     Keys: ``PRNGKey(config.seed)`` splits into init, env reset and training keys; update i
     draws ``fold_in(k_train, i)``."""
     train_env, test_env, env_params = world or build.build_world(config)
     model = rl.build_model(config)
-    views = train_env.goal_view_table(env_params)  # one image per step instead of two
+    frozen = build.frozen_features(config)
+    # Pixels: the goal views looked up, one image per step instead of two; features: none.
+    views = None if frozen else train_env.goal_view_table(env_params)
     env = rl.WithRoomType(
         AutoReset(train_env, keep_final_obs=config.rl.bootstrap_truncated, goal_views=views)
     )
@@ -251,7 +261,8 @@ def train_and_evaluate_rl(config, workdir: str | Path, force: bool = False, *, w
       config: a baselines config (experiments/configs/baselines/*.py).
       workdir: the run folder; an existing one of the same config is resumed.
       force: start over in a workdir made by another config.
-      world: ``(train_env, test_env, env_params)`` instead of `build.build_world(config)`.
+      world: ``(train_env, test_env, env_params)`` instead of `build.build_world(config)`
+        (or, with ``config.features.frozen``, `trainer.feature_world`: encoder, then tables).
     Returns:
       ``{"learner": ..., "random_walk": ..., "meta": ...}`` test tables plus ``train`` (the
       same on the train rooms) and ``frames``; or ``{"interrupted_at": step}``.
@@ -259,6 +270,8 @@ def train_and_evaluate_rl(config, workdir: str | Path, force: bool = False, *, w
     check(config)
     workdir = Path(workdir)
     resume = loop.prepare_workdir(config, workdir, force)
+    if world is None and config.trainer == "rl" and build.frozen_features(config):
+        world = feature_world(config, workdir, resume)  # the imitation learners' phase one
     if config.trainer == "none":
         train_env, test_env, params = world or build.build_world(config)
         walk = rl.random_walk_of(config)

@@ -194,13 +194,19 @@ def create_train_state(model, config, key) -> TrainState:
     return create(key)
 
 
+def encoder_backbone(config) -> str:
+    """The frozen encoder's backbone name: ``config.features.backbone`` where set (the
+    baselines read the imitation learners' encoder), else the imitation variant's own."""
+    name = config.get("features", {}).get("backbone")
+    return name or VARIANTS[config.model.variant].backbone
+
+
 def feature_dim(config) -> int | None:
-    """D of the frozen encoder's features on the frozen path (the variant's backbone at the
+    """D of the frozen encoder's features on the frozen path (`encoder_backbone` at the
     config's width), None end to end."""
     if not frozen_features(config):
         return None
-    name = VARIANTS[config.model.variant].backbone
-    return num_features(name, **config.model.backbone_kwargs.to_dict())
+    return num_features(encoder_backbone(config), **config.model.backbone_kwargs.to_dict())
 
 
 def curriculum_of(config) -> tuple[int, int, int] | None:

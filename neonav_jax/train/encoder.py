@@ -33,7 +33,6 @@ from tqdm.auto import tqdm
 
 from neonav_jax.env import EnvParams
 from neonav_jax.env.features import encoder_digest
-from neonav_jax.models import VARIANTS
 from neonav_jax.models.backbones import get_backbone
 from neonav_jax.models.neonav import normalize_images
 from neonav_jax.scenes.categories import CATEGORIES
@@ -81,11 +80,12 @@ class Encoder(NamedTuple):
 
 
 def backbone_of(config) -> nn.Module:
-    """The config's variant's backbone at ``config.model.backbone_kwargs``."""
+    """The encoder's backbone (`build.encoder_backbone`: the variant's, unless
+    ``config.features.backbone`` names one) at ``config.model.backbone_kwargs``."""
     kwargs = config.model.backbone_kwargs.to_dict()
     if config.get("precision", "float32") == "bfloat16":
         kwargs["dtype"] = jnp.bfloat16
-    return get_backbone(VARIANTS[config.model.variant].backbone, **kwargs)
+    return get_backbone(build.encoder_backbone(config), **kwargs)
 
 
 def _init(module: nn.Module, key: jax.Array, image_size: int) -> dict:

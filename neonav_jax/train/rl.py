@@ -24,6 +24,7 @@ import jax.numpy as jnp
 
 from neonav_jax import rollouts
 from neonav_jax.env.api import Wrapper
+from neonav_jax.env.features import FEATURE_KEYS
 from neonav_jax.models.baselines import build_baseline
 from neonav_jax.train import build
 from neonav_jax.train.actor_critic import (
@@ -85,12 +86,17 @@ class WithRoomType(Wrapper):
 def build_model(config):
     """The baseline network of ``config.model``: ``variant`` over ``backbone`` (a name for
     `get_backbone`, with ``backbone_kwargs``), the network's own ``kwargs``; ``precision``
-    bfloat16 sets the compute dtype of both (params stay float32)."""
+    bfloat16 sets the compute dtype of both (params stay float32). On the frozen-feature path
+    (`build.frozen_features`) the network has no backbone and reads the encoder's features."""
     kwargs = config.model.kwargs.to_dict()
     backbone_kwargs = config.model.backbone_kwargs.to_dict()
     if config.precision == "bfloat16":
         kwargs["dtype"] = jnp.bfloat16
         backbone_kwargs["dtype"] = jnp.bfloat16
+    if build.frozen_features(config):
+        return build_baseline(
+            config.model.variant, backbone=None, feature_dim=build.feature_dim(config), **kwargs
+        )
     return build_baseline(
         config.model.variant,
         backbone=config.model.backbone,
@@ -101,7 +107,7 @@ def build_model(config):
 
 def create_train_state(model, optimizer_cfg, key: jax.Array, sample_obs: dict) -> TrainState:
     """Params from a T = 1 call on ``sample_obs`` (dict of ``[B, ...]``)."""
-    b = sample_obs["rgb"].shape[0]
+    b = jax.tree_util.tree_leaves(sample_obs)[0].shape[0]
 
     tx = make_optimizer(optimizer_cfg)
 
@@ -368,10 +374,15 @@ def run_policy(env, params, policy, key, episodes: int, max_steps: int):
 
 
 def sample_obs(config, n: int = 2) -> dict:
-    """Zero observations of the config's image size (what `create_train_state` inits from)."""
+    """Zero observations of the config's image size, or of its encoder's feature width on the
+    frozen path (what `create_train_state` inits from)."""
+    room = jnp.zeros((n,), jnp.int32)
+    if build.frozen_features(config):
+        feat = jnp.zeros((n, build.feature_dim(config)), jnp.float32)
+        return {FEATURE_KEYS[0]: feat, FEATURE_KEYS[1]: feat, "room_type": room}
     s = config.env.image_size
     img = jnp.zeros((n, s, s, 3), jnp.uint8)
-    return {"rgb": img, "goal_rgb": img, "room_type": jnp.zeros((n,), jnp.int32)}
+    return {"rgb": img, "goal_rgb": img, "room_type": room}
 
 
 def random_walk_of(config) -> rollouts.PolicyFn:

@@ -25,6 +25,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from neonav_jax.env import core
+from neonav_jax.env.features import FEATURE_KEYS
 from neonav_jax.models.baselines import ACInputs, head_index
 from neonav_jax.train.actor_critic import Transition
 from neonav_jax.train.state import TrainState
@@ -62,13 +63,16 @@ class RLCarry:
 
 
 def obs_to_inputs(obs: dict, prev_action: jax.Array, reset: jax.Array, num_heads: int) -> ACInputs:
-    """One step of B envs as model inputs with T = 1 (``[1, B, ...]``)."""
+    """One step of B envs as model inputs with T = 1 (``[1, B, ...]``): the views
+    (``obs["rgb"], obs["goal_rgb"]``) or, from a feature env, their features
+    (``obs["feat"], obs["goal_feat"]``)."""
     b = prev_action.shape[0]
     room = obs.get("room_type")
     head = jnp.zeros((b,), jnp.int32) if room is None else head_index(room, num_heads)
+    x_key, g_key = FEATURE_KEYS if FEATURE_KEYS[0] in obs else ("rgb", "goal_rgb")
     return ACInputs(
-        rgb=obs["rgb"][None],
-        goal=obs["goal_rgb"][None],
+        rgb=obs[x_key][None],
+        goal=obs[g_key][None],
         prev_action=prev_action.astype(jnp.int32)[None],
         reset=reset[None],
         head=head[None],

@@ -109,10 +109,13 @@ def evaluate_workdir_rl(
     """`evaluate_workdir` for a baseline workdir (``config.trainer`` "rl" or "none"): the
     same episodes and the same files, under ``eval/<split>-step<N>-max<M>/``."""
     policy, step = rl.restore_policy(config, workdir, checkpoint)
-    env = rl.WithRoomType(
-        NavEnv(build.build_bank(config.data, split), EnvConfig(**config.env.to_dict()))
-    )
     env_params = EnvParams(**config.env_params.to_dict())
+    if config.trainer == "rl" and build.frozen_features(config):
+        env = rl.WithRoomType(learner_env(config, workdir, split, env_params))
+    else:
+        env = rl.WithRoomType(
+            NavEnv(build.build_bank(config.data, split), EnvConfig(**config.env.to_dict()))
+        )
     max_steps = int(max_steps or config.eval.max_steps)
     out = Path(workdir) / "eval" / f"{split}-step{step}-max{max_steps}"
     baselines.final_evaluation(

@@ -86,6 +86,49 @@ def cpu(config: ml_collections.ConfigDict) -> list[str]:
     return over + [f"total_steps={steps}", f"curriculum.steps={steps // 2}"]
 
 
+#: The frozen-feature recipe's frame budget per learned baseline (CPU; `frozen`).
+FROZEN_FRAMES = 2_048_000
+
+
+def frozen(config: ml_collections.ConfigDict, frames: int = FROZEN_FRAMES):
+    """`config` (a learned baseline) on the imitation learners' frozen-feature path: the
+    encoder of `default.py` (its backbone, width, views, rooms, dense pretraining and seed, so
+    that the feature tables are the same and come from the render cache), the network's
+    heads over the looked-up features, 256 envs for `frames` frames, default.py's
+    evaluation, the curriculum from 3 to 30 actions over the first half of the updates, and
+    the paper's reward. TD-A3C's authors trained the same way, on stored ResNet-50 features.
+    """
+    from experiments.configs import default  # a config module, not a package dependency
+
+    d = default.get_config()
+    c = config
+    c.features = d.features
+    c.features.backbone = _variant_backbone(d.model.variant)  # the imitation learners'
+    c.model.backbone_kwargs = d.model.backbone_kwargs
+    c.env = d.env
+    c.data = d.data
+    c.eval = d.eval
+    c.view_table = d.view_table
+    c.num_envs = 256
+    c.total_steps = frames // (c.num_envs * c.rl.rollout_length)
+    c.steps_per_chunk = 20 if c.total_steps % 20 == 0 else 10
+    c.total_steps -= c.total_steps % c.steps_per_chunk
+    c.log_every = c.steps_per_chunk
+    c.checkpoint_every = 10 * c.steps_per_chunk
+    c.eval_every = c.total_steps // 4
+    c.curriculum.start = 3
+    c.curriculum.final = 30
+    c.curriculum.steps = c.total_steps // 2
+    c.optimizer.learning_rate = 1e-3  # heads only, as default.py's
+    return c
+
+
+def _variant_backbone(variant: str) -> str:
+    from neonav_jax.models import VARIANTS
+
+    return VARIANTS[variant].backbone
+
+
 def _has(config: ml_collections.ConfigDict, override: str) -> bool:
     node = config
     for part in override.split("=")[0].split("."):

@@ -1,0 +1,143 @@
+"""The actor-critic baselines on the frozen-feature path: a network without a backbone on
+looked-up features computes what the same network computes on the images, the encoder never
+trains, and a frozen baseline run trains, evaluates and resumes bit for bit."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import orbax.checkpoint as ocp
+import pytest
+
+from neonav_jax.env import AutoReset
+from neonav_jax.env.features import FeatureTableEnv
+from neonav_jax.models.backbones import get_backbone
+from neonav_jax.models.baselines import ACInputs, build_baseline
+from neonav_jax.models.neonav import IMAGENET_MEAN, IMAGENET_STD, normalize_images
+from neonav_jax.train import baselines, encoder, rl, workdir_eval
+from neonav_jax.train.config import ConfigError, apply_overrides, load_config, validate
+
+pytestmark = pytest.mark.xdist_group("frozen_baselines")
+
+ROOT = Path(__file__).resolve().parents[2]
+BACKBONE = dict(width=8, stage_sizes=(1, 1, 1, 1), stem_width=8)
+
+
+def frozen_config(name: str = "lstm_nav", *extra: str):
+    """`baselines/frozen_<name>.py` at `common.TINY` with a random encoder (seconds to make)."""
+    from experiments.configs.baselines import common
+
+    c = load_config(ROOT / "experiments" / "configs" / "baselines" / f"frozen_{name}.py")
+    over = [*common.tiny(c), "features.encoder=random", "checkpoint_every=2", *extra]
+    return validate(apply_overrides(c, over))
+
+
+@pytest.mark.parametrize("variant", ["td_a3c", "gla3c", "lstm_nav", "hausr"])
+def test_the_network_on_features_equals_it_on_images(variant):
+    kw = dict(hidden_dim=16, **({} if variant == "td_a3c" else {"lstm_dim": 8}))
+    kw.update(sf_dim=8) if variant == "hausr" else None
+    pix = build_baseline(variant, backbone="resnet50", backbone_kwargs=BACKBONE, **kw)
+    t, b, s = 3, 2, 32
+    k1, k2, k3 = jax.random.split(jax.random.PRNGKey(0), 3)
+    rgb = jax.random.randint(k1, (t, b, s, s, 3), 0, 256).astype(jnp.uint8)
+    goal = jax.random.randint(k2, (t, b, s, s, 3), 0, 256).astype(jnp.uint8)
+    prev = jnp.asarray([[-1, -1], [2, 0], [1, 3]], jnp.int32)
+    reset = jnp.asarray([[True, True], [False, False], [False, True]])
+    head = jnp.asarray([[0, 1]] * t, jnp.int32)
+    inputs = ACInputs(rgb, goal, prev, reset, head)
+    variables = pix.init(k3, pix.initialize_carry(b), inputs)
+    _, want = pix.apply(variables, pix.initialize_carry(b), inputs)
+
+    backbone = get_backbone("resnet50", **BACKBONE)
+    bvars = {"params": variables["params"]["backbone"]}
+    if "batch_stats" in variables:
+        bvars["batch_stats"] = variables["batch_stats"]["backbone"]
+
+    def encode(images):  # [T, B, S, S, 3] -> [T, B, D], as the feature table stores them
+        x = normalize_images(images.reshape(t * b, s, s, 3), IMAGENET_MEAN, IMAGENET_STD)
+        return backbone.apply(bvars, x, train=False)[0].reshape(t, b, -1)
+
+    feat = build_baseline(variant, backbone=None, feature_dim=backbone.num_features, **kw)
+    heads = {"params": {k: v for k, v in variables["params"].items() if k != "backbone"}}
+    _, got = feat.apply(
+        heads, feat.initialize_carry(b), inputs._replace(rgb=encode(rgb), goal=encode(goal))
+    )
+    np.testing.assert_allclose(
+        np.asarray(got.logits), np.asarray(want.logits), rtol=1e-4, atol=1e-5
+    )
+    np.testing.assert_allclose(np.asarray(got.value), np.asarray(want.value), rtol=1e-4, atol=1e-5)
+    with pytest.raises(ValueError, match="takes features"):  # images into a feature network
+        feat.apply(heads, feat.initialize_carry(b), inputs)
+
+
+def test_td_a3c_without_a_backbone_needs_the_feature_width():
+    net = build_baseline("td_a3c", backbone=None, hidden_dim=8)
+    with pytest.raises(ValueError, match="feature_dim"):
+        net.initialize_carry(2)
+
+
+def test_a_baseline_cannot_take_the_imitation_encoder():
+    with pytest.raises(ConfigError, match="features.encoder='imitation'"):
+        baselines.check(frozen_config("td_a3c", "features.encoder=imitation"))
+
+
+@pytest.fixture(scope="module")
+def frozen_run(tmp_path_factory):
+    """TD-A3C (the frame-history carry) on features, 4 updates; ``(config, workdir, result)``."""
+    c = frozen_config("td_a3c")
+    a = tmp_path_factory.mktemp("frozen_rl") / "a"
+    return c, a, baselines.train_and_evaluate_rl(c, a)
+
+
+def _train_state(ckpt_dir: Path):
+    step = max(int(p.name) for p in ckpt_dir.iterdir() if p.name.isdigit())
+    return ocp.StandardCheckpointer().restore(ckpt_dir / str(step) / "train_state")
+
+
+def test_a_frozen_baseline_trains_its_heads_only_and_evaluates(frozen_run):
+    c, a, result = frozen_run
+    assert result["frames"] == c.total_steps * c.num_envs * c.rl.rollout_length
+    assert {"learner", "random_walk"} <= set(result) and "learner" in result["train"]
+    state = _train_state(a / "checkpoints")
+    assert "backbone" not in state["params"]  # no encoder parameter is trained at all
+    enc_before = (a / encoder.ENCODER_FILE).read_bytes()
+    # the trained state restores and acts on the held-out rooms' features
+    out = workdir_eval.evaluate_workdir(a, episodes=4, max_steps=10)
+    assert (out / "tables.json").exists()
+    assert (a / encoder.ENCODER_FILE).read_bytes() == enc_before
+
+
+def test_the_feature_env_auto_resets_without_rendering_a_goal(frozen_run):
+    c, a, _ = frozen_run
+    train_env, _, params = baselines.feature_world(c, a)
+    assert isinstance(train_env, FeatureTableEnv)
+    env = rl.WithRoomType(AutoReset(train_env, keep_final_obs=True))
+    keys = jax.random.split(jax.random.PRNGKey(0), 4)
+    obs, state = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(keys, params)
+    step = jax.jit(jax.vmap(env.step, in_axes=(0, 0, 0, None)))
+    goal_of = jax.jit(jax.vmap(train_env.table.goal_lookup))
+    for i in range(12):  # long enough that some episodes end (Stop ends one at once)
+        act = jnp.full((4,), i % 7, jnp.int32)
+        obs, state, *_, info = step(keys, state, act, params)
+        want = goal_of(state.scene, state.target, state.goal)
+        np.testing.assert_array_equal(np.asarray(obs["goal_feat"]), np.asarray(want))
+        assert set(info["final_obs"]) == {"feat", "goal_feat", "room_type"}
+    assert not np.asarray(state.goal_rgb).any()  # never rendered
+
+
+def test_a_resumed_frozen_baseline_equals_the_uninterrupted_one(frozen_run, tmp_path):
+    c, a, _ = frozen_run
+    b = tmp_path / "b"
+    shutil.copytree(a, b, ignore=shutil.ignore_patterns("eval", "*.png"))
+    steps = sorted(int(p.name) for p in (b / "checkpoints").iterdir() if p.name.isdigit())
+    shutil.rmtree(b / "checkpoints" / str(steps[-1]))  # as if killed after the one before
+    baselines.train_and_evaluate_rl(c, b)  # the encoder file and the tables reload
+    assert (a / "metrics.jsonl").read_text() == (b / "metrics.jsonl").read_text()
+    same = jax.tree_util.tree_map(
+        np.array_equal, _train_state(a / "checkpoints"), _train_state(b / "checkpoints")
+    )
+    assert all(jax.tree_util.tree_leaves(same))
