@@ -11,11 +11,11 @@ from pathlib import Path
 
 import pytest
 
-from experiments.configs.baselines import common
 from experiments.reproduce import stages as reproduce_stages
 from experiments.reproduce.__main__ import main as reproduce_main
 from experiments.reproduce.stages import Stage
-from neonav_jax.train.config import apply_overrides, load_config
+from neonav_jax.train import build
+from neonav_jax.train.config import load_config
 
 
 def test_plan_loads_every_stage_at_cpu_size(tmp_path):
@@ -26,6 +26,28 @@ def test_plan_loads_every_stage_at_cpu_size(tmp_path):
     assert stages[0].finished == tmp_path / "sweep" / "summary.json"
     second = 1 + len(reproduce_stages.BASELINES)  # td_a3c's second seed
     assert stages[second].workdir == tmp_path / "baselines" / "td_a3c" / f"seed_{seeds[1]}"
+
+
+def test_the_cpu_plan_is_the_frozen_recipe_with_one_set_of_episodes(tmp_path):
+    """Every CPU baseline reads the imitation learners' features (one encoder recipe) and
+    every method, the random walk and the sweep included, is judged on the same episodes."""
+    sweep = load_config(reproduce_stages.CONFIGS / "sweeps" / "frozen_claims.py")
+    n = reproduce_stages.EVAL_EPISODES
+    assert sweep.base.eval.episodes == n and sweep.base.features.frozen
+    for name in reproduce_stages.BASELINES:
+        cfg = reproduce_stages.baseline_config(name, 2, cpu=True)
+        assert cfg.seed == 2 and cfg.eval.episodes == n
+        assert (cfg.eval.seed, cfg.eval.max_steps) == (
+            sweep.base.eval.seed,
+            sweep.base.eval.max_steps,
+        )
+        assert cfg.data.to_dict() == sweep.base.data.to_dict()
+        assert cfg.env.to_dict() == sweep.base.env.to_dict()
+        if name != "random_walk":
+            assert build.frozen_features(cfg)
+            assert cfg.features.pretrain_steps == sweep.base.features.pretrain_steps
+    gpu = reproduce_stages.baseline_config("td_a3c", 0, cpu=False)
+    assert not build.frozen_features(gpu) and gpu.eval.episodes == 1000
 
 
 def test_table4_baselines_are_also_evaluated_within_1000_steps(tmp_path, monkeypatch):
@@ -49,8 +71,7 @@ def test_table4_baselines_are_also_evaluated_within_1000_steps(tmp_path, monkeyp
     td, gla = stages["td_a3c:0"], stages["gla3c:1"]
     assert td.finished == td.workdir / "eval" / "tables.json"
     # The folder `experiments.evaluate --max-steps 1000` writes after the final update.
-    cfg = load_config(reproduce_stages.CONFIGS / "baselines" / "gla3c.py")
-    final = apply_overrides(cfg, common.cpu(cfg)).total_steps
+    final = load_config(reproduce_stages.CONFIGS / "baselines" / "frozen_gla3c.py").total_steps
     assert gla.finished == gla.workdir / "eval" / f"test-step{final}-max1000" / "tables.json"
     gla.start()
     assert calls == [("train", "gla3c"), ("evaluate", 1000)]

@@ -13,9 +13,12 @@ an interruption finishes the job. ``stages.json`` records each stage's wall time
 ``reproduction/`` gets the tables (``claims.md``, ``reproduction.md``, ``results.json``,
 ``fig8.png`` .. ``fig12.png``).
 
---cpu: the CPU sizes (experiments/configs/sweeps/cpu_claims.py and the baselines with
-`common.cpu`: 32x32 views, small backbones, 96,000 frames a run); without it the paper's sizes
-(sweeps/reproduce.py and the baseline configs as they are), for a GPU.
+--cpu: the CPU recipe, on the frozen-feature path: the imitation models of
+experiments/configs/sweeps/frozen_claims.py (`default.py` for each variant, make train's
+budget) and the baselines of ``baselines/frozen_<name>.py`` (`common.frozen`: the same
+encoder's features, 2,048,000 frames; the random walk on the same world), every held-out
+evaluation over `EVAL_EPISODES` episodes; without it the paper's sizes (sweeps/reproduce.py and
+the baseline configs as they are), for a GPU.
 """
 
 from __future__ import annotations
@@ -37,7 +40,18 @@ from neonav_jax.train.config import apply_overrides, load_config
 from neonav_jax.train.sweep import run_sweep
 from neonav_jax.train.sweep_config import expand_runs, group_names
 
-__all__ = ["BASELINES", "SEEDS", "TABLE4", "TABLE4_STEPS", "Stage", "plan", "run", "main"]
+__all__ = [
+    "BASELINES",
+    "EVAL_EPISODES",
+    "SEEDS",
+    "TABLE4",
+    "TABLE4_STEPS",
+    "Stage",
+    "baseline_config",
+    "plan",
+    "run",
+    "main",
+]
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIGS = ROOT / "experiments" / "configs"
@@ -51,6 +65,9 @@ SEEDS = (0, 1, 2)
 #: (``extra_eval_max_steps``), into ``eval/test-step<N>-max1000/``.
 TABLE4 = ("gla3c", "hausr")
 TABLE4_STEPS = 1000
+#: Held-out episodes of every evaluation in the CPU reproduction: the same ones for each
+#: method (the sweep's config sets the same number).
+EVAL_EPISODES = 1000
 
 
 @dataclass(frozen=True)
@@ -65,18 +82,29 @@ class Stage:
 
 
 def _sweep_stage(workdir: Path, cpu: bool) -> Stage:
-    cfg = load_config(CONFIGS / "sweeps" / ("cpu_claims.py" if cpu else "reproduce.py"))
+    cfg = load_config(CONFIGS / "sweeps" / ("frozen_claims.py" if cpu else "reproduce.py"))
     for g in group_names(cfg):
         expand_runs(cfg, g)  # validates every run's config
     out = workdir / "sweep"
     return Stage("sweep", out, out / "summary.json", lambda: run_sweep(cfg, out))
 
 
+def baseline_config(name: str, seed: int, cpu: bool):
+    """Baseline `name`'s config in the reproduction, with `seed`: the GPU config as it is, or
+    (`cpu`) its frozen-feature recipe (the random walk on that world), every held-out
+    evaluation over `EVAL_EPISODES` episodes."""
+    if not cpu:
+        cfg = load_config(CONFIGS / "baselines" / f"{name}.py")
+    elif name == "random_walk":
+        cfg = common.frozen_world(load_config(CONFIGS / "baselines" / f"{name}.py"))
+    else:
+        cfg = load_config(CONFIGS / "baselines" / f"frozen_{name}.py")
+    over = [f"seed={seed}"] + ([f"eval.episodes={EVAL_EPISODES}"] if cpu else [])
+    return apply_overrides(cfg, over)
+
+
 def _baseline_stage(workdir: Path, name: str, seed: int, cpu: bool) -> Stage:
-    cfg = load_config(CONFIGS / "baselines" / f"{name}.py")
-    if cpu:
-        cfg = apply_overrides(cfg, common.cpu(cfg))
-    cfg = apply_overrides(cfg, [f"seed={seed}"])
+    cfg = baseline_config(name, seed, cpu)
     baselines.check(cfg)
     out = workdir / "baselines" / name / f"seed_{seed}"
     tables = out / "eval" / "tables.json"

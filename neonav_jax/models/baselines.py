@@ -183,6 +183,33 @@ class _RecurrentActorCritic(_ActorCritic):
         )
 
 
+class Siamese(nn.Module):
+    """TD-A3C's siamese layer: one dense layer over the stacked observation ``[..., H * D]``
+    and over the target repeated H times (Zhu et al. stack the target as they stack frames).
+
+    The params are `nn.Dense`'s on ``H * D`` inputs (the same names, shapes and init), but the
+    target's product is ``g @ sum_h K_h`` (the kernel's H row blocks summed): the same value as
+    the repeated target's with a quarter of the multiplications. Returns ``(x, g)`` before the
+    ReLU, ``[..., features]`` each."""
+
+    features: int
+    history: int
+    dtype: Any = jnp.float32
+
+    @nn.compact
+    def __call__(self, stacked: jax.Array, goal: jax.Array) -> tuple[jax.Array, jax.Array]:
+        d_in = stacked.shape[-1]
+        if d_in != self.history * goal.shape[-1]:
+            raise ValueError(f"stacked width {d_in} is not history x goal width {goal.shape}")
+        kernel = self.param("kernel", nn.initializers.lecun_normal(), (d_in, self.features))
+        bias = self.param("bias", nn.initializers.zeros, (self.features,))
+        k = kernel.astype(self.dtype)
+        b = bias.astype(self.dtype)
+        x = jnp.dot(stacked.astype(self.dtype), k) + b
+        k_goal = k.reshape(self.history, d_in // self.history, self.features).sum(0)
+        return x, jnp.dot(goal.astype(self.dtype), k_goal) + b
+
+
 class TDA3C(_ActorCritic):
     """Target-driven A3C (Zhu et al. 2017); feedforward, scene-specific heads.
 
@@ -218,9 +245,8 @@ class TDA3C(_ActorCritic):
     def __call__(self, carry, inputs: ACInputs, *, train: bool = False):
         fx, fg = self._features(inputs, train)
         carry, stacked = _stack_frames(carry, fx, inputs.reset)  # [T, B, history * D]
-        siamese = self._dense(self.hidden_dim, "siamese")
-        goal = jnp.tile(fg, (1, 1, self.history))
-        h = jnp.concatenate([nn.relu(siamese(stacked)), nn.relu(siamese(goal))], axis=-1)
+        x, g = Siamese(self.hidden_dim, self.history, self.dtype, name="siamese")(stacked, fg)
+        h = jnp.concatenate([nn.relu(x), nn.relu(g)], axis=-1)
         h = nn.relu(self._dense(self.hidden_dim, "fusion")(h))
         # Scene-specific layers: all heads computed, the sample's one selected (cheap for few
         # heads, and no per-sample gather of weight matrices).
@@ -319,9 +345,14 @@ class HAUSR(_RecurrentActorCritic):
       backbone: a module with the backbone contract.
       hidden_dim: width of the state and target branches (512, two layers each).
       lstm_dim: LSTM width (512); sf_dim: successor-feature width d (512).
+      normalize_phi: phi(s) scaled to unit L2 norm, so that psi, its discounted sum, stays
+        within 1 / (1 - gamma) in norm. Unbounded, phi grows under the reward regression,
+        the SF targets with it, and the SF loss swamps the clipped gradient
+        (docs/baselines.md: the loss went from 1.6 to 99 and the policy collapsed).
     """
 
     sf_dim: int = 512
+    normalize_phi: bool = False
 
     @nn.compact
     def __call__(self, carry, inputs: ACInputs, *, train: bool = False):
@@ -338,6 +369,8 @@ class HAUSR(_RecurrentActorCritic):
         # phi(s): the state features whose discounted sum psi estimates (its TD target) and
         # whose product with w(g) predicts the reward (`rl.make_update`'s SF losses).
         phi = self._dense(self.sf_dim, "phi")(s).astype(jnp.float32)
+        if self.normalize_phi:
+            phi = phi * jax.lax.rsqrt(jnp.sum(jnp.square(phi), -1, keepdims=True) + 1e-12)
         value = jnp.sum(psi * w, axis=-1)
         logits = nn.Dense(
             self.num_actions,

@@ -14,12 +14,17 @@ here, by one of three recipes (``config.features.encoder``):
 Every recipe keeps the variant's backbone (ResNet-50, ResNeSt-50, CSP-ResNeSt-50 at the
 config's width), so the ablations of Figure 8 still compare backbones. The encoder is saved
 to ``<workdir>/encoder.msgpack`` once made; a resumed run or `experiments.evaluate` loads it
-(a corrupt or foreign file is an `EncoderError` naming it and what to do).
+(a corrupt or foreign file is an `EncoderError` naming it and what to do). A dense encoder is
+also kept in the render cache (`render_cache`), keyed by everything its training reads, so
+that the next run of the same recipe (a baseline after `make train`, another seed of the
+heads) loads it instead of pretraining again.
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
+import shutil
 import time
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -31,7 +36,7 @@ import numpy as np
 import optax
 from tqdm.auto import tqdm
 
-from neonav_jax.env import EnvParams
+from neonav_jax.env import EnvParams, render_cache
 from neonav_jax.env.features import encoder_digest
 from neonav_jax.models.backbones import get_backbone
 from neonav_jax.models.neonav import normalize_images
@@ -125,6 +130,7 @@ def make_encoder(config, workdir: Path | None, train_env=None, env_params=None) 
         raise ValueError(f"features.encoder must be one of {RECIPES}, got {recipe!r}")
     key = jax.random.fold_in(jax.random.PRNGKey(config.seed), 0xE0C)
     t0 = time.perf_counter()
+    cached = None
     if recipe == "random":
         enc = Encoder(module, _init(module, key, size))
     elif recipe == "imitation":
@@ -132,11 +138,55 @@ def make_encoder(config, workdir: Path | None, train_env=None, env_params=None) 
     else:
         if train_env is None:
             train_env = build.build_env(config.copy_and_resolve_references(), "train")
-        enc = pretrain_dense(config, module, train_env, env_params, key)
+        params = env_params or EnvParams(**config.env_params.to_dict())
+        cached = dense_cache_path(config, train_env, params)
+        if cached is not None and cached.exists():
+            try:
+                enc, meta = load_encoder(cached, module, size)
+            except EncoderError as e:  # a torn or stale cache entry: pretrain again
+                print(f"encoder cache: {e}; pretraining again", flush=True)
+            else:
+                print(f"encoder: dense (from the render cache, {cached.name})", flush=True)
+                if path is not None:
+                    shutil.copyfile(cached, path)
+                return enc
+        enc = pretrain_dense(config, module, train_env, params, key)
     meta = {"recipe": recipe, "seconds": round(time.perf_counter() - t0, 1)}
+    if recipe == "dense" and cached is not None:
+        try:
+            save_encoder(cached, enc, meta)
+        except OSError as e:  # a full or read-only disk costs a pretraining, nothing else
+            print(f"encoder cache: could not write {cached} ({e})", flush=True)
     if path is not None:
         save_encoder(path, enc, meta)
     return enc
+
+
+def dense_cache_path(config, train_env, env_params) -> Path | None:
+    """Where the render cache keeps the dense encoder of `config` (None: cache off).
+
+    The key is the render key of the training rooms and camera (`render_cache.render_key`:
+    the bank, the env config, jax and the env code) plus what else the recipe reads: its
+    ``features.pretrain_*`` and ``dense_grid`` settings, the backbone and its kwargs, the
+    precision, the seed and the source of this module and of `neonav_jax.models`."""
+    folder = render_cache.cache_dir()
+    if folder is None:
+        return None
+    f = config.features
+    root = Path(__file__).resolve().parents[1]
+    code = hashlib.sha256()
+    for src in [Path(__file__), *sorted((root / "models").rglob("*.py"))]:
+        code.update(src.read_bytes())
+    extra = {
+        "recipe": {k: f[k] for k in sorted(f) if k.startswith("pretrain_") or k == "dense_grid"},
+        "backbone": build.encoder_backbone(config),
+        "backbone_kwargs": config.model.backbone_kwargs.to_dict(),
+        "precision": config.get("precision", "float32"),
+        "seed": int(config.seed),
+        "encoder_code": code.hexdigest(),
+    }
+    key = render_cache.render_key("dense_encoder", train_env, env_params, extra)
+    return None if key is None else folder / f"encoder-{key}.msgpack"
 
 
 def _imitation_encoder(config, module: nn.Module, phase_dir: Path) -> Encoder:

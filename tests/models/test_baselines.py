@@ -212,3 +212,39 @@ def test_td_a3c_stacks_the_last_frames_and_restarts_at_an_episode_start(key):
     a = model.apply(variables, carry, start)[1].logits
     np.testing.assert_allclose(model.apply(variables, other, start)[1].logits, a, atol=1e-6)
     assert not np.allclose(model.apply(variables, other, inputs)[1].logits, a)
+
+
+def test_td_a3c_siamese_layer_is_a_dense_layer_over_the_repeated_target(key):
+    from neonav_jax.models.baselines import Siamese
+
+    h, d, f = 4, 5, 7
+    k1, k2, k3 = jax.random.split(key, 3)
+    stacked = jax.random.normal(k1, (3, 2, h * d))
+    goal = jax.random.normal(k2, (3, 2, d))
+    layer = Siamese(f, h)
+    params = layer.init(k3, stacked, goal)
+    dense = nn.Dense(f)
+    ref_params = dense.init(k3, stacked)  # the same names, shapes and initial values
+    same = jax.tree_util.tree_map(np.array_equal, params, ref_params)
+    assert all(jax.tree_util.tree_leaves(same))
+    params = jax.tree_util.tree_map(lambda p: p + 0.3, params)  # a nonzero bias too
+    x, g = layer.apply(params, stacked, goal)
+    np.testing.assert_allclose(x, dense.apply(params, stacked), rtol=1e-5, atol=1e-5)
+    repeated = dense.apply(params, jnp.tile(goal, (1, 1, h)))
+    np.testing.assert_allclose(g, repeated, rtol=1e-5, atol=1e-5)
+    with pytest.raises(ValueError, match="history x goal width"):
+        layer.apply(params, stacked, goal[..., :-1])
+
+
+def test_hausr_normalize_phi_gives_unit_state_features(key):
+    inputs = make_inputs(key)
+    norms = {}
+    for flag in (False, True):
+        model = build("hausr", normalize_phi=flag)
+        carry = model.initialize_carry(B)
+        variables = model.init(key, carry, inputs)
+        out = model.apply(variables, carry, inputs)[1]
+        norms[flag] = np.linalg.norm(np.asarray(out.extras["phi"]), axis=-1)
+        np.testing.assert_allclose(out.value, jnp.sum(out.extras["psi"] * out.extras["w"], -1))
+    np.testing.assert_allclose(norms[True], 1.0, rtol=1e-5)
+    assert not np.allclose(norms[False], 1.0, rtol=1e-2)  # the option is what normalises

@@ -239,6 +239,38 @@ def test_a_short_dense_pretraining_lowers_its_loss(world):
     assert any(jax.tree_util.tree_leaves(changed))
 
 
+def test_a_dense_encoder_is_made_once_per_recipe_and_then_read_from_the_cache(
+    world, tmp_path, monkeypatch
+):
+    _, _, train_env, _, params = world
+    monkeypatch.setenv("NEONAV_JAX_VIEW_CACHE", str(tmp_path / "cache"))
+    recipe = ("features.encoder=dense", "features.pretrain_views=64", "features.pretrain_batch=8")
+    cfg = tiny_frozen(*recipe, "features.pretrain_steps=2")
+    for d in "abc":
+        (tmp_path / d).mkdir()
+    made = []
+    pretrain = encoder.pretrain_dense
+    monkeypatch.setattr(
+        encoder, "pretrain_dense", lambda *a, **k: made.append(1) or pretrain(*a, **k)
+    )
+    first = encoder.make_encoder(cfg, tmp_path / "a", train_env.env, params)
+    again = encoder.make_encoder(cfg, tmp_path / "b", train_env.env, params)
+    assert made == [1]  # the second run read the cache
+    same = jax.tree_util.tree_map(np.array_equal, first.variables, again.variables)
+    assert all(jax.tree_util.tree_leaves(same))
+    assert (tmp_path / "b" / encoder.ENCODER_FILE).exists()  # the run keeps its own copy
+    # Another recipe is another entry; a torn entry is pretrained again, not trusted.
+    other = tiny_frozen(*recipe, "features.pretrain_steps=3")
+    assert encoder.dense_cache_path(other, train_env.env, params) != encoder.dense_cache_path(
+        cfg, train_env.env, params
+    )
+    cached = encoder.dense_cache_path(cfg, train_env.env, params)
+    cached.write_bytes(cached.read_bytes()[:50])
+    encoder.make_encoder(cfg, tmp_path / "c", train_env.env, params)
+    assert made == [1, 1]
+    encoder.load_encoder(cached, first.module, cfg.env.image_size)  # rewritten whole
+
+
 def test_uniform_cell_draws_every_allowed_cell_equally():
     mask = np.zeros((6, 5), bool)
     mask[0, :] = True  # a full line

@@ -101,14 +101,10 @@ def frozen(config: ml_collections.ConfigDict, frames: int = FROZEN_FRAMES):
     from experiments.configs import default  # a config module, not a package dependency
 
     d = default.get_config()
-    c = config
+    c = frozen_world(config)
     c.features = d.features
     c.features.backbone = _variant_backbone(d.model.variant)  # the imitation learners'
     c.model.backbone_kwargs = d.model.backbone_kwargs
-    c.env = d.env
-    c.data = d.data
-    c.eval = d.eval
-    c.view_table = d.view_table
     c.num_envs = 256
     c.total_steps = frames // (c.num_envs * c.rl.rollout_length)
     c.steps_per_chunk = 20 if c.total_steps % 20 == 0 else 10
@@ -121,6 +117,19 @@ def frozen(config: ml_collections.ConfigDict, frames: int = FROZEN_FRAMES):
     c.curriculum.steps = c.total_steps // 2
     c.optimizer.learning_rate = 1e-3  # heads only, as default.py's
     return c
+
+
+def frozen_world(config: ml_collections.ConfigDict) -> ml_collections.ConfigDict:
+    """`config` on `default.py`'s world and evaluation (its views, rooms, episodes and
+    view table): what the random walk needs to be evaluated beside the frozen learners."""
+    from experiments.configs import default
+
+    d = default.get_config()
+    config.env = d.env
+    config.data = d.data
+    config.eval = d.eval
+    config.view_table = d.view_table
+    return config
 
 
 def _variant_backbone(variant: str) -> str:
