@@ -14,7 +14,7 @@ import pytest
 from experiments.reproduce import stages as reproduce_stages
 from experiments.reproduce.__main__ import main as reproduce_main
 from experiments.reproduce.stages import Stage
-from neonav_jax.train import build
+from neonav_jax.train import build, encoder
 from neonav_jax.train.config import load_config
 
 
@@ -46,6 +46,7 @@ def test_the_cpu_plan_is_the_frozen_recipe_with_one_set_of_episodes(tmp_path):
         if name != "random_walk":
             assert build.frozen_features(cfg)
             assert cfg.features.pretrain_steps == sweep.base.features.pretrain_steps
+            assert encoder.encoder_seed(cfg) == sweep.base.seed  # one table for every seed
     gpu = reproduce_stages.baseline_config("td_a3c", 0, cpu=False)
     assert not build.frozen_features(gpu) and gpu.eval.episodes == 1000
 

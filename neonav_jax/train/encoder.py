@@ -50,6 +50,7 @@ __all__ = [
     "EncoderError",
     "backbone_of",
     "dense_targets",
+    "encoder_seed",
     "load_encoder",
     "make_encoder",
     "pretrain_dense",
@@ -128,7 +129,7 @@ def make_encoder(config, workdir: Path | None, train_env=None, env_params=None) 
     recipe = config.features.encoder
     if recipe not in RECIPES:
         raise ValueError(f"features.encoder must be one of {RECIPES}, got {recipe!r}")
-    key = jax.random.fold_in(jax.random.PRNGKey(config.seed), 0xE0C)
+    key = jax.random.fold_in(jax.random.PRNGKey(encoder_seed(config)), 0xE0C)
     t0 = time.perf_counter()
     cached = None
     if recipe == "random":
@@ -162,6 +163,13 @@ def make_encoder(config, workdir: Path | None, train_env=None, env_params=None) 
     return enc
 
 
+def encoder_seed(config) -> int:
+    """The seed the encoder is made with: ``features.encoder_seed`` if the config has it (the
+    frozen baselines: the imitation learners' encoder whatever their own seed), else
+    ``config.seed``."""
+    return int(config.features.get("encoder_seed", config.seed))
+
+
 def dense_cache_path(config, train_env, env_params) -> Path | None:
     """Where the render cache keeps the dense encoder of `config` (None: cache off).
 
@@ -182,7 +190,7 @@ def dense_cache_path(config, train_env, env_params) -> Path | None:
         "backbone": build.encoder_backbone(config),
         "backbone_kwargs": config.model.backbone_kwargs.to_dict(),
         "precision": config.get("precision", "float32"),
-        "seed": int(config.seed),
+        "seed": encoder_seed(config),
         "encoder_code": code.hexdigest(),
     }
     key = render_cache.render_key("dense_encoder", train_env, env_params, extra)

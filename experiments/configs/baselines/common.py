@@ -104,6 +104,9 @@ def frozen(config: ml_collections.ConfigDict, frames: int = FROZEN_FRAMES):
     c = frozen_world(config)
     c.features = d.features
     c.features.backbone = _variant_backbone(d.model.variant)  # the imitation learners'
+    # Their encoder's seed too, whatever the baseline's own: the reproduction's seeds of a
+    # baseline vary its heads and draws on one feature table, as a sweep group's seeds do.
+    c.features.encoder_seed = d.seed
     c.model.backbone_kwargs = d.model.backbone_kwargs
     c.num_envs = 256
     c.total_steps = frames // (c.num_envs * c.rl.rollout_length)
