@@ -31,7 +31,7 @@ evaluate-pretrained: $(VENV)/.base
 	$(PY) -m experiments.evaluate --workdir experiments/pretrained/default
 
 test: $(VENV)/.dev
-	$(PY) -m pytest -n 2 --dist loadgroup --durations=15 tests
+	$(PY) -m pytest -n 2 --dist loadgroup --durations=15 $(PYTEST_ARGS) tests
 
 lint: $(VENV)/.dev
 	$(VENV)/bin/ruff check . && $(VENV)/bin/ruff format --check .

@@ -2,7 +2,7 @@
 the improved model; three seeds each, one after another), the four learned baselines, the
 random walk, then every table, the claims and the figures (`report.reproduce`).
 
-    python -m experiments.reproduce run --cpu --workdir runs/cpu_claims [--stages ...]
+    python -m experiments.reproduce run --cpu --workdir runs/claims [--stages ...]
 
 Stages run one after another, each in its own folder under the workdir (``sweep/``,
 ``baselines/<name>/seed_<k>/``: every baseline, the random walk too, with the seeds of

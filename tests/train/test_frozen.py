@@ -221,31 +221,19 @@ def test_dense_targets_are_block_means_and_centre_ids():
         encoder.dense_targets(depth, sem, grid=3, max_depth=10.0)
 
 
-def test_a_short_dense_pretraining_lowers_its_loss(world):
-    cfg, enc, train_env, _, params = world
-    cfg = tiny_frozen("features.pretrain_steps=30", "features.pretrain_views=64")
-    c = cfg.features
-    module = encoder.backbone_of(cfg)
-    rgb, d, cls = encoder._dense_data(cfg, train_env.env, params, jax.random.PRNGKey(0))
-    assert rgb.shape == (64, 32, 32, 3) and d.shape == cls.shape == (64, 8, 8)
-    assert c.dense_grid == 8
-    assert 0 <= float(d.min()) and float(d.max()) <= 1 and int(cls.max()) > 3
-    pre = encoder.pretrain_dense(cfg, module, train_env.env, params, jax.random.PRNGKey(0))
-    changed = jax.tree_util.tree_map(
-        lambda a, b: bool(np.any(np.asarray(a) != np.asarray(b))),
-        enc.variables["params"],
-        pre.variables["params"],
-    )
-    assert any(jax.tree_util.tree_leaves(changed))
-
-
-def test_a_dense_encoder_is_made_once_per_recipe_and_then_read_from_the_cache(
+def test_a_dense_encoder_trains_once_per_recipe_and_is_then_read_from_the_cache(
     world, tmp_path, monkeypatch
 ):
+    """The dense recipe's data are the view's block depths and centre ids, its pretraining
+    moves the backbone, and a second run of the same recipe loads it from the render cache."""
     _, _, train_env, _, params = world
     monkeypatch.setenv("NEONAV_JAX_VIEW_CACHE", str(tmp_path / "cache"))
     recipe = ("features.encoder=dense", "features.pretrain_views=64", "features.pretrain_batch=8")
-    cfg = tiny_frozen(*recipe, "features.pretrain_steps=2")
+    cfg = tiny_frozen(*recipe, "features.pretrain_steps=30")
+    rgb, d, cls = encoder._dense_data(cfg, train_env.env, params, jax.random.PRNGKey(0))
+    assert rgb.shape == (64, 32, 32, 3) and d.shape == cls.shape == (64, 8, 8)
+    assert cfg.features.dense_grid == 8
+    assert 0 <= float(d.min()) and float(d.max()) <= 1 and int(cls.max()) > 3
     for d in "abc":
         (tmp_path / d).mkdir()
     made = []
@@ -254,13 +242,22 @@ def test_a_dense_encoder_is_made_once_per_recipe_and_then_read_from_the_cache(
         encoder, "pretrain_dense", lambda *a, **k: made.append(1) or pretrain(*a, **k)
     )
     first = encoder.make_encoder(cfg, tmp_path / "a", train_env.env, params)
+    # Pretraining moved every backbone weight from where `pretrain_dense` starts.
+    key = jax.random.fold_in(jax.random.PRNGKey(encoder.encoder_seed(cfg)), 0xE0C)
+    start = encoder._init(first.module, jax.random.split(key, 4)[1], cfg.env.image_size)
+    moved = jax.tree_util.tree_map(
+        lambda a, b: bool(np.any(np.asarray(a) != np.asarray(b))),
+        start["params"],
+        first.variables["params"],
+    )
+    assert all(jax.tree_util.tree_leaves(moved))
     again = encoder.make_encoder(cfg, tmp_path / "b", train_env.env, params)
     assert made == [1]  # the second run read the cache
     same = jax.tree_util.tree_map(np.array_equal, first.variables, again.variables)
     assert all(jax.tree_util.tree_leaves(same))
     assert (tmp_path / "b" / encoder.ENCODER_FILE).exists()  # the run keeps its own copy
     # Another recipe is another entry; a torn entry is pretrained again, not trusted.
-    other = tiny_frozen(*recipe, "features.pretrain_steps=3")
+    other = tiny_frozen(*recipe, "features.pretrain_steps=31")
     assert encoder.dense_cache_path(other, train_env.env, params) != encoder.dense_cache_path(
         cfg, train_env.env, params
     )

@@ -6,10 +6,12 @@ cosine decay, each compressed to the shorter run) at 1,500 steps (96,000 frames 
 seeds (one after another: faster than vmapped on a CPU), evaluated on the same 400 test-room
 episodes within 100 steps and within 1000 (Table 4).
 
-    python -m experiments.reproduce run --cpu --workdir runs/cpu_claims   # with the baselines
+    python -m experiments.sweep --config experiments/configs/sweeps/cpu_claims.py \
+        --workdir runs/cpu_claims/sweep
 
-or alone: ``python -m experiments.sweep --config experiments/configs/sweeps/cpu_claims.py
---workdir runs/cpu_claims/sweep``. A small-scale test of the direction of the claims, not of
+The end-to-end CPU claims of experiments/results/cpu_claims (made when `experiments.reproduce
+run --cpu` trained this sweep and the end-to-end baselines; it now trains the frozen-feature
+recipe, sweeps/frozen_claims.py). A small-scale test of the direction of the claims, not of
 the paper's full-size numbers (sweeps/reproduce.py is the GPU version).
 """
 
