@@ -110,7 +110,10 @@ def save_encoder(path: Path, encoder: Encoder, meta: dict) -> None:
 
 def load_encoder(path: Path, module: nn.Module, image_size: int) -> tuple[Encoder, dict]:
     """``(encoder, meta)`` from `path`, checked against `module`'s variable structure."""
-    like = _init(module, jax.random.PRNGKey(0), image_size)
+    # Shapes only: an initialisation would compile the backbone's init (40 programs, ~30 s
+    # on a cold cache) to be thrown away.
+    x = jax.ShapeDtypeStruct((2, image_size, image_size, 3), jnp.float32)
+    like = dict(jax.eval_shape(lambda x: module.init(jax.random.PRNGKey(0), x, train=False), x))
     variables, meta = params_file.read(path, "encoder", _FORMAT, like, EncoderError, _FIX)
     return Encoder(module, variables), meta
 
