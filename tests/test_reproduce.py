@@ -237,6 +237,9 @@ def test_baseline_curves_come_from_the_training_logs(tmp_path):
             {"step": 40, "train/sr": float("nan"), "train/episode_length": float("nan")},
         ]
         (wd / "metrics.jsonl").write_text("".join(json.dumps(x) + "\n" for x in logs))
+        (wd / "eval" / "train").mkdir()
+        train = {"learner": _tables(10 * v), "meta": {"max_steps": 100}}
+        (wd / "eval" / "train" / "tables.json").write_text(json.dumps(train))
         _workdir(root, f"baselines/random_walk/seed_{seed}", "random_walk", 0.01)
     out = report.reproduce(root, tmp_path / "out")
     data = out["tables"]["baseline_curves"]["data"]
@@ -247,4 +250,7 @@ def test_baseline_curves_come_from_the_training_logs(tmp_path):
     assert data["random_walk_sr"]["mean"] == pytest.approx(0.01)
     md = out["tables"]["baseline_curves"]["markdown"]
     assert "| TD-A3C | 3 | 7.0 ± 1.0 (n=3) -> 2.0 ± 1.0 (n=3) |" in md
+    # The same policies in the training rooms (eval/train/); the random walk has none here.
+    assert td["train_rooms_sr"]["mean"] == pytest.approx(0.2) and td["train_rooms_sr"]["n"] == 3
+    assert md.splitlines()[2].endswith("| 20.0 ± 10.0 (n=3) | not measured |")
     assert (tmp_path / "out" / "baselines.png").stat().st_size > 0

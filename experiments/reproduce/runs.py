@@ -63,6 +63,7 @@ class RunResult:
     budgets: dict[int, dict] = field(default_factory=dict)  # max_steps -> summary_tables
     metrics: list[dict] = field(default_factory=list)  # metrics.jsonl records
     episodes: list[dict] = field(default_factory=list)  # eval/episodes.json
+    train_tables: dict | None = None  # eval/train/tables.json: the same policy, training rooms
 
     @property
     def method(self) -> str:
@@ -111,6 +112,8 @@ def load_results(root: str | Path) -> list[RunResult]:
         for extra in sorted((wd / "eval").glob("test-step*-max*/tables.json")):
             e = _read_json(extra)
             res.budgets[int(e["meta"]["max_steps"])] = e["learner"]
+        if (wd / "eval" / "train" / "tables.json").exists():
+            res.train_tables = _read_json(wd / "eval" / "train" / "tables.json")["learner"]
         res.metrics = read_metrics(wd)
         if (wd / "eval" / "episodes.json").exists():
             res.episodes = _read_json(wd / "eval" / "episodes.json")

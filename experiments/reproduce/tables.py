@@ -263,6 +263,8 @@ def build_tables(runs: list[RunResult], fig11_baseline: str = "NeoNav") -> dict[
 
     # The learned baselines' training curves: did they learn, and where did they stop?
     rw = stat([r.tables["overall"]["sr"] for r in by.get("RW", [])])
+    train_sr = lambda rs: stat([r.train_tables["overall"]["sr"] for r in rs if r.train_tables])
+    rw_train = train_sr(by.get("RW", []))
     curves = {}
     for m in ("TD-A3C", "GLA3C", "LSTM-Nav", "HAUSR"):
         rs = [r for r in by.get(m, []) if train_curve(r)]
@@ -274,6 +276,7 @@ def build_tables(runs: list[RunResult], fig11_baseline: str = "NeoNav") -> dict[
         curves[m] = {
             "curves": [train_curve(r) for r in rs],
             "heldout_sr": stat([r.tables["overall"]["sr"] for r in rs]),
+            "train_rooms_sr": train_sr(rs),
             "curriculum": {
                 "start": cur.get("start"),
                 "final": cur.get("final"),
@@ -294,10 +297,12 @@ def build_tables(runs: list[RunResult], fig11_baseline: str = "NeoNav") -> dict[
                 f"{fmt_stat(len0, 1)} -> {fmt_stat(len1, 1)}",
                 fmt_stat(scale(v["heldout_sr"]), 1),
                 fmt_stat(scale(rw), 1),
+                fmt_stat(scale(v["train_rooms_sr"]), 1),
+                fmt_stat(scale(rw_train), 1),
             ]
         )
     out["baseline_curves"] = {
-        "data": {"methods": curves, "random_walk_sr": rw},
+        "data": {"methods": curves, "random_walk_sr": rw, "random_walk_train_sr": rw_train},
         "markdown": markdown_table(
             [
                 "model",
@@ -306,6 +311,8 @@ def build_tables(runs: list[RunResult], fig11_baseline: str = "NeoNav") -> dict[
                 "train episode length first -> last",
                 "held-out SR %",
                 "random walk held-out SR %",
+                "training-room SR %",
+                "random walk training-room SR %",
             ],
             crow,
         )
