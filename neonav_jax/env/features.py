@@ -112,9 +112,12 @@ def encoder_digest(module, variables, dtype: str) -> str:
 
 def _encode_all(encode: Callable, images: jax.Array, batch_size: int, dtype) -> jax.Array:
     """``[n, S, S, 3] uint8 -> [n, D] dtype`` in jitted batches of `batch_size` (a host loop,
-    so memory holds one batch of activations; the last batch is padded, not recompiled)."""
+    so memory holds one batch of activations; the last batch is padded, not recompiled).
+    Compiled fully optimised whatever XLA_FLAGS say: the tests compile at LLVM level 0, where
+    these convolutions ran several times slower (a tiny world's two tables: 19.6 s)."""
     n = images.shape[0]
-    run = jax.jit(lambda x: encode(x).astype(dtype))
+    opts = {"xla_backend_optimization_level": 3}
+    run = jax.jit(lambda x: encode(x).astype(dtype), compiler_options=opts)
     out = []
     for i in range(0, n, batch_size):
         chunk = images[i : i + batch_size]

@@ -80,7 +80,8 @@ def group_names(sweep) -> list[str]:
 
 def expand_runs(sweep, group: str) -> list[Run]:
     """The runs of `group`: the base config with the group's overrides and each combination of
-    the axes' values (their product, or zipped), validated."""
+    the axes' values (their product, or zipped), validated. On the frozen-feature path every
+    run's ``features.encoder_seed`` is the first run's: the group shares one encoder."""
     check_sweep(sweep)
     base = apply_overrides(sweep.base, list(sweep.groups[group]))
     axes = {a: list(v) for a, v in sweep.axes.items()}
@@ -101,4 +102,10 @@ def expand_runs(sweep, group: str) -> list[Run]:
         runs.append(Run(name=name, values=values, config=cfg))
     if len({r.name for r in runs}) != len(runs):
         raise ConfigError("config.axes: two runs have the same values (duplicate axis entries)")
+    if base.get("features", {}).get("frozen", False):
+        # A group makes one encoder, its first run's: each run's config names that encoder's
+        # seed, so that the run alone (its config.json) makes the same encoder and table.
+        seed = int(runs[0].config.features.get("encoder_seed", runs[0].config.seed))
+        for run in runs:
+            run.config.features.encoder_seed = seed
     return runs

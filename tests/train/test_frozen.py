@@ -23,20 +23,12 @@ from neonav_jax.train.config import ConfigError, apply_overrides, load_config, v
 pytestmark = pytest.mark.xdist_group("frozen")
 
 ROOT = Path(__file__).resolve().parents[2]
-FROZEN = (
-    "features.frozen=True",
-    "features.encoder=random",
-    "model.kwargs.generator=feature",
-    "total_steps=20",
-    "steps_per_chunk=5",
-    "checkpoint_every=10",
-    "eval.at_end=False",
-)
 
 
 def tiny_frozen(*extra: str):
-    cfg = load_config(ROOT / "experiments" / "configs" / "tiny.py")
-    return validate(apply_overrides(cfg, [*FROZEN, *extra]))
+    """tiny_frozen.py (20 steps in chunks of 5, checkpoints every 10), no final evaluation."""
+    cfg = load_config(ROOT / "experiments" / "configs" / "tiny_frozen.py")
+    return validate(apply_overrides(cfg, ["eval.at_end=False", *extra]))
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,5 @@
-"""The main job end to end with real subprocesses: kill -9, Ctrl-C and resume, refusals.
+"""The main job (its frozen-feature path, tiny) with real subprocesses: kill -9, Ctrl-C and
+resume, refusals.
 
 One uninterrupted run is the reference; an interrupted-and-resumed run of the same config must
 end with the same parameters and the same metrics.jsonl (which also shows that two runs of one
@@ -24,7 +25,7 @@ import pytest
 pytestmark = pytest.mark.xdist_group("resume")
 
 ROOT = Path(__file__).resolve().parents[2]
-TINY = ROOT / "experiments" / "configs" / "tiny.py"
+TINY = ROOT / "experiments" / "configs" / "tiny_frozen.py"  # make train's path, tiny
 ARGS = [
     "--config.total_steps=20",
     "--config.steps_per_chunk=5",

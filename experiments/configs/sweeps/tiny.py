@@ -1,14 +1,15 @@
-"""Tests: two runs of the tiny config (seeds 0 and 1, two alphas, two learning rates, zipped)
-trained together in one vmapped program; 10 steps, 8 evaluation episodes of at most 10 steps."""
+"""Tests: two runs of the tiny frozen-feature config (seeds 0 and 1, two alphas, two learning
+rates, zipped) trained together in one vmapped program; 10 steps, 8 evaluation episodes of at
+most 10 steps."""
 
 import ml_collections
 
-from experiments.configs import tiny
+from experiments.configs import tiny_frozen
 
 
 def get_config() -> ml_collections.ConfigDict:
     c = ml_collections.ConfigDict()
-    c.base = tiny.get_config()  # the run config every run starts from
+    c.base = tiny_frozen.get_config()  # the run config every run starts from
     c.base.total_steps = 10
     c.base.steps_per_chunk = 5
     c.base.checkpoint_every = 5
