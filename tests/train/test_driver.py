@@ -86,11 +86,14 @@ def imitation_config():
 
 
 def baseline_config():
-    """The golden baseline run: LSTM-Nav at `baselines.common.TINY`."""
+    """The golden baseline run: LSTM-Nav on frozen features (`baselines/frozen_lstm_nav.py`,
+    the CPU reproduction's path) at `baselines.common.TINY`, a random encoder. (On pixels, the
+    same network is held to this one by tests/train/test_frozen_baselines.py, and our trainer
+    learns over pixels in tests/test_gymnax_ppo.py.)"""
     from experiments.configs.baselines import common
 
-    c = load_config(CONFIGS / "baselines" / "lstm_nav.py")
-    return validate(apply_overrides(c, common.tiny(c)))
+    c = load_config(CONFIGS / "baselines" / "frozen_lstm_nav.py")
+    return validate(apply_overrides(c, [*common.tiny(c), "features.encoder=random"]))
 
 
 def test_imitation_matches_golden_and_resumes_exactly(tmp_path):
