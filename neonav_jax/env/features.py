@@ -184,7 +184,12 @@ def build_feature_table(
         valid = jnp.asarray(env.bank.goal_valid).reshape(-1, 1)
         return jnp.where(valid, feats, 0).astype(dt).reshape(n, t, k, dim)
 
-    extra = {"encoder": digest, "feature_dtype": dtype}
+    # features.py is not in the render key's code (`render_cache.code_files`): it is here.
+    extra = {
+        "encoder": digest,
+        "feature_dtype": dtype,
+        "features_code": render_cache.source_digest([__file__]),
+    }
     key_v = render_cache.render_key("feature_table", env, params, extra) if cache else None
     key_g = render_cache.render_key("goal_feature_table", env, params, extra) if cache else None
     feat = render_cache.cached_render(key_v, compute_views)

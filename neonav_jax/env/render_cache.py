@@ -4,8 +4,9 @@ loaded (a run's start, a resume, a second evaluation of the same rooms).
 The renders are pure functions of the bank, the camera, the env config and the code, so a
 table is stored under the SHA-256 of all of them: the bank's arrays, the camera fields of the
 params, `EnvConfig`, the image size and headings, the source of `neonav_jax/env` and
-`neonav_jax/scenes`, the jax and jaxlib versions, the backend and ``XLA_FLAGS`` (an XLA
-optimisation level changes a few pixels). Anything else changed renders anew.
+`neonav_jax/scenes` (less the modules no render reads: `code_files`), the jax and jaxlib
+versions, the backend and ``XLA_FLAGS`` (an XLA optimisation level changes a few pixels).
+Anything else changed renders anew.
 
 ``NEONAV_JAX_VIEW_CACHE`` is the folder (default ``~/.cache/neonav_jax/views``; ``off``
 disables it). Files are written atomically (a killed write leaves no entry), an unreadable one
@@ -32,6 +33,9 @@ __all__ = ["MAX_CACHE_BYTES", "cache_dir", "cached_render", "render_key"]
 MAX_CACHE_BYTES = 8 * 2**30
 _FORMAT = 1  # bump when the file layout changes
 _CODE = ("env", "scenes")  # the packages whose source a render depends on
+# ... less the modules no render reads: editing them must not throw away a 224 MiB table that
+# took minutes to render. The feature tables add features.py to their own key (its `extra`).
+_NOT_RENDERING = ("env/features.py", "env/gymnax_env.py", "env/metrics.py")
 _WARNED: set[str] = set()
 
 
@@ -52,14 +56,25 @@ def cache_dir() -> Path | None:
     return out
 
 
-def _code_digest() -> str:
+def code_files() -> list[Path]:
+    """The source files a render depends on, in the order they are hashed."""
+    root = Path(__file__).resolve().parents[1]
+    files = [f for pkg in _CODE for f in sorted((root / pkg).rglob("*.py"))]
+    return [f for f in files if f.relative_to(root).as_posix() not in _NOT_RENDERING]
+
+
+def source_digest(files) -> str:
+    """SHA-256 of `files`' names (relative to the package) and bytes."""
     root = Path(__file__).resolve().parents[1]
     h = hashlib.sha256()
-    for pkg in _CODE:
-        for f in sorted((root / pkg).rglob("*.py")):
-            h.update(f.relative_to(root).as_posix().encode())
-            h.update(f.read_bytes())
+    for f in files:
+        h.update(Path(f).resolve().relative_to(root).as_posix().encode())
+        h.update(Path(f).read_bytes())
     return h.hexdigest()
+
+
+def _code_digest() -> str:
+    return source_digest(code_files())
 
 
 def _render_flags() -> str:

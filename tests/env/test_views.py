@@ -157,3 +157,37 @@ def test_an_unusable_cache_folder_renders_and_says_so(toy_bank, tmp_path, monkey
     assert "cannot use" in capsys.readouterr().err
     fresh = build_view_table(env, env.default_params, verbose=False, cache=False)
     np.testing.assert_array_equal(np.asarray(table.rgb), np.asarray(fresh.rgb))
+
+
+def test_the_render_key_reads_the_rendering_code_and_the_feature_key_features_py(
+    toy_bank, tmp_path, monkeypatch
+):
+    """Editing a module no render reads (features.py, metrics, the gymnax adapter) keeps the
+    view tables; editing the renderer, or features.py for a feature table, is another key."""
+    from neonav_jax.env import features, render_cache
+
+    names = {f.name for f in render_cache.code_files()}
+    assert {"render.py", "views.py", "api.py", "core.py", "expert.py"} <= names
+    assert not names & {"features.py", "metrics.py", "gymnax_env.py"}
+    monkeypatch.setenv("NEONAV_JAX_VIEW_CACHE", str(tmp_path))
+    env = NavEnv(toy_bank, EnvConfig(image_size=8))
+    params = env.default_params
+    real_digest, real_key = render_cache.source_digest, render_cache.render_key
+    keys: dict[str, list[str]] = {}
+
+    def key(name, *a, **k):
+        keys.setdefault(name, []).append(real_key(name, *a, **k))
+        return keys[name][-1]
+
+    def edited(path):  # the digest as if `path` had other bytes
+        return lambda files: real_digest(files) + ("x" * any(str(f).endswith(path) for f in files))
+
+    monkeypatch.setattr(render_cache, "render_key", key)
+    enc = lambda x: x.reshape(x.shape[0], -1)[:, :4].astype(jnp.float32)  # noqa: E731
+    for path in ("env/features.py", "env/render.py", None):
+        monkeypatch.setattr(render_cache, "source_digest", edited(path) if path else real_digest)
+        features.build_feature_table(env, params, enc, "enc", dim=4, verbose=False)
+    view, feat = keys["view_table"], keys["feature_table"]
+    assert len(view) == len(feat) == 3
+    assert view[0] == view[2] != view[1]  # features.py edited: the same views; render.py: not
+    assert feat[0] != feat[2] and feat[1] != feat[2]  # either edit: other features
