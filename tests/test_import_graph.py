@@ -200,3 +200,27 @@ def test_relative_imports_and_package_inits(tmp_path):
 def test_no_project_import_inside_a_neonav_jax_function():
     _, hidden = graph()
     assert not hidden, "move these imports to the module top: " + ", ".join(hidden)
+
+
+def test_no_render_module_reaches_a_module_the_render_key_leaves_out():
+    """`render_cache` keys rendered tables by the source of the modules a render reads, less
+    `_NOT_RENDERING`: a rendering module that came to import one of those (directly or not)
+    would be served stale tables after an edit to it."""
+    from neonav_jax.env import render_cache
+
+    edges, _ = graph()
+    name = lambda f: ".".join(f.relative_to(ROOT).with_suffix("").parts)  # noqa: E731
+    rendering = {name(f).removesuffix(".__init__") for f in render_cache.code_files()}
+    left_out = {
+        "neonav_jax." + p.removesuffix(".py").replace("/", ".") for p in render_cache._NOT_RENDERING
+    }
+    assert left_out <= set(edges) and rendering <= set(edges)
+    seen, todo = set(), list(rendering)
+    while todo:  # everything the rendering modules import, transitively
+        m = todo.pop()
+        if m not in seen:
+            seen.add(m)
+            todo.extend(edges[m])
+    assert not seen & left_out, sorted(seen & left_out)
+    # the check sees such an import: features.py itself reaches views.py
+    assert "neonav_jax.env.views" in edges["neonav_jax.env.features"]

@@ -206,6 +206,7 @@ def _imitation_encoder(config, module: nn.Module, phase_dir: Path) -> Encoder:
     e2e = config.copy_and_resolve_references()
     with e2e.unlocked():
         e2e.features.frozen = False
+        e2e.seed = encoder_seed(config)  # as the random and dense recipes
         e2e.total_steps = config.features.pretrain_steps
         e2e.num_envs = config.features.pretrain_envs
         e2e.optimizer.decay_steps = 0

@@ -104,7 +104,8 @@ def expand_runs(sweep, group: str) -> list[Run]:
         raise ConfigError("config.axes: two runs have the same values (duplicate axis entries)")
     if base.get("features", {}).get("frozen", False):
         # A group makes one encoder, its first run's: each run's config names that encoder's
-        # seed, so that the run alone (its config.json) makes the same encoder and table.
+        # seed, so that the run alone (its config.json) makes the same encoder. (Procedural
+        # rooms are drawn from `seed` itself: a group's world has its first run's rooms.)
         seed = int(runs[0].config.features.get("encoder_seed", runs[0].config.seed))
         for run in runs:
             run.config.features.encoder_seed = seed

@@ -1,10 +1,10 @@
 """The actor-critic baselines on the frozen-feature path: a network without a backbone on
 looked-up features computes what the same network computes on the images, the encoder never
-trains, and a frozen baseline run trains and evaluates (its bit-exact resume: the golden
-LSTM-Nav run of tests/train/test_driver.py, on this path)."""
+trains, and a frozen baseline run trains, evaluates and resumes bit for bit."""
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import jax
@@ -127,3 +127,19 @@ def test_the_feature_env_auto_resets_without_rendering_a_goal(frozen_run):
         np.testing.assert_array_equal(np.asarray(obs["goal_feat"]), np.asarray(want))
         assert set(info["final_obs"]) == {"feat", "goal_feat", "room_type"}
     assert not np.asarray(state.goal_rgb).any()  # never rendered
+
+
+def test_a_resumed_frozen_baseline_equals_the_uninterrupted_one(frozen_run, tmp_path):
+    """TD-A3C's frame-history carry through a checkpoint (the golden LSTM-Nav run of
+    tests/train/test_driver.py resumes the LSTM carry on this path)."""
+    c, a, _ = frozen_run
+    b = tmp_path / "b"
+    shutil.copytree(a, b, ignore=shutil.ignore_patterns("eval", "*.png"))
+    steps = sorted(int(p.name) for p in (b / "checkpoints").iterdir() if p.name.isdigit())
+    shutil.rmtree(b / "checkpoints" / str(steps[-1]))  # as if killed after the one before
+    baselines.train_and_evaluate_rl(c, b)  # the encoder file and the tables reload
+    assert (a / "metrics.jsonl").read_text() == (b / "metrics.jsonl").read_text()
+    same = jax.tree_util.tree_map(
+        np.array_equal, _train_state(a / "checkpoints"), _train_state(b / "checkpoints")
+    )
+    assert all(jax.tree_util.tree_leaves(same))
