@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import shutil
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -38,7 +39,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from neonav_jax import losses, rollouts
-from neonav_jax.train import build, evaluation, imitation, loop, parallel
+from neonav_jax.train import build, encoder, evaluation, imitation, loop, parallel
 from neonav_jax.train.checkpoint import Checkpointer
 from neonav_jax.train.config import to_json
 from neonav_jax.train.sweep_config import Run, expand_runs, group_names
@@ -244,9 +245,13 @@ def _build_world(config, workdir: Path, key: str):
     under ``W/encoders/<digest>/``, resumable) and its feature tables."""
     if not build.frozen_features(config):
         return build.build_world(config)
-    folder = workdir / "encoders" / hashlib.sha256(key.encode()).hexdigest()[:12]
+    folder = _encoder_dir(workdir, key)
     folder.mkdir(parents=True, exist_ok=True)
     return feature_world(config, folder)
+
+
+def _encoder_dir(workdir: Path, key: str) -> Path:
+    return workdir / "encoders" / hashlib.sha256(key.encode()).hexdigest()[:12]
 
 
 def run_group(
@@ -287,9 +292,12 @@ def run_group(
     status = {}
     if any(start.values()) and status_path.exists():
         status = {r["name"]: r for r in json.loads(status_path.read_text())["runs"]}
+    enc_file = _encoder_dir(workdir, key) / encoder.ENCODER_FILE
     for run in runs:
         (gdir / run.name).mkdir(parents=True, exist_ok=True)
         (gdir / run.name / "config.json").write_text(to_json(run.config))
+        if enc_file.exists():  # frozen path: the run folder evaluates alone (experiments.evaluate)
+            shutil.copyfile(enc_file, gdir / run.name / encoder.ENCODER_FILE)
         st = status.get(run.name, {})
         if st.get("diverged_at") is not None and st["diverged_at"] > start[run.name]:
             st = {}

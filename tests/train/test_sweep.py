@@ -166,6 +166,21 @@ def _record(group, seed, alpha, sr, diverged=None):
     }
 
 
+def test_a_frozen_sweep_run_folder_evaluates_alone(swept, tmp_path):
+    """Each run folder holds its group's encoder, so `experiments.evaluate --workdir` reads it
+    as a single run's: its learner on the held-out rooms' features."""
+    from neonav_jax.train import encoder, workdir_eval
+
+    workdir, result = swept
+    run = workdir / "neonav" / result["runs"][-1]["run"]
+    (enc_dir,) = (workdir / "encoders").iterdir()
+    enc = (enc_dir / encoder.ENCODER_FILE).read_bytes()
+    assert (run / encoder.ENCODER_FILE).read_bytes() == enc
+    out = workdir_eval.evaluate_workdir(run, episodes=4, max_steps=10, strip=0)
+    tables = json.loads((out / "tables.json").read_text())
+    assert tables["learner"]["overall"]["episodes"] == 4
+
+
 def test_summary_statistics_over_seeds(tmp_path):
     recs = [
         _record("g", 0, 0.1, 0.2),
