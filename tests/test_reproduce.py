@@ -254,3 +254,33 @@ def test_baseline_curves_come_from_the_training_logs(tmp_path):
     assert td["train_rooms_sr"]["mean"] == pytest.approx(0.2) and td["train_rooms_sr"]["n"] == 3
     assert md.splitlines()[2].endswith("| 20.0 ± 10.0 (n=3) | not measured |")
     assert (tmp_path / "out" / "baselines.png").stat().st_size > 0
+
+
+def test_held_out_against_training_rooms_for_every_method(tmp_path):
+    """The generalisation table: each method's held-out SR beside its training-room SR, read
+    from a trainer's eval/train/ or a sweep run's ``train_rooms`` entry, and their gap."""
+    root = tmp_path / "results"
+    for seed, (held, train) in enumerate(((0.2, 0.6), (0.3, 0.8))):
+        wd = _workdir(root, f"sweep/improved/seed{seed}", "improved", held)
+        t = json.loads((wd / "eval" / "tables.json").read_text())
+        t["train_rooms"] = {"sr": train, "spl": train / 2, "episodes": 200}
+        (wd / "eval" / "tables.json").write_text(json.dumps(t))
+    wd = _workdir(root, "baselines/gla3c/seed_0", "gla3c", 0.1)
+    (wd / "eval" / "train").mkdir()
+    train = {"learner": _tables(0.25), "meta": {"max_steps": 100}}
+    (wd / "eval" / "train" / "tables.json").write_text(json.dumps(train))
+    _workdir(root, "baselines/random_walk/seed_0", "random_walk", 0.01)
+    out = report.reproduce(root, tmp_path / "out", figures=False)
+    gen = out["tables"]["generalisation"]
+    imp, gla = gen["data"]["Improved"], gen["data"]["GLA3C"]
+    assert imp["heldout_sr"]["mean"] == pytest.approx(0.25)
+    assert imp["train_rooms_sr"]["mean"] == pytest.approx(0.7) and imp["train_rooms_sr"]["n"] == 2
+    assert gla["train_rooms_sr"]["mean"] == pytest.approx(0.25)
+    assert gen["data"]["RW"]["train_rooms_sr"] is None
+    md = gen["markdown"]
+    assert "| Improved | 25.0 ± 7.1 (n=2) | 70.0 ± 14.1 (n=2) | 45.0 |" in md
+    assert "| RW | 1.0 (n=1) | not measured | - |" in md
+    assert (
+        "Held-out rooms against training rooms"
+        in (tmp_path / "out" / "reproduction.md").read_text()
+    )

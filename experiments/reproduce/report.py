@@ -65,6 +65,7 @@ def reproduce(
         "fig11": f"Figure 11: trajectory length / average reward (Baseline = {fig11_baseline})",
         "fig12": "Figure 12: collision rate / wall seconds per episode",
         "baseline_curves": "The learned baselines while training (baselines.png)",
+        "generalisation": "Held-out rooms against training rooms (SR % over episodes)",
     }
     for k, title in titles.items():
         sections += [f"## {title}", tables[k]["markdown"]]

@@ -63,7 +63,9 @@ class RunResult:
     budgets: dict[int, dict] = field(default_factory=dict)  # max_steps -> summary_tables
     metrics: list[dict] = field(default_factory=list)  # metrics.jsonl records
     episodes: list[dict] = field(default_factory=list)  # eval/episodes.json
-    train_tables: dict | None = None  # eval/train/tables.json: the same policy, training rooms
+    # the same policy in the training rooms: eval/train/tables.json, or a sweep run's
+    # tables.json "train_rooms" (as {"overall": ...})
+    train_tables: dict | None = None
 
     @property
     def method(self) -> str:
@@ -114,6 +116,8 @@ def load_results(root: str | Path) -> list[RunResult]:
             res.budgets[int(e["meta"]["max_steps"])] = e["learner"]
         if (wd / "eval" / "train" / "tables.json").exists():
             res.train_tables = _read_json(wd / "eval" / "train" / "tables.json")["learner"]
+        elif "train_rooms" in t:  # a sweep run's training-room episodes (overall numbers only)
+            res.train_tables = {"overall": t["train_rooms"]}
         res.metrics = read_metrics(wd)
         if (wd / "eval" / "episodes.json").exists():
             res.episodes = _read_json(wd / "eval" / "episodes.json")

@@ -379,5 +379,30 @@ def build_tables(runs: list[RunResult], fig11_baseline: str = "NeoNav") -> dict[
             rows,
         ),
     }
+    # Held-out rooms against training rooms, every method: the paper's theme, generalisation.
+    gen = {
+        m: {
+            "heldout_sr": stat([r.tables["overall"]["sr"] for r in rs]),
+            "train_rooms_sr": train_sr(rs),
+        }
+        for m, rs in by.items()
+    }
+    out["generalisation"] = {
+        "data": gen,
+        "markdown": markdown_table(
+            ["method", "held-out SR %", "training-room SR %", "gap (points)"],
+            [
+                [
+                    m,
+                    fmt_stat(scale(v["heldout_sr"]), 1),
+                    fmt_stat(scale(v["train_rooms_sr"]), 1),
+                    "-"
+                    if not (v["heldout_sr"] and v["train_rooms_sr"])
+                    else f"{100 * (v['train_rooms_sr']['mean'] - v['heldout_sr']['mean']):.1f}",
+                ]
+                for m, v in gen.items()
+            ],
+        ),
+    }
     out["runs"] = {m: [str(r.path) for r in rs] for m, rs in by.items()}
     return out
