@@ -184,10 +184,39 @@ def test_welch_interval_equals_scipy():
     want = st.ttest_ind(a, b, equal_var=False).confidence_interval(0.95)
     assert got["diff"] == pytest.approx(a.mean() - b.mean())
     assert (got["low"], got["high"]) == pytest.approx((want.low, want.high), rel=1e-9)
-    # a fixed number (the random walk's one evaluation, a threshold) adds no variance
-    fixed = difference(s(a), {"mean": 1.0, "std": 0.0, "n": 1})
+    # a fixed number (a threshold) adds no variance: the one-sample interval
+    fixed = difference(s(a), {"mean": 1.0, "std": 0.0, "n": 1, "fixed": True})
     one = st.ttest_1samp(a, 1.0).confidence_interval(0.95)
     assert (fixed["low"], fixed["high"]) == pytest.approx((one.low - 1.0, one.high - 1.0))
+    assert not fixed["borrowed"]
+
+
+def test_one_seed_borrows_the_other_sides_spread():
+    """A method with one run is not an exact number: it takes the other side's seed variance,
+    which is scipy's pooled (equal-variance) two-sample interval, so a single seed cannot make
+    a claim "held" that the same spread on both sides would not."""
+    from scipy import stats as st
+
+    from experiments.reproduce.intervals import (
+        HELD,
+        INCONCLUSIVE,
+        difference,
+        fmt_difference,
+        verdict,
+    )
+
+    a = np.array([3.1, 4.0, 5.2, 4.4])
+    s = lambda x: {"mean": x.mean(), "std": x.std(ddof=1), "n": len(x)}  # noqa: E731
+    got = difference(s(a), {"mean": 1.0, "std": 0.0, "n": 1})
+    want = st.ttest_ind(a, [1.0], equal_var=True).confidence_interval(0.95)
+    assert got["borrowed"] and "one seed" in fmt_difference(got)
+    assert (got["low"], got["high"]) == pytest.approx((want.low, want.high), rel=1e-9)
+    flipped = difference({"mean": 1.0, "std": 0.0, "n": 1}, s(a))
+    assert (flipped["low"], flipped["high"]) == pytest.approx((-want.high, -want.low), rel=1e-9)
+    # the same difference read as exact would be "held"; with the borrowed spread it is not
+    near = {"mean": a.mean() - 1.5, "std": 0.0, "n": 1}
+    assert verdict([difference(s(a), {**near, "fixed": True})]) == HELD
+    assert verdict([difference(s(a), near)]) == INCONCLUSIVE
 
 
 def test_empty_results_are_not_measured_and_files_are_written(tmp_path):

@@ -19,7 +19,7 @@ VERDICTS = ("held", "did not hold", INCONCLUSIVE, NO_COUNTERPART, NM)
 
 def _point(value: float) -> dict:
     """A fixed number (a threshold) as a stat: one value, no spread."""
-    return {"mean": float(value), "std": 0.0, "n": 1}
+    return {"mean": float(value), "std": 0.0, "n": 1, "fixed": True}
 
 
 def _compare(pairs, digits: int = 1) -> tuple[str, str]:
