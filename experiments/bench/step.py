@@ -274,7 +274,7 @@ def components(cfg, world) -> dict[str, float]:
 
 #: The frozen rows' variants beside the config as it is: one knob each (the heads only).
 FROZEN_VARIANTS = (
-    ("KL (neonav heads)", ("model.variant=neonav",)),
+    ("Sinkhorn (improved heads)", ("model.variant=improved",)),
     ("no generative part (ablation_a heads)", ("model.variant=ablation_a",)),
 )
 

@@ -1,13 +1,19 @@
-"""What `make train` runs: the improved model on a frozen encoder's features, CPU-sized.
+"""What `make train` runs: NeoNav with a ResNeSt encoder and the KL term on a frozen
+encoder's features, CPU-sized.
+
+The variant is the best one measured on this path (docs/learning.md F4, F5: three seeds of
+each at this recipe): NeoNav with split attention (ResNeSt + KL, the paper's Figure 8 C).
+The paper's improved model (CSP-ResNeSt + Sinkhorn) is one override away,
+`--config.model.variant=improved`, and scored lower here.
 
 Three phases (docs/learning.md has the experiments behind each choice):
-1. the encoder: the improved variant's CSP-ResNeSt backbone at CPU width, pretrained on the
-   training rooms' views to predict coarse depth and semantic categories (`features.encoder`
-   "dense"; no ImageNet weights can be fetched, so this world makes its own);
+1. the encoder: the variant's ResNeSt backbone at CPU width, pretrained on the training rooms'
+   views to predict coarse depth and semantic categories (`features.encoder` "dense"; no
+   ImageNet weights can be fetched, so this world makes its own);
 2. the feature tables: every view of the 80 training and 40 held-out rooms encoded once;
-3. the heads: the NeoNav CVAE with the Sinkhorn term at the paper's weights, its generator
-   making the next view's feature (as NeoNav's public code does), trained by imitation on
-   5,120,000 frames, DAgger, a start-distance curriculum and a cosine learning-rate decay.
+3. the heads: the NeoNav CVAE with the KL term of equation 4, its generator making the next
+   view's feature (as NeoNav's public code does), trained by imitation on 5,120,000 frames,
+   DAgger, a start-distance curriculum and a cosine learning-rate decay.
 The end-to-end path (the backbone trained with the heads on pixels) is `end_to_end.py`.
 """
 
@@ -16,6 +22,7 @@ from experiments.configs import base
 
 def get_config():
     c = base.cpu_improved()
+    c.model.variant = "neonav_resnest"  # = ablation_c; "improved" for CSP-ResNeSt + Sinkhorn
     c.features.frozen = True
     c.features.encoder = "dense"
     c.features.pretrain_steps = 600
@@ -35,6 +42,7 @@ def get_config():
     c.chunk_loop = "scan"  # no convolution in the step: one lax.scan per chunk
     c.checkpoint_every = 2_500
     c.eval_every = 5_000
+    c.eval.episodes = 1000  # the claims sweep's held-out episodes: SR to about +-1.5 points
     c.eval.episodes_during_training = 200
     c.log_every = 500
     return c

@@ -86,24 +86,30 @@ def cpu(config: ml_collections.ConfigDict) -> list[str]:
     return over + [f"total_steps={steps}", f"curriculum.steps={steps // 2}"]
 
 
+#: The variant whose backbone the frozen baselines' encoder is (`frozen`).
+BASELINE_ENCODER_VARIANT = "improved"
+
 #: The frozen-feature recipe's frame budget per learned baseline (CPU; `frozen`).
 FROZEN_FRAMES = 2_048_000
 
 
 def frozen(config: ml_collections.ConfigDict, frames: int = FROZEN_FRAMES):
     """`config` (a learned baseline) on the imitation learners' frozen-feature path: the
-    encoder of `default.py` (its backbone, width, views, rooms, dense pretraining and seed, so
-    that the feature tables are the same and come from the render cache), the network's
-    heads over the looked-up features, 256 envs for `frames` frames, default.py's
-    evaluation, the curriculum from 3 to 30 actions over the first half of the updates, and
-    the paper's reward. TD-A3C's authors trained the same way, on stored ResNet-50 features.
+    encoder of `default.py`'s recipe on the improved model's backbone (its width, views,
+    rooms, dense pretraining and seed: the claims sweep's improved group's feature tables,
+    from the render cache), the network's heads over the looked-up features, 256 envs for
+    `frames` frames, default.py's evaluation, the curriculum from 3 to 30 actions over the
+    first half of the updates, and the paper's reward. TD-A3C's authors trained the same
+    way, on stored ResNet-50 features.
     """
     from experiments.configs import default  # a config module, not a package dependency
 
     d = default.get_config()
     c = frozen_world(config)
     c.features = d.features
-    c.features.backbone = _variant_backbone(d.model.variant)  # the imitation learners'
+    # The improved model's encoder (CSP-ResNeSt), whatever variant make train runs: the paper
+    # compares the baselines with it (Tables 1-4), and their runs stay one world.
+    c.features.backbone = _variant_backbone(BASELINE_ENCODER_VARIANT)
     # Their encoder's seed too, whatever the baseline's own: the reproduction's seeds of a
     # baseline vary its heads and draws on one feature table, as a sweep group's seeds do.
     c.features.encoder_seed = d.seed

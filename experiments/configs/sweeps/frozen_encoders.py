@@ -26,6 +26,10 @@ from experiments.configs.sweeps.common import over_seeds
 
 def base(steps: int = 10_000) -> ml_collections.ConfigDict:
     c = default.get_config()
+    # The recipe's rows (docs/learning.md F2) were measured on the improved variant over 400
+    # held-out episodes, before default.py moved to ResNeSt + KL and 1,000 episodes.
+    c.model.variant = "improved"
+    c.eval.episodes = 400
     c.total_steps = steps
     c.optimizer.decay_steps = steps
     c.curriculum.steps = steps // 2  # as default.py: half the run
