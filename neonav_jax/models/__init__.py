@@ -59,6 +59,9 @@ VARIANTS: dict[str, Variant] = {
     "neonav": Variant("neonav", "resnet50", "kl", "NeoNav: ResNet-50 + KL (equation 4)"),
     "neonav_resnest": Variant("neonav", "resnest50", "kl", "NeoNav with ResNeSt-50 + KL"),
     "neonav_csp": Variant("neonav", "csp_resnest50", "kl", "NeoNav with CSP-ResNeSt-50 + KL"),
+    "neonav_resnest_sinkhorn": Variant(
+        "neonav", "resnest50", "sinkhorn", "NeoNav with ResNeSt-50 + Sinkhorn (equation 11)"
+    ),
     "neonav_sinkhorn": Variant(
         "neonav", "resnet50", "sinkhorn", "NeoNav: ResNet-50 + Sinkhorn (equation 11)"
     ),
