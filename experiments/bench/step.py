@@ -21,7 +21,9 @@ knob at a time, all in this one process, so each ratio is against a row of the s
 ``frozen_rows``: the frozen-feature path (`--frozen-config`, default.py: every view's feature
 computed once, the heads trained on lookups), as it is, at other batch sizes and with other
 heads, each with ``vs_end_to_end``: its frames/s over the end-to-end config's last row
-(``<config>.py as it is``) of the same run.
+(``<config>.py as it is``) of the same run. They are timed first, in a process that has
+compiled nothing else (after the end-to-end rows they read 1.5x below the training run's own
+chunks).
 
 Every row carries its roofline (`roofline`): FLOPs and bytes accessed per frame from XLA's
 cost analysis of the compiled step (divided by the frames it consumes), the achieved GFLOP/s
@@ -279,10 +281,10 @@ FROZEN_VARIANTS = (
 )
 
 
-def frozen_rows(args, e2e_row: dict | None, ceil) -> list[dict[str, Any]]:
+def frozen_rows(args, ceil) -> list[dict[str, Any]]:
     """The frozen-feature path's training chunk (`features.frozen`: feature lookups, heads
     only): the config as it is, other batch sizes and head variants, each with its frames/s
-    and ``vs_end_to_end``, the ratio to the end-to-end config's row of this same run. The
+    (`run` adds ``vs_end_to_end``, the ratio to the end-to-end row of the same run). The
     encoder is a random one (its values do not change the step's cost)."""
     import tempfile
     from pathlib import Path
@@ -311,11 +313,8 @@ def frozen_rows(args, e2e_row: dict | None, ceil) -> list[dict[str, Any]]:
         row = _time_chunk(c, (train_env, params), learner, args.steps, args.repeats, False, ceil)
         row = {"name": row_name, "variant": c.model.variant, **row}
         row["feature_table_mb"] = train_env.table.nbytes / 2**20
-        if e2e_row is not None:
-            row["vs_end_to_end"] = row["frames_per_s"] / e2e_row["frames_per_s"]
         out.append(row)
-        ratio = f", x{row['vs_end_to_end']:.1f} the end-to-end row" if e2e_row else ""
-        print(f"[step] {row_name}: {row['frames_per_s']:,.0f} frames/s{ratio}")
+        print(f"[step] {row_name}: {row['frames_per_s']:,.0f} frames/s")
     return out
 
 
@@ -332,12 +331,19 @@ def run(args) -> dict[str, Any]:
         f"[step] ceilings: matmul {ceil['matmul_gflops']:.1f} GFLOP/s, bandwidth "
         f"{ceil['bandwidth_gbs']:.1f} GB/s"
     )
+    # The frozen rows first: timed after the end-to-end rows in the same process they read
+    # 1.5x below make train's own chunks (9,613 against 14,692 frames/s at a22d996), and
+    # 13,900 first, as in a fresh process. The ratio is filled in once both are measured.
+    frozen = frozen_rows(args, ceil)
     e2e = rows(args, cfg, world, ceil)
+    for row in frozen:
+        row["vs_end_to_end"] = row["frames_per_s"] / e2e[-1]["frames_per_s"]
+        print(f"[step] {row['name']}: x{row['vs_end_to_end']:.1f} the end-to-end row")
     result = {
         "config": args.config if not args.quick else "tiny",
         "ceilings": ceil,
         "rows": e2e,
-        "frozen_rows": frozen_rows(args, e2e[-1], ceil),
+        "frozen_rows": frozen,
         "backbone": backbone_roofline(cfg, ceil),
     }
     if not args.no_components:

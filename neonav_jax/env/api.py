@@ -19,7 +19,17 @@ from neonav_jax.env import core, expert, render, render_cache
 from neonav_jax.env.core import EnvConfig, EnvParams, EnvState
 from neonav_jax.scenes.bank import CELL_SIZE, SceneBank
 
-__all__ = ["NavEnv", "AutoReset", "Wrapper", "EnvConfig", "EnvParams", "EnvState", "uniform_cell"]
+__all__ = [
+    "NavEnv",
+    "AutoReset",
+    "Wrapper",
+    "EnvConfig",
+    "EnvParams",
+    "EnvState",
+    "start_line_counts",
+    "uniform_cell",
+    "uniform_cell_of",
+]
 
 
 def _scene_name(bank: SceneBank, n: int) -> str:
@@ -60,11 +70,38 @@ def uniform_cell(key: jax.Array, mask: jax.Array) -> jax.Array:
     one categorical over all ``L * W`` entries from ``L + W`` random numbers instead of
     ``L * W`` (a start draw over 4 headings x a room's cells took 7,396 a reset).
     """
+    return uniform_cell_of(key, mask.sum(-1), lambda line: mask[line])
+
+
+def uniform_cell_of(key: jax.Array, counts: jax.Array, line_mask) -> jax.Array:
+    """`uniform_cell` from the per-line counts ``[L] int32`` and ``line_mask(line) -> [W]
+    bool`` (one line of the mask), for callers that know the counts without the mask: the
+    same random numbers, so the same draw."""
     k_line, k_col = jax.random.split(key)
-    counts = mask.sum(-1)
     line = jax.random.categorical(k_line, jnp.where(counts > 0, jnp.log(counts), -jnp.inf))
-    col = jax.random.categorical(k_col, jnp.where(mask[line], 0.0, -jnp.inf))
-    return (line * mask.shape[1] + col).astype(jnp.int32)
+    row = line_mask(line)
+    col = jax.random.categorical(k_col, jnp.where(row, 0.0, -jnp.inf))
+    return (line * row.shape[0] + col).astype(jnp.int32)
+
+
+def start_line_counts(dist: np.ndarray, unreachable: int) -> np.ndarray:
+    """``[N, T, G', nh * H, D + 2]`` uint8/int16 where entry ``[..., line, k]`` counts the
+    cells of `line` (a heading and row of an episode's field) whose finite distance is below
+    k, D the largest finite distance: a start draw then reads the count of cells in a
+    distance window from two entries a line instead of scanning the ``nh * H * W`` field."""
+    *lead, nh, h, w = dist.shape
+    d = dist.reshape(-1, nh * h, w)
+    top = int(d[d != unreachable].max(initial=0))
+    dtype = np.uint8 if w <= np.iinfo(np.uint8).max else np.int16
+    out = np.zeros((d.shape[0], nh * h, top + 2), dtype)
+    for i in range(d.shape[0]):  # one field at a time: a bincount per line, then cumulative
+        f = d[i].astype(np.int64)
+        lines = np.broadcast_to(np.arange(nh * h)[:, None], f.shape)
+        ok = f != unreachable
+        hist = np.zeros((nh * h, top + 1), np.int64)
+        np.add.at(hist, (lines[ok], f[ok]), 1)
+        out[i, :, 1:] = np.cumsum(hist, -1)
+    return out.reshape(*lead, nh * h, top + 2)
 
 
 class NavEnv:
@@ -121,6 +158,9 @@ class NavEnv:
         pool = ids[target_ok[ids].any(-1)]
         if pool.size == 0:
             raise ValueError("no scene in EnvConfig.scene_ids has a target that reset can draw")
+        # The start draw's per-line counts by distance: about `dist`'s bytes again (56 MiB for
+        # the 80 training rooms); the frozen training step at 256 envs 17.6 -> 15.0 ms.
+        self.line_counts = jnp.asarray(start_line_counts(d, self.unreachable))
         self.goal_ok = jnp.asarray(goal_ok)
         self.target_ok = jnp.asarray(target_ok)
         self.scene_pool = jnp.asarray(pool, dtype=jnp.int32)
@@ -221,15 +261,31 @@ class NavEnv:
         neg = jnp.float32(-jnp.inf)
         target = jax.random.categorical(k_target, jnp.where(self.target_ok[scene], 0.0, neg))
         goal = jax.random.categorical(k_goal, jnp.where(self.goal_ok[scene, target], 0.0, neg))
-        d = expert.goal_field(self.dist, scene, target, goal).astype(jnp.int32).reshape(-1)
-        base = (d != self.unreachable) & (d >= 1)
-        within = base & (d >= params.min_start_distance) & (d <= params.max_start_distance)
-        mask = jnp.where(jnp.any(within), within, base)
+        # A uniform draw over the states within the start-distance bounds (or, if none is,
+        # over every reachable state outside the success region), as `uniform_cell` over the
+        # field's [nh * H, W] mask, but read from `line_counts` and one line of the field.
+        index = goal if self.dist.shape[2] > 1 else 0
+        top = self.line_counts.shape[-1] - 1
+        lo = jnp.clip(jnp.maximum(params.min_start_distance, 1), 0, top)
+        hi = jnp.clip(params.max_start_distance + 1, 0, top)
+        cum = lambda k: self.line_counts[scene, target, index, :, k].astype(jnp.int32)  # [nh*H]
+        within = jnp.maximum(cum(hi) - cum(lo), 0)
+        any_within = jnp.any(within > 0)
+        counts = jnp.where(any_within, within, cum(top) - cum(1))
         h_cells, w_cells = self.dist.shape[-2:]
-        s = uniform_cell(k_start, mask.reshape(-1, w_cells))
+        field = expert.goal_field(self.dist, scene, target, goal).reshape(-1, w_cells)
+
+        def line_mask(line):
+            d = field[line].astype(jnp.int32)
+            base = (d != self.unreachable) & (d >= 1)
+            inside = (d >= params.min_start_distance) & (d <= params.max_start_distance)
+            return jnp.where(any_within, base & inside, base)
+
+        s = uniform_cell_of(k_start, counts, line_mask)
         heading, rc = jnp.divmod(s, h_cells * w_cells)
         row, col = jnp.divmod(rc, w_cells)
         pos = jnp.stack([row, col]).astype(jnp.int32)
+        shortest = field[heading * h_cells + row, col].astype(jnp.int32)
         size = self.image_size
         if goal_rgb is None:
             goal_rgb = jnp.zeros((size, size, 3), jnp.uint8)
@@ -244,7 +300,7 @@ class NavEnv:
             prev_action=i32(-1),
             collisions=i32(0),
             ret=jnp.float32(0.0),
-            shortest=d[s].astype(jnp.int32),
+            shortest=shortest,
             start=jnp.stack([row, col, heading]).astype(jnp.int32),
             goal_rgb=goal_rgb,
             done=jnp.array(False),

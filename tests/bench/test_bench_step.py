@@ -43,3 +43,8 @@ def test_quick_step_suite_writes_rows(tmp_path):
     assert res["rows"][-1]["same_as"] == "view_table"
     assert res["rows"][-1]["frames_per_s"] == res["rows"][2]["frames_per_s"]
     assert "components_ms" not in res
+    # the frozen path's rows, timed first, carry their ratio to the end-to-end row of this run
+    assert res["frozen_rows"]
+    for r in res["frozen_rows"]:
+        want = r["frames_per_s"] / res["rows"][-1]["frames_per_s"]
+        assert math.isclose(r["vs_end_to_end"], want, rel_tol=1e-9)

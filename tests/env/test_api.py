@@ -73,6 +73,39 @@ def test_reset_draws_valid_episodes(mode_env, toy_bank, key, reference):
     np.testing.assert_array_equal(np.asarray(obs["goal_rgb"][0]), np.asarray(rgb))
 
 
+def _mask_draw(env, key, params):
+    """The start draw as a scan of the whole field (`uniform_cell` over the ``[nh * H, W]``
+    mask): what `NavEnv.reset_state` reads from its per-line counts instead."""
+    from neonav_jax.env.api import uniform_cell
+    from neonav_jax.env.expert import goal_field
+
+    st = env.reset_state(key, params)  # the scene, target and goal draws come first
+    k_start = jax.random.split(key, 4)[3]
+    d = goal_field(env.dist, st.scene, st.target, st.goal).astype(jnp.int32).reshape(-1)
+    base = (d != env.unreachable) & (d >= 1)
+    within = base & (d >= params.min_start_distance) & (d <= params.max_start_distance)
+    mask = jnp.where(jnp.any(within), within, base)
+    s = uniform_cell(k_start, mask.reshape(-1, env.dist.shape[-1]))
+    return s, d[s]
+
+
+@pytest.mark.parametrize("bounds", [(1, 1_000_000), (3, 4), (2, 2), (5, 3), (900, 1000), (-5, 0)])
+def test_start_draw_from_line_counts_is_the_field_scan(mode_env, key, bounds):
+    """The same keys give the same start state and shortest distance as a scan of the field,
+    inside the bounds, on an empty window (the fallback to any reachable state) and past
+    the largest distance."""
+    env = mode_env
+    params = env.default_params.replace(min_start_distance=bounds[0], max_start_distance=bounds[1])
+    keys = jax.random.split(key, 512)
+    st = jax.jit(jax.vmap(env.reset_state, in_axes=(0, None)))(keys, params)
+    s_ref, d_ref = jax.jit(jax.vmap(lambda k: _mask_draw(env, k, params)))(keys)
+    h, w = env.dist.shape[-2:]
+    s = (np.asarray(st.heading) * h + np.asarray(st.pos[:, 0])) * w + np.asarray(st.pos[:, 1])
+    np.testing.assert_array_equal(s, np.asarray(s_ref))
+    np.testing.assert_array_equal(np.asarray(st.shortest), np.asarray(d_ref))
+    assert len(set(s.tolist())) > 8  # many states drawn, not one
+
+
 def test_start_distance_bounds(env, key):
     params = env.default_params.replace(min_start_distance=3, max_start_distance=4)
     _, st = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(jax.random.split(key, 128), params)
