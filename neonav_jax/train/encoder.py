@@ -23,6 +23,7 @@ heads) loads it instead of pretraining again.
 from __future__ import annotations
 
 import hashlib
+import inspect
 import math
 import shutil
 import time
@@ -39,7 +40,7 @@ from tqdm.auto import tqdm
 from neonav_jax.env import EnvParams, render_cache
 from neonav_jax.env.features import encoder_digest
 from neonav_jax.models.backbones import get_backbone
-from neonav_jax.models.neonav import normalize_images
+from neonav_jax.models.neonav import IMAGENET_MEAN, IMAGENET_STD, normalize_images
 from neonav_jax.scenes.categories import CATEGORIES
 from neonav_jax.train import build, imitation, loop, params_file
 
@@ -173,21 +174,30 @@ def encoder_seed(config) -> int:
     return int(config.features.get("encoder_seed", config.seed))
 
 
+def encoder_code_files() -> list[Path]:
+    """The source files of a dense encoder: this module, the backbones and their layers."""
+    models = Path(__file__).resolve().parents[1] / "models"
+    return [Path(__file__), *sorted((models / "backbones").rglob("*.py")), models / "layers.py"]
+
+
 def dense_cache_path(config, train_env, env_params) -> Path | None:
     """Where the render cache keeps the dense encoder of `config` (None: cache off).
 
     The key is the render key of the training rooms and camera (`render_cache.render_key`:
     the bank, the env config, jax and the env code) plus what else the recipe reads: its
     ``features.pretrain_*`` and ``dense_grid`` settings, the backbone and its kwargs, the
-    precision, the seed and the source of this module and of `neonav_jax.models`."""
+    precision, the seed and the source the encoder runs (`encoder_code_files` and
+    `normalize_images`): not the heads' modules, so a new variant or head keeps it."""
     folder = render_cache.cache_dir()
     if folder is None:
         return None
     f = config.features
-    root = Path(__file__).resolve().parents[1]
     code = hashlib.sha256()
-    for src in [Path(__file__), *sorted((root / "models").rglob("*.py"))]:
+    for src in encoder_code_files():
         code.update(src.read_bytes())
+    # the one function of the heads' module the encoder reads, and its constants
+    code.update(inspect.getsource(normalize_images).encode())
+    code.update(repr((IMAGENET_MEAN, IMAGENET_STD)).encode())
     extra = {
         "recipe": {k: f[k] for k in sorted(f) if k.startswith("pretrain_") or k == "dense_grid"},
         "backbone": build.encoder_backbone(config),

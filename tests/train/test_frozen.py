@@ -326,3 +326,35 @@ def test_goal_diff_feeds_the_difference_to_the_classifier():
     want = first @ v["params"]["classifier"]["logits"]["kernel"]
     want = want + v["params"]["classifier"]["logits"]["bias"]
     np.testing.assert_allclose(np.asarray(h), np.asarray(want), rtol=1e-5, atol=1e-6)
+
+
+def test_dense_encoder_key_covers_every_module_the_backbones_import():
+    """The dense encoder's cache key hashes `encoder_code_files` (plus `normalize_images`),
+    not the heads' modules: every `neonav_jax.models` module those files import must be in
+    it, or an edit there would leave a stale encoder in the cache."""
+    import ast
+    from pathlib import Path
+
+    from neonav_jax.train import encoder
+
+    files = {f.resolve() for f in encoder.encoder_code_files()}
+    root = Path(encoder.__file__).resolve().parents[1]
+    names = {p.name for p in files}
+    assert {"resnest.py", "csp.py", "resnet.py", "layers.py", "encoder.py"} <= names
+    assert "neonav.py" not in names and "baselines.py" not in names
+    for f in files:
+        for node in ast.walk(ast.parse(f.read_text())):
+            if isinstance(node, ast.ImportFrom) and (node.module or "").startswith(
+                "neonav_jax.models"
+            ):
+                mod = root.parent / Path(*node.module.split("."))
+                target = mod.with_suffix(".py") if mod.with_suffix(".py").exists() else mod
+                if target.name == "neonav.py":  # only normalize_images and its constants
+                    assert {a.name for a in node.names} <= {
+                        "IMAGENET_MEAN",
+                        "IMAGENET_STD",
+                        "normalize_images",
+                    }, f
+                    continue
+                target = target / "__init__.py" if target.is_dir() else target
+                assert target.resolve() in files, (f.name, node.module)
