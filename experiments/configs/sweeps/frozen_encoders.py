@@ -10,9 +10,10 @@ frozen-feature default, three seeds each, the same held-out and training-room ep
   iTHOR training rooms (their views rendered and encoded once too; the encoder pretrains on
   all of them).
 
-The two trained recipes take about the same wall time here (about a minute and a half each on
-2 cores). Each group's encoder is made once (seed 0) and its three seeds train heads on it,
-vmapped in one program; the heads train on half of `default.py`'s frames (2,560,000 a run).
+The imitation phase took 3 min 17 s here (commit 853d1ae), the dense pretraining 73 s for
+`default.py`'s ResNeSt encoder (b8f837b). Each group's encoder is made once (seed 0) and its
+three seeds train heads on it, vmapped in one program; the heads train on half of
+`default.py`'s frames (2,560,000 a run).
 
     python -m experiments.sweep --config experiments/configs/sweeps/frozen_encoders.py \
         --workdir runs/frozen_encoders
