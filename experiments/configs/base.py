@@ -67,6 +67,9 @@ def get_config() -> ml_collections.ConfigDict:
     c.num_envs = 256  # B: envs stepped together; one env step of B envs = one minibatch
     c.total_steps = 20_000  # optimizer steps; frames = total_steps * num_envs
     c.steps_per_chunk = 100  # scan length of one jitted call
+    # New episodes' starts drawn for the finished envs only, this many per pass (the same
+    # draws as for all B; 7-20 % of 256 envs finish a step): 0 draws all B every step.
+    c.reset_block = 32
     # The learner drives half the envs (labels stay the expert's): on CPU (default.py) pure
     # expert driving gave 0% greedy SR, DAgger 0.5 beat the random walk (README).
     c.dagger_prob = 0.5

@@ -27,6 +27,7 @@ from neonav_jax.env.features import FeatureTableEnv
 from neonav_jax.env.views import ViewTableEnv, ViewTableTooLarge, build_view_table
 from neonav_jax.train import build, evaluation, loop, parallel
 from neonav_jax.train.config import ConfigError
+from neonav_jax.train.rows import map_rows
 from neonav_jax.train.state import TrainState
 
 __all__ = [
@@ -150,6 +151,7 @@ def make_one_step(
     view_table: bool = False,
     view_table_max_mb: float | None = None,
     dagger_schedule: tuple[int, int, float] | None = None,
+    reset_block: int = 0,
 ) -> Callable:
     """Builds `one_step(carry, step, base_key, weights) -> (carry, metrics)`: the B envs act,
     the world steps, finished envs restart, and the transitions make one optimizer step.
@@ -173,6 +175,9 @@ def make_one_step(
       With `env` a `features.FeatureTableEnv` (the frozen-encoder path) the observations
       are the table's features of the view and the goal: nothing is rendered or looked up
       in a view table, and the options below are ignored.
+      reset_block: draw new episodes' starts for the finished envs only, this many at a time
+        (`rows.map_rows`: the same states as drawing all B and keeping the finished
+        envs'); 0: draw all B.
       view_table: look every observation up in a `views.ViewTable` of the training bank
         (every (scene, free cell, heading) view rendered here, once; the same pixels)
         instead of ray casting it; `view_table_max_mb` bounds its size (an error names the
@@ -185,8 +190,6 @@ def make_one_step(
     """
     train_step = make_train_step(loss_fn)
     step_state = jax.vmap(env.step_state, in_axes=(0, 0, 0, None))
-    optimal = jax.vmap(env.optimal_actions)
-    reset_state = jax.vmap(env.reset_state, in_axes=(0, None))
     goal_view = jax.vmap(env.goal_view, in_axes=(0, None))
     features = isinstance(env, FeatureTableEnv)  # the frozen-encoder path: no image at all
     views = env.goal_view_table(env_params) if goal_table and not features else None
@@ -225,9 +228,16 @@ def make_one_step(
         # Auto-reset by select on the states, then render only the selected state.
         done = jnp.logical_or(terminated, truncated)
         reset_params = build.curriculum_params(env_params, curriculum, step)
-        fresh = reset_state(jax.random.split(k_reset, b), reset_params)
+
+        @jax.vmap
+        def fresh(k):  # a new episode's start and its expert labels
+            state = env.reset_state(k, reset_params)
+            return state, env.optimal_actions(state)
+
+        keys = jax.random.split(k_reset, b)
+        base = (stepped, info["optimal_actions"])
+        env_state, labels = map_rows(fresh, keys, done, base, reset_block)
         pick = lambda r, s: jnp.where(done.reshape(done.shape + (1,) * (r.ndim - 1)), r, s)
-        env_state = jax.tree_util.tree_map(pick, fresh, stepped)
         if features:
             obs = observe(env_state)
         else:
@@ -253,7 +263,6 @@ def make_one_step(
         }
         train_state, metrics = train_step(carry.train_state, batch, k_loss, weights)
         optimal_taken = losses.generative_mask_of(carry.labels, action)
-        labels = jnp.where(done[:, None], optimal(env_state), info["optimal_actions"])
         prev_action = jnp.where(done, -1, action)
         metrics = {
             **metrics,
@@ -281,6 +290,7 @@ def make_train_chunk(
     view_table: bool = False,
     view_table_max_mb: float | None = None,
     dagger_schedule: tuple[int, int, float] | None = None,
+    reset_block: int = 0,
 ) -> Callable:
     """Builds `chunk(carry, base_key, start_step, weights) -> (carry, metrics)`: `num_steps`
     steps of `make_one_step` in one `lax.scan`. Every argument is an array, so
@@ -304,6 +314,7 @@ def make_train_chunk(
         view_table,
         view_table_max_mb,
         dagger_schedule,
+        reset_block,
     )
 
     def chunk(carry: Carry, base_key: jax.Array, start_step: jax.Array, weights):
@@ -355,6 +366,7 @@ def step_kwargs(config) -> dict:
         curriculum=build.curriculum_of(config),
         view_table=bool(config.get("view_table", False)),
         view_table_max_mb=config.get("view_table_max_mb", None),
+        reset_block=config.get("reset_block", 0),
     )
 
 
