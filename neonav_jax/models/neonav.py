@@ -37,6 +37,7 @@ __all__ = [
     "IMAGENET_STD",
     "NUM_ACTIONS",
     "ActionClassifier",
+    "ConcatDense",
     "DiagonalGaussianHead",
     "Generator",
     "NeoNav",
@@ -132,11 +133,42 @@ class Generator(nn.Module):
         return x.astype(jnp.float32), feats.astype(jnp.float32)
 
 
+class ConcatDense(nn.Module):
+    """`nn.Dense` over the concatenation ``[*inputs, table[index]]``, computed as a sum of one
+    product per part; the same params (``kernel [sum of widths, features]``, ``bias``) and the
+    same function up to float rounding.
+
+    Two calls on one step share the products of the parts they share: the DAgger action and
+    the loss feed the classifier the same f(x) and goal embedding, and XLA computes each
+    product once. A part that takes few values (the previous action's embedding: 8 rows)
+    comes as ``table [R, E]`` and ``index [B] int32``: its R products are made once and
+    gathered. ``inputs`` are ``[B, d_i]``; returns ``[B, features]``.
+    """
+
+    features: int
+    dtype: Any = jnp.float32
+
+    @nn.compact
+    def __call__(self, inputs: Sequence[jax.Array], table: jax.Array, index: jax.Array):
+        widths = [x.shape[-1] for x in inputs] + [table.shape[-1]]
+        init = nn.initializers.lecun_normal()
+        kernel = self.param("kernel", init, (sum(widths), self.features), jnp.float32)
+        bias = self.param("bias", nn.initializers.zeros_init(), (self.features,), jnp.float32)
+        kernel, bias = kernel.astype(self.dtype), bias.astype(self.dtype)
+        parts, start = [], 0
+        for x, w in zip(inputs, widths, strict=False):
+            parts.append(jnp.dot(x.astype(self.dtype), kernel[start : start + w]))
+            start += w
+        parts.append(jnp.dot(table.astype(self.dtype), kernel[start:])[index])
+        return sum(parts[1:], parts[0]) + bias
+
+
 class ActionClassifier(nn.Module):
     """q(a | x, x_hat, a_prev): [gen features, f(x), embed(a_prev)] -> dims... -> 7 logits.
 
     The previous action (``[B] int32``, -1 = none) is a one-hot (zeros for -1) embedded by a
-    ``num_actions -> embed_dim`` dense layer with ReLU. ``inputs`` are concatenated as given.
+    ``num_actions -> embed_dim`` dense layer with ReLU. ``inputs`` are concatenated as given,
+    the embedding last (`ConcatDense`: the first layer as a sum of per-input products).
     """
 
     hidden_dims: Sequence[int] = (2048, 1024, 512)
@@ -146,10 +178,17 @@ class ActionClassifier(nn.Module):
 
     @nn.compact
     def __call__(self, inputs: Sequence[jax.Array], prev_action: jax.Array) -> jax.Array:
-        onehot = _one_hot_action(prev_action, self.num_actions)
-        emb = nn.relu(nn.Dense(self.embed_dim, dtype=self.dtype, name="prev_action")(onehot))
-        h = jnp.concatenate([*inputs, emb.astype(jnp.float32)], axis=-1)
-        for i, d in enumerate(self.hidden_dims):
+        # The embedding takes 8 values (the 7 actions' one-hots and "none", all zeros): embed
+        # those 8 rows and let the first layer gather their products.
+        a = self.num_actions
+        onehots = jnp.concatenate([jnp.eye(a, dtype=jnp.float32), jnp.zeros((1, a))])
+        emb = nn.relu(nn.Dense(self.embed_dim, dtype=self.dtype, name="prev_action")(onehots))
+        index = jnp.where((prev_action < 0) | (prev_action >= a), a, prev_action)
+        h = ConcatDense(self.hidden_dims[0], self.dtype, name="mlp_0")(
+            [x.astype(jnp.float32) for x in inputs], emb.astype(jnp.float32), index
+        )
+        h = nn.relu(h)
+        for i, d in enumerate(self.hidden_dims[1:], start=1):
             h = nn.relu(nn.Dense(d, dtype=self.dtype, name=f"mlp_{i}")(h))
         logits = nn.Dense(self.num_actions, dtype=self.dtype, name="logits")(h)
         return logits.astype(jnp.float32)
