@@ -236,3 +236,23 @@ def test_bf16_backbone_gives_float32_outputs(key):
     out = jit(lambda v, b: _apply(model, v, b, k3))(variables, _batch(k2))
     for name in ("logits", "x_hat", "target", "q_mean", "p_sigma"):
         assert out[name].dtype == jnp.float32 and bool(jnp.all(jnp.isfinite(out[name])))
+
+
+def test_classifier_first_layer_is_the_dense_layer_over_the_concatenation():
+    """`ConcatDense` (a product per input, the previous action's 8 embeddings gathered) is
+    `nn.Dense` over ``[*inputs, embed(prev_action)]``: the same params and outputs."""
+    from neonav_jax.models.neonav import ActionClassifier
+
+    clf = ActionClassifier((32, 16), embed_dim=24)
+    inputs = [jax.random.normal(jax.random.key(i), (40, w)) for i, w in enumerate((8, 12))]
+    prev = jnp.arange(40, dtype=jnp.int32) % 9 - 1  # every action, "none" (-1) and one past
+    p = clf.init(jax.random.key(0), inputs, prev)["params"]
+    dense = lambda x, name: x @ p[name]["kernel"] + p[name]["bias"]
+    emb = jax.nn.relu(dense(jax.nn.one_hot(prev, 7), "prev_action"))  # one_hot(7) is zeros
+    h = jax.nn.relu(dense(jnp.concatenate([*inputs, emb], -1), "mlp_0"))
+    want = dense(jax.nn.relu(dense(h, "mlp_1")), "logits")
+    assert p["mlp_0"]["kernel"].shape == (8 + 12 + 24, 32)  # nn.Dense's layout: checkpoints load
+    np.testing.assert_allclose(clf.apply({"params": p}, inputs, prev), want, atol=1e-5, rtol=1e-5)
+    # each part reaches the output: changing the previous action changes the logits
+    moved = clf.apply({"params": p}, inputs, (prev + 1) % 7)
+    assert float(jnp.max(jnp.abs(moved - want))) > 1e-3
