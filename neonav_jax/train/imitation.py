@@ -172,12 +172,12 @@ def make_one_step(
         from the goal at step 0, a bound that grows linearly to `final` at step `steps`, after
         which `env_params`' own bound applies. None: `env_params` throughout. Only the
         training resets change; the world's rules and the evaluation do not.
-      With `env` a `features.FeatureTableEnv` (the frozen-encoder path) the observations
-      are the table's features of the view and the goal: nothing is rendered or looked up
-      in a view table, and the options below are ignored.
       reset_block: draw new episodes' starts for the finished envs only, this many at a time
         (`rows.map_rows`: the same states as drawing all B and keeping the finished
         envs'); 0: draw all B.
+      With `env` a `features.FeatureTableEnv` (the frozen-encoder path) the observations
+      are the table's features of the view and the goal: nothing is rendered or looked up
+      in a view table, and the options below are ignored.
       view_table: look every observation up in a `views.ViewTable` of the training bank
         (every (scene, free cell, heading) view rendered here, once; the same pixels)
         instead of ray casting it; `view_table_max_mb` bounds its size (an error names the
