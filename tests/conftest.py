@@ -10,6 +10,10 @@ os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
 # kernels and both xdist workers inherit the variable): the tiny configs' programs compile once
 # per fresh clone, not once per test. Under the ignored .cache/, so a fresh clone starts cold.
 os.environ.setdefault("NEONAV_JAX_CACHE", str(Path(__file__).resolve().parents[1] / ".cache/xla"))
+# Every program, however quick to compile: the tests rebuild the same small programs (a
+# render's lax.map, an env reset) in fresh closures hundreds of times, ~100 s of compiling in
+# a cold run at the 1 s default.
+os.environ.setdefault("NEONAV_JAX_CACHE_MIN_S", "0")
 # The rendered view and goal-view tables likewise (`neonav_jax.env.render_cache`): a tiny
 # world's table took ~20 s to render at the tests' XLA level and every training test built two.
 os.environ.setdefault(

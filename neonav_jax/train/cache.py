@@ -12,13 +12,18 @@ __all__ = ["enable_compilation_cache"]
 
 def enable_compilation_cache(path: str | os.PathLike | None = None) -> Path | None:
     """Cache compiled programs under `path` (default `$NEONAV_JAX_CACHE` or
-    `~/.cache/neonav_jax/xla`); `NEONAV_JAX_CACHE=off` disables it."""
+    `~/.cache/neonav_jax/xla`); `NEONAV_JAX_CACHE=off` disables it.
+
+    Programs that compiled in under `$NEONAV_JAX_CACHE_MIN_S` seconds (default 1) are not
+    written: a run recompiles them faster than it would fill the disk with them. The tests set
+    0, since their processes rebuild the same small programs hundreds of times."""
     path = path or os.environ.get("NEONAV_JAX_CACHE", "~/.cache/neonav_jax/xla")
     if str(path).lower() in ("off", "0", "none", ""):
         return None
     path = Path(path).expanduser()
     path.mkdir(parents=True, exist_ok=True)
     jax.config.update("jax_compilation_cache_dir", str(path))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    min_s = float(os.environ.get("NEONAV_JAX_CACHE_MIN_S", "1.0"))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", min_s)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     return path

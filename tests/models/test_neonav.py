@@ -170,29 +170,38 @@ class TrainState(train_state.TrainState):
     batch_stats: dict
 
 
-def _unique_variants():
-    """Variants with identical (model, backbone, divergence) compile to the same program."""
+def _unique_heads():
+    """Variants with the same (model, divergence) train the same heads and loss; their
+    backbones differ only by name (each backbone's own train step: test_backbones.py)."""
     seen = {}
     for name, v in VARIANTS.items():
-        seen.setdefault((v.model, v.backbone, v.divergence), []).append(name)
-    return [names for names in seen.values()]
+        seen.setdefault((v.model, v.divergence), []).append(name)
+    return list(seen.values())
 
 
-@pytest.mark.parametrize("names", _unique_variants(), ids=lambda n: "+".join(n))
-def test_one_train_step_per_variant(key, names):
-    name = names[0]
-    # the pixel generator once (NeoNav itself), the cheaper feature generator elsewhere
-    generator = "pixel" if name == "neonav" else "feature"
+def test_every_variant_builds_its_named_backbone():
+    """No compile: each variant's model holds the backbone it names, at the given kwargs."""
+    for name, v in VARIANTS.items():
+        model, _ = build_variant(name, backbone_kwargs=TINY_BACKBONE, **SMALL)
+        want = get_backbone(v.backbone, **TINY_BACKBONE)
+        assert repr(model.backbone) == repr(want), name  # every field (blocks, widths, stem)
+
+
+def _one_train_step(key, name, backbone=None, generator="feature"):
+    """One jitted SGD step of variant `name` (a tiny named backbone, or `backbone`): the loss
+    is finite and has the variant's terms, every classifier weight and some backbone weights
+    move, the BatchNorm statistics move, all gradients are finite."""
     model, loss_kwargs = build_variant(
         name,
-        backbone_kwargs=TINY_BACKBONE,
+        backbone=backbone,
+        backbone_kwargs=None if backbone is not None else TINY_BACKBONE,
         generator=generator,
         deconv_channels=SMALL_DECONV,
         **SMALL,
     )
-    k1, k2, k3 = jax.random.split(key, 3)
+    k2, k3 = jax.random.split(key)
     variables = fast_init(model)
-    assert variables.get("batch_stats"), "the tiny backbones have BatchNorm"
+    assert variables.get("batch_stats"), "the backbones have BatchNorm"
     state = TrainState.create(
         apply_fn=model.apply,
         params=variables["params"],
@@ -208,20 +217,31 @@ def test_one_train_step_per_variant(key, names):
         (loss, aux), grads = grad_fn(state.params, batch, key, weights, state.batch_stats)
         return state.apply_gradients(grads=grads, batch_stats=aux.batch_stats), aux.metrics
 
-    batch = _batch(k2)
-    new, metrics = train_step(state, batch, k3)
+    new, metrics = train_step(state, _batch(k2), k3)
     assert np.isfinite(float(metrics["loss"])) and int(new.step) == 1
     expected = {"none": set(), "kl": {"kl", "recon"}, "sinkhorn": {"sinkhorn", "recon"}}
     assert expected[VARIANTS[name].divergence] <= set(metrics)
-    moved = jax.tree.map(
-        lambda a, b: bool(np.any(np.asarray(a) != np.asarray(b))), state.params, new.params
-    )
-    assert all(jax.tree.leaves(moved["classifier"])) and any(jax.tree.leaves(moved["backbone"]))
     changed = lambda a, b: bool(np.any(np.asarray(a) != np.asarray(b)))
-    stats_moved = jax.tree.map(changed, state.batch_stats, new.batch_stats)
-    assert any(jax.tree.leaves(stats_moved))
-    for grads_leaf in jax.tree.leaves(new.params):
-        assert np.all(np.isfinite(np.asarray(grads_leaf)))
+    moved = jax.tree.map(changed, state.params, new.params)
+    assert all(jax.tree.leaves(moved["classifier"])) and any(jax.tree.leaves(moved["backbone"]))
+    assert any(jax.tree.leaves(jax.tree.map(changed, state.batch_stats, new.batch_stats)))
+    for leaf in jax.tree.leaves(new.params):
+        assert np.all(np.isfinite(np.asarray(leaf)))
+
+
+@pytest.mark.parametrize("names", _unique_heads(), ids=lambda n: "+".join(n))
+def test_one_train_step_per_variant(key, names):
+    """Every (model, divergence) pair's heads and loss train, on the stand-in backbone (NeoNav
+    with KL also with the pixel generator, the paper's own)."""
+    _one_train_step(key, names[0], backbone=StandIn())
+    if names[0] == "neonav":
+        _one_train_step(key, names[0], backbone=StandIn(), generator="pixel")
+
+
+def test_one_train_step_of_the_improved_model_on_its_real_backbone(key):
+    """The improved model (CSP-ResNeSt + Sinkhorn) through a tiny real backbone: the backbone
+    contract (features, feature map, BatchNorm in train mode) holds inside the model."""
+    _one_train_step(key, "improved")
 
 
 def test_bf16_backbone_gives_float32_outputs(key):

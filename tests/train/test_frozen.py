@@ -115,8 +115,10 @@ def tiny_run(tmp_path_factory):
 def test_a_resumed_frozen_run_equals_the_uninterrupted_one(tiny_run, tmp_path):
     cfg, a = tiny_run
     b = tmp_path / "b"
-    trainer.train_and_evaluate(cfg, b)
-    shutil.rmtree(b / "checkpoints" / "20")  # as if killed after checkpoint 10
+    # The uninterrupted run's folder as a run killed after checkpoint 10 (the loop truncates
+    # the metrics past the checkpoint it resumes from).
+    shutil.copytree(a, b, ignore=shutil.ignore_patterns("*.png"))
+    shutil.rmtree(b / "checkpoints" / "20")
     trainer.train_and_evaluate(cfg, b)  # resumes at 10: the encoder file and the tables reload
     assert (a / "metrics.jsonl").read_text() == (b / "metrics.jsonl").read_text()
     from neonav_jax.train.checkpoint import Checkpointer
