@@ -14,6 +14,10 @@ os.environ.setdefault("NEONAV_JAX_CACHE", str(Path(__file__).resolve().parents[1
 # render's lax.map, an env reset) in fresh closures hundreds of times, ~100 s of compiling in
 # a cold run at the 1 s default.
 os.environ.setdefault("NEONAV_JAX_CACHE_MIN_S", "0")
+# One source frame per op in the lowered programs' locations, not JAX's default full traceback
+# (100 frames): lowering is a large part of a test's time (py-spy), and tests/train/
+# test_learner.py ran 90 s instead of 94 s cold, twice each way. Error messages do not use them.
+os.environ.setdefault("JAX_INCLUDE_FULL_TRACEBACKS_IN_LOCATIONS", "false")
 # The rendered view and goal-view tables likewise (`neonav_jax.env.render_cache`): a tiny
 # world's table took ~20 s to render at the tests' XLA level and every training test built two.
 os.environ.setdefault(
