@@ -2,6 +2,10 @@
 its seeds (room-type averages, as `make train` prints them), mean ± standard deviation.
 
     python -m experiments.summarise_frozen runs/frozen_encoders [--out table.md]
+    python -m experiments.summarise_frozen --runs runs/a_s0 runs/a_s1 runs/a_s2 [--name a]
+
+(``--runs``: single runs of one recipe at several seeds, each with `experiments.train`'s
+``eval/tables.json`` and ``eval/train/tables.json``, as one row.)
 """
 
 from __future__ import annotations
@@ -37,6 +41,27 @@ def group_rows(sweep_dir: Path) -> list[dict]:
     return rows
 
 
+def run_row(run_dirs: list[Path], name: str) -> dict:
+    """One row from single runs' folders: held-out and training-room room-type averages."""
+    missing = [
+        d for d in run_dirs for f in ("eval", "eval/train") if not (d / f / "tables.json").exists()
+    ]
+    if missing:
+        raise SystemExit(f"no eval/tables.json or eval/train/tables.json in {missing[0]}")
+    held = [json.loads((d / "eval" / "tables.json").read_text()) for d in run_dirs]
+    train = [json.loads((d / "eval" / "train" / "tables.json").read_text()) for d in run_dirs]
+    avg = lambda ts, who, key: [100 * room_average(t[who], key) for t in ts]  # noqa: E731
+    return {
+        "group": name,
+        "seeds": len(run_dirs),
+        "sr": avg(held, "learner", "sr"),
+        "spl": avg(held, "learner", "spl"),
+        "rw_sr": avg(held, "random_walk", "sr"),
+        "train_sr": avg(train, "learner", "sr"),
+        "train_spl": avg(train, "learner", "spl"),
+    }
+
+
 def fmt(v) -> str:
     if v is None:
         return "-"
@@ -59,10 +84,15 @@ def markdown(rows: list[dict]) -> str:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("sweep_dir", type=Path)
+    parser.add_argument("sweep_dir", type=Path, nargs="?")
+    parser.add_argument("--runs", type=Path, nargs="+", help="single runs' folders: one row")
+    parser.add_argument("--name", default="runs", help="the row's name with --runs")
     parser.add_argument("--out", type=Path)
     args = parser.parse_args(argv)
-    text = markdown(group_rows(args.sweep_dir))
+    if (args.sweep_dir is None) == (args.runs is None):
+        parser.error("give a sweep folder or --runs, not both")
+    rows = [run_row(args.runs, args.name)] if args.runs else group_rows(args.sweep_dir)
+    text = markdown(rows)
     print(text)
     if args.out:
         args.out.write_text(text + "\n")
