@@ -23,7 +23,11 @@ def enable_compilation_cache(path: str | os.PathLike | None = None) -> Path | No
     path = Path(path).expanduser()
     path.mkdir(parents=True, exist_ok=True)
     jax.config.update("jax_compilation_cache_dir", str(path))
-    min_s = float(os.environ.get("NEONAV_JAX_CACHE_MIN_S", "1.0"))
+    text = os.environ.get("NEONAV_JAX_CACHE_MIN_S", "1.0")
+    try:
+        min_s = float(text)
+    except ValueError:
+        raise ValueError(f"NEONAV_JAX_CACHE_MIN_S={text!r}: give seconds, e.g. 1 or 0") from None
     jax.config.update("jax_persistent_cache_min_compile_time_secs", min_s)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     return path

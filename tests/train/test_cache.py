@@ -1,0 +1,28 @@
+"""`enable_compilation_cache`: the folder and threshold it sets, "off", and a bad threshold."""
+
+import jax
+import pytest
+
+from neonav_jax.train.cache import enable_compilation_cache
+
+
+@pytest.fixture
+def restore_jax_cache():
+    keys = ("jax_compilation_cache_dir", "jax_persistent_cache_min_compile_time_secs")
+    old = {k: getattr(jax.config, k) for k in keys}
+    yield
+    for k, v in old.items():
+        jax.config.update(k, v)
+
+
+def test_folder_threshold_off_and_a_bad_threshold(tmp_path, monkeypatch, restore_jax_cache):
+    monkeypatch.setenv("NEONAV_JAX_CACHE_MIN_S", "2.5")
+    assert enable_compilation_cache(tmp_path / "xla") == tmp_path / "xla"
+    assert (tmp_path / "xla").is_dir()
+    assert jax.config.jax_compilation_cache_dir == str(tmp_path / "xla")
+    assert jax.config.jax_persistent_cache_min_compile_time_secs == 2.5
+    monkeypatch.setenv("NEONAV_JAX_CACHE", "off")
+    assert enable_compilation_cache() is None
+    monkeypatch.setenv("NEONAV_JAX_CACHE_MIN_S", "one second")
+    with pytest.raises(ValueError, match="NEONAV_JAX_CACHE_MIN_S='one second'"):
+        enable_compilation_cache(tmp_path / "xla")
