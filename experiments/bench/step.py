@@ -278,6 +278,11 @@ def components(cfg, world) -> dict[str, float]:
 FROZEN_VARIANTS = (
     ("Sinkhorn (improved heads)", ("model.variant=improved",)),
     ("no generative part (ablation_a heads)", ("model.variant=ablation_a",)),
+    # docs/learning.md F6: 1.6x the frames, 2.6 points less held-out SR
+    (
+        "hidden 128 heads",
+        ("model.kwargs.hidden_dim=128", "model.kwargs.classifier_dims=(128, 64, 32)"),
+    ),
 )
 
 
