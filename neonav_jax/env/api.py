@@ -273,10 +273,13 @@ class NavEnv:
         any_within = jnp.any(within > 0)
         counts = jnp.where(any_within, within, cum(top) - cum(1))
         h_cells, w_cells = self.dist.shape[-2:]
-        field = expert.goal_field(self.dist, scene, target, goal).reshape(-1, w_cells)
+        # One line (heading, row) of the field, read from `dist` itself: a gather of W cells,
+        # where slicing the field first copies all nh * H * W of it per env under vmap.
+        field = lambda h, r, c: self.dist[scene, target, index, h, r, c]
 
         def line_mask(line):
-            d = field[line].astype(jnp.int32)
+            h, r = jnp.divmod(line, h_cells)
+            d = field(h, r, jnp.arange(w_cells)).astype(jnp.int32)
             base = (d != self.unreachable) & (d >= 1)
             inside = (d >= params.min_start_distance) & (d <= params.max_start_distance)
             return jnp.where(any_within, base & inside, base)
@@ -285,7 +288,7 @@ class NavEnv:
         heading, rc = jnp.divmod(s, h_cells * w_cells)
         row, col = jnp.divmod(rc, w_cells)
         pos = jnp.stack([row, col]).astype(jnp.int32)
-        shortest = field[heading * h_cells + row, col].astype(jnp.int32)
+        shortest = field(heading, row, col).astype(jnp.int32)
         size = self.image_size
         if goal_rgb is None:
             goal_rgb = jnp.zeros((size, size, 3), jnp.uint8)
@@ -353,10 +356,18 @@ class NavEnv:
         """The dynamics without rendering: ``(state, reward, terminated, truncated, info)``."""
         del key  # the world is deterministic; kept for the gymnax signature
         action = jnp.asarray(action, jnp.int32)
-        free = self.bank.free[state.scene]
-        pos, heading, collided = core.transition(
-            free, state.pos, state.heading, action, self.n_headings
+        # The move on the 3x3 cells around the pose (`core.neighbourhood`), not the room's grid.
+        free = core.neighbourhood(
+            lambda r, c: self.bank.free[state.scene, r, c],
+            self.bank.free.shape[-2:],
+            state.pos,
+            False,
         )
+        centre = jnp.asarray(core.CENTRE, jnp.int32)
+        local, heading, collided = core.transition(
+            free, centre, state.heading, action, self.n_headings
+        )
+        pos = state.pos + (local - centre)
         new = state.replace(pos=pos, heading=heading)
         d_new = self.geodesic_distance(new)
         at_goal = d_new == 0

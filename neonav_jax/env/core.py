@@ -11,6 +11,7 @@ the agent in place and counts as a collision.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from typing import Literal
 
 import jax
@@ -191,6 +192,25 @@ def can_move(free: jax.Array, r: jax.Array, c: jax.Array, dr: jax.Array, dc: jax
     diagonal = (dr != 0) & (dc != 0)
     corners = _free_at(free, r + dr, c) & _free_at(free, r, c + dc)
     return ok & (~diagonal | corners)
+
+
+def neighbourhood(cells: Callable, shape: tuple[int, int], pos: jax.Array, fill) -> jax.Array:
+    """``[..., 3, 3]`` the cells around ``pos [2] int32`` (row, col) of an ``shape = (H, W)``
+    grid, `fill` where they fall outside it. ``cells(rows [3, 1], cols [1, 3])`` reads them
+    (in range): a gather of nine cells where indexing the grid first would copy all of it per
+    env under `vmap` (XLA materialised a [B, nh, H, W] field every training step).
+    A one-cell move from ``pos`` stays inside, so `transition` on the window at (1, 1) is
+    `transition` on the grid, shifted."""
+    h, w = shape
+    rows = pos[0] + jnp.arange(-1, 2, dtype=jnp.int32)[:, None]
+    cols = pos[1] + jnp.arange(-1, 2, dtype=jnp.int32)[None, :]
+    inside = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
+    got = cells(jnp.clip(rows, 0, h - 1), jnp.clip(cols, 0, w - 1))
+    return jnp.where(inside, got, jnp.asarray(fill, got.dtype))
+
+
+#: Where `pos` sits in its `neighbourhood`.
+CENTRE = (1, 1)
 
 
 def transition(

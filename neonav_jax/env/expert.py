@@ -11,8 +11,10 @@ synchronous relaxation (one BFS frontier per iteration), scene by scene, all of 
 fields at once.
 
 The fields are stored as ``dist [N, T, G', nh, H, W]`` with G' = G (pose) or 1 (object);
-`goal_field` picks an episode's field (goal slot `goal`, or the only one when G' == 1), and
-every user goes through it.
+`goal_field` picks an episode's field (goal slot `goal`, or the only one when G' == 1). The
+per-step readers (`optimal_actions`, `geodesic_distance`, the env's start draw) index `dist`
+at the cells they need with the same slot rule: slicing the field first would copy all
+``nh * H * W`` of it for every env of a batch.
 """
 
 from __future__ import annotations
@@ -199,13 +201,24 @@ def optimal_actions_at(field: jax.Array, pos: jax.Array, heading: jax.Array) -> 
 
 def optimal_actions(dist: jax.Array, state: core.EnvState) -> jax.Array:
     """``[7] bool`` optimal actions at `state`, from the env's ``[N, T, G', nh, H, W]`` fields
-    (the field of `state.goal`'s pose, or of its target in object mode: `goal_field`)."""
-    field = goal_field(dist, state.scene, state.target, state.goal)
-    return optimal_actions_at(field, state.pos, state.heading)
+    (the field of `state.goal`'s pose, or of its target in object mode: `goal_field`).
+
+    `optimal_actions_at` on the field's 3x3 `core.neighbourhood` of the pose (every heading),
+    read straight from `dist`: the same actions, without a copy of the field per state."""
+    index = state.goal if dist.shape[2] > 1 else 0
+    headings = jnp.arange(dist.shape[3], dtype=jnp.int32)[:, None, None]
+    window = core.neighbourhood(
+        lambda r, c: dist[state.scene, state.target, index, headings, r, c],
+        dist.shape[-2:],
+        state.pos,
+        sentinel(dist.dtype),
+    )
+    return optimal_actions_at(window, jnp.asarray(core.CENTRE, jnp.int32), state.heading)
 
 
 def geodesic_distance(dist: jax.Array, state: core.EnvState) -> jax.Array:
     """int32 actions (Stop excluded) from `state` into its success region (`goal_field`); the
     field's sentinel where unreachable."""
-    field = goal_field(dist, state.scene, state.target, state.goal)
-    return field[state.heading, state.pos[0], state.pos[1]].astype(jnp.int32)
+    index = state.goal if dist.shape[2] > 1 else 0
+    d = dist[state.scene, state.target, index, state.heading, state.pos[0], state.pos[1]]
+    return d.astype(jnp.int32)
