@@ -195,8 +195,8 @@ def can_move(free: jax.Array, r: jax.Array, c: jax.Array, dr: jax.Array, dc: jax
 
 
 def neighbourhood(cells: Callable, shape: tuple[int, int], pos: jax.Array, fill) -> jax.Array:
-    """``[..., 3, 3]`` the cells around ``pos [2] int32`` (row, col) of an ``shape = (H, W)``
-    grid, `fill` where they fall outside it. ``cells(rows [3, 1], cols [1, 3])`` reads them
+    """``[..., 3, 3]`` the cells around ``pos [2] int32`` (row, col) of a grid of ``shape =
+    (H, W)``, `fill` where they fall outside it. ``cells(rows [3, 1], cols [1, 3])`` reads them
     (in range): a gather of nine cells where indexing the grid first would copy all of it per
     env under `vmap` (XLA materialised a [B, nh, H, W] field every training step).
     A one-cell move from ``pos`` stays inside, so `transition` on the window at (1, 1) is
