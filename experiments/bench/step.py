@@ -1,7 +1,7 @@
 """The main job's training step on this device: what each change bought, and where time goes.
 
     python -m experiments.benchmark step [--config end_to_end] [--frozen-config default]
-        [--steps 20] [--repeats 3] [--num-envs 64] [--frozen-num-envs 512] [--no-components]
+        [--steps 20] [--repeats 3] [--num-envs 64] [--frozen-num-envs 256] [--no-components]
 
 ``rows``: frames/s of the real training chunk (`imitation.make_chunk`: env stepping, rendering
 or view lookup, DAgger forward and update) of one config, under settings that differ in one
@@ -56,7 +56,7 @@ def add_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--frozen-config", default="default", help="the frozen-feature config of `frozen` rows"
     )
-    parser.add_argument("--frozen-num-envs", default="512", help="extra frozen batch sizes")
+    parser.add_argument("--frozen-num-envs", default="256", help="extra frozen batch sizes")
     parser.add_argument("--steps", type=int, default=20, help="env steps per timed chunk")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--num-envs", default="64", help="batch sizes of the extra rows")

@@ -12,7 +12,7 @@ Three phases (docs/learning.md has the experiments behind each choice):
    ImageNet weights can be fetched, so this world makes its own);
 2. the feature tables: every view of the 80 training and 40 held-out rooms encoded once;
 3. the heads: the NeoNav CVAE with the KL term of equation 4, its generator making the next
-   view's feature (as NeoNav's public code does), trained by imitation on 5,120,000 frames,
+   view's feature (as NeoNav's public code does), trained by imitation on 5,120,000 frames (512 envs x 10,000 steps),
    DAgger, a start-distance curriculum and a cosine learning-rate decay.
 The end-to-end path (the backbone trained with the heads on pixels) is `end_to_end.py`.
 """
@@ -34,14 +34,16 @@ def get_config():
         classifier_goal=True,
         goal_diff=False,  # True: the classifier also sees f(x) - f(g)
     )
-    c.num_envs = 256
-    c.total_steps = 20_000  # 5,120,000 frames
+    # 512 envs for 10,000 steps, not 256 for 20,000: the same frames and SR at 1.4x the
+    # frames/s (docs/learning.md F7, three seeds each)
+    c.num_envs = 512
+    c.total_steps = 10_000  # 5,120,000 frames
     c.optimizer.decay_steps = c.total_steps
-    c.curriculum.steps = 10_000
+    c.curriculum.steps = c.total_steps // 2
     c.steps_per_chunk = 500
     c.chunk_loop = "scan"  # no convolution in the step: one lax.scan per chunk
-    c.checkpoint_every = 2_500
-    c.eval_every = 5_000
+    c.checkpoint_every = 1_000
+    c.eval_every = 2_500
     c.eval.episodes = 1000  # the claims sweep's held-out episodes: SR to about +-1.5 points
     c.eval.episodes_during_training = 200
     c.log_every = 500
