@@ -12,8 +12,9 @@ Three phases (docs/learning.md has the experiments behind each choice):
    ImageNet weights can be fetched, so this world makes its own);
 2. the feature tables: every view of the 80 training and 40 held-out rooms encoded once;
 3. the heads: the NeoNav CVAE with the KL term of equation 4, its generator making the next
-   view's feature (as NeoNav's public code does), trained by imitation on 5,120,000 frames (512 envs x 10,000 steps),
-   DAgger, a start-distance curriculum and a cosine learning-rate decay.
+   view's feature (as NeoNav's public code does), trained by imitation on 5,120,000 frames
+   (512 envs x 10,000 steps), DAgger, a start-distance curriculum and a cosine learning-rate
+   decay.
 The end-to-end path (the backbone trained with the heads on pixels) is `end_to_end.py`.
 """
 

@@ -54,6 +54,7 @@ RL_RULES = {
     "rl.num_epochs": _pos_int,
     "rl.num_minibatches": _pos_int,
     "rl.bootstrap_truncated": (lambda v: isinstance(v, bool), "true or false"),
+    "rl.reward_clip": _nonneg,
     "rl.sf_coef": _nonneg,
     "rl.reward_coef": _nonneg,
     "eval.train_episodes": _pos_int,

@@ -136,7 +136,8 @@ def make_update(
     Args:
       rl_cfg: the config's ``rl`` group (algorithm, rollout_length, gamma, gae_lambda,
         ent_coef, vf_coef, clip_eps, num_epochs, num_minibatches, failed_stop_penalty,
-        progress_reward). The last two change the learner's reward, never the env's: see
+        progress_reward, reward_clip). The last three change the learner's reward, never the
+        env's: see
         `rl_rollout`, which collects the rollout.
       env: an auto-resetting env (`AutoReset`, with ``keep_final_obs=True`` for truncation
         bootstrapping); env_params its params.

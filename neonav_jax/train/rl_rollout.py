@@ -7,7 +7,10 @@ episode away from the goal (under the env's reward alone a failed Stop costs one
 policy that rarely finds the goal learns to stop at once), and ``progress_reward`` (default 0)
 times the step's fall in geodesic distance to the goal (in actions, so -1, 0 or +1) is added,
 a potential-based shaping (Ng et al. 1999, as Habitat's PointNav reward) that leaves the best
-policy unchanged up to discounting. Returns are reported as the env gives them.
+policy unchanged up to discounting; then ``reward_clip`` C (default 0: off) clips the sum to
+[-C, C], as the A3C family's reference code does (HAUSR's value is psi . w, and a +10 success
+fitted through unit-norm features needs a w ten times as long). Returns are reported as the
+env gives them.
 
 Bootstrapping: ``terminated`` (Stop) ends the return (value 0); ``truncated`` (the episode
 limit) bootstraps with the value of the pose where the episode was cut, rendered by
@@ -125,7 +128,7 @@ def make_rollout(rl_cfg, env, model) -> Callable:
 
     Args:
       rl_cfg: the config's ``rl`` group (rollout_length, failed_stop_penalty, progress_reward,
-        sf_coef, reward_coef).
+        reward_clip, sf_coef, reward_coef).
       env: an auto-resetting env (`AutoReset`, with ``keep_final_obs=True`` for truncation
         bootstrapping).
       model: a baseline network (see `neonav_jax.models.baselines`).
@@ -139,6 +142,7 @@ def make_rollout(rl_cfg, env, model) -> Callable:
     use_sf = uses_successor_features(rl_cfg)
     failed_stop_penalty = float(rl_cfg.get("failed_stop_penalty", 0.0))
     progress_reward = float(rl_cfg.get("progress_reward", 0.0))
+    reward_clip = float(rl_cfg.get("reward_clip", 0.0))
 
     def apply(state, params, rnn, inputs):
         return model.apply(variables_of(state, params), rnn, inputs, train=False)
@@ -165,6 +169,8 @@ def make_rollout(rl_cfg, env, model) -> Callable:
             d_after = info["stepped_geodesic_distance"].astype(jnp.float32)
             progress = jnp.clip(d_before - d_after, -1.0, 1.0)
             reward = reward + progress_reward * progress
+        if reward_clip:
+            reward = jnp.clip(reward, -reward_clip, reward_clip)
         cut = truncated & ~terminated
         if "final_obs" in info:
 

@@ -140,7 +140,11 @@ class Corridor:
 
 
 def uniform_values(
-    gamma: float, params: CorridorParams, penalty: float = 0.0, progress: float = 0.0
+    gamma: float,
+    params: CorridorParams,
+    penalty: float = 0.0,
+    progress: float = 0.0,
+    clip: float = 0.0,
 ) -> np.ndarray:
     """V of the uniform policy on the two-cell corridor, from its Bellman equations by hand.
 
@@ -153,13 +157,19 @@ def uniform_values(
          + p(r - G + g V0)         MoveBack -> cell 0 (1 action farther)
          + p(r + R)                Stop: success
          + 4p(r + g V1)
-    i.e. A [V0, V1] = b with the matrix below.
+    i.e. A [V0, V1] = b with the matrix below; with ``clip`` C (rl.reward_clip) every
+    transition's reward above is clipped to [-C, C] first.
     """
     p, r, c, big = 1 / 7, params.reward_step, params.reward_collision, params.reward_success
     a = np.array([[1 - 5 * p * gamma, -p * gamma], [-p * gamma, 1 - 5 * p * gamma]])
     g = progress
-    b = np.array([r + p * c - p * penalty + p * g, r + p * c + p * big - p * g])
-    return np.linalg.solve(a, b)
+
+    def k(x):
+        return float(np.clip(x, -clip, clip)) if clip else x
+
+    b0 = p * (k(r + g) + k(r + c) + k(r - penalty) + 4 * k(r))
+    b1 = p * (k(r + c) + k(r - g) + k(r + big) + 4 * k(r))
+    return np.linalg.solve(a, np.array([b0, b1]))
 
 
 class Tabular(nn.Module):
@@ -449,13 +459,18 @@ def test_a2c_learns_the_hand_computed_value_of_a_two_state_problem(key):
 
 @pytest.mark.parametrize(
     "knob, value, term",
-    [("failed_stop_penalty", 5.0, "penalty"), ("progress_reward", 3.0, "progress")],
+    [
+        ("failed_stop_penalty", 5.0, "penalty"),
+        ("progress_reward", 3.0, "progress"),
+        ("reward_clip", 5.0, "clip"),
+    ],
 )
 def test_reward_knobs_move_the_learned_value_to_their_bellman_solution(key, knob, value, term):
     """The learner's reward terms, at the critic's fixed point: rl.failed_stop_penalty P makes
     Stop's reward r - P in cell 0 only (a Stop at the goal is not penalised);
     rl.progress_reward G adds G per action toward the goal and -G per action away, on cut
-    steps too (the distance is read where the step landed, before the reset). The uniform
+    steps too (the distance is read where the step landed, before the reset); rl.reward_clip
+    C clips each reward to [-C, C] (the success bonus of 10 to 5). The uniform
     policy's critic converges to the Bellman solution with that reward, not the plain one."""
     truth = uniform_values(0.9, CorridorParams(), **{term: value})
     plain = uniform_values(0.9, CorridorParams())

@@ -208,6 +208,8 @@ def get_config(variant: str, rollout_length: int = 20, **model_kwargs):
     # Added to the learner's reward per action of progress along the geodesic to the goal
     # (potential-based shaping: the best policy stays the same). 0: the paper's reward.
     c.rl.progress_reward = 0.0
+    # The learner's reward (after the two terms above) clipped to [-C, C]; 0: off, the paper's.
+    c.rl.reward_clip = 0.0
     # HAUSR only (0 elsewhere): successor-feature TD loss on psi and reward regression
     # r = phi . w, beside the value loss on V = psi . w.
     c.rl.sf_coef = 0.0
