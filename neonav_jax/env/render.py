@@ -91,8 +91,12 @@ def cast_fused(
         t_far = far if t_far is None else jnp.minimum(t_far, far)
     hit = box_valid[None] & (t_far >= jnp.maximum(t_near, 0.0))
     t = jnp.where(hit, jnp.where(t_near >= 0.0, t_near, t_far), jnp.inf)
-    ids = jnp.argmin(t, axis=-1).astype(jnp.int32)
+    # argmin's first index, as two plain min-reductions: XLA's CPU argmin (a variadic
+    # reduce of value and index) runs as scalar code, 4x slower for the whole view render
+    # (the view tables of make train) than these two vectorised passes; t is never NaN.
     t_min = jnp.min(t, axis=-1)
+    k = jnp.arange(t.shape[-1], dtype=jnp.int32)
+    ids = jnp.min(jnp.where(t == t_min[:, None], k, t.shape[-1]), axis=-1)
     return t_min, jnp.where(jnp.isinf(t_min), -1, ids)
 
 
