@@ -8,9 +8,8 @@ policy that rarely finds the goal learns to stop at once), and ``progress_reward
 times the step's fall in geodesic distance to the goal (in actions, so -1, 0 or +1) is added,
 a potential-based shaping (Ng et al. 1999, as Habitat's PointNav reward) that leaves the best
 policy unchanged up to discounting; then ``reward_clip`` C (default 0: off) clips the sum to
-[-C, C], as the A3C family's reference code does (HAUSR's value is psi . w, and a +10 success
-fitted through unit-norm features needs a w ten times as long). Returns are reported as the
-env gives them.
+[-C, C], as the A3C family's reference code does (on this world it taught HAUSR to stop at
+once: docs/baselines.md). Returns are reported as the env gives them.
 
 Bootstrapping: ``terminated`` (Stop) ends the return (value 0); ``truncated`` (the episode
 limit) bootstraps with the value of the pose where the episode was cut, rendered by

@@ -3,10 +3,11 @@ universal successor features psi(s, g) and a reward vector w(g) of 512, V = psi 
 trained by TD on the state features phi(s) (unit norm: `HAUSR.normalize_phi`).
 
 The losses as the authors' code weighs them: the successor-feature TD loss at 5e-4 beside the
-value loss, w trained by the value loss alone (no reward regression), the learner's reward
-clipped to [-1, 1]. With the raw +10 regressed on phi . w at weight 1 and the TD loss at 1
-(reward_coef=1, sf_coef=1, no clip) its episodes swung between never stopping and stopping
-at once at every seed (docs/baselines.md).
+value loss, and w trained by the value loss alone (no reward regression). With the +10
+success regressed on phi . w at weight 1 and the TD loss at 1 (reward_coef=1, sf_coef=1) its
+episodes swung between never stopping and stopping at once at every seed; their code also
+clips the reward to [-1, 1] (`rl.reward_clip=1.0`), which here taught it to stop at once
+(docs/baselines.md).
 """
 
 from experiments.configs.baselines import common
@@ -16,5 +17,4 @@ def get_config():
     c = common.get_config("hausr", hidden_dim=512, lstm_dim=512, sf_dim=512, normalize_phi=True)
     c.rl.sf_coef = 5e-4
     c.rl.reward_coef = 0.0
-    c.rl.reward_clip = 1.0
     return c
