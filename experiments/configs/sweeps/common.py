@@ -16,3 +16,10 @@ def over_seeds(base: ml_collections.ConfigDict, seeds=(0, 1, 2)) -> ml_collectio
 def variant_groups(*variants: str) -> ml_collections.ConfigDict:
     """One group per model variant, named after it: ``name -> ("model.variant=name",)``."""
     return ml_collections.ConfigDict({v: (f"model.variant={v}",) for v in variants})
+
+
+def only_group(sweep: ml_collections.ConfigDict, name: str) -> ml_collections.ConfigDict:
+    """`sweep` with its group `name` alone (its seeds, budget and episodes unchanged): one
+    row of a larger sweep, run by itself."""
+    sweep.groups = ml_collections.ConfigDict({name: sweep.groups[name]})
+    return sweep

@@ -12,10 +12,10 @@ rounding from one that moves the mean.
 import ml_collections
 
 from experiments.configs.sweeps import frozen_claims
+from experiments.configs.sweeps.common import only_group
 
 
 def get_config() -> ml_collections.ConfigDict:
-    c = frozen_claims.get_config()
-    c.groups = ml_collections.ConfigDict(dict(ablation_c=c.groups.ablation_c))
+    c = only_group(frozen_claims.get_config(), "ablation_c")
     c.extra_eval_max_steps = ()
     return c

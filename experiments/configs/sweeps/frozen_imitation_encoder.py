@@ -11,9 +11,8 @@ that its row sits beside that sweep's ``dense`` and ``random`` rows.
 import ml_collections
 
 from experiments.configs.sweeps import frozen_encoders
+from experiments.configs.sweeps.common import only_group
 
 
 def get_config() -> ml_collections.ConfigDict:
-    c = frozen_encoders.get_config()
-    c.groups = ml_collections.ConfigDict(dict(imitation=c.groups.imitation))
-    return c
+    return only_group(frozen_encoders.get_config(), "imitation")
