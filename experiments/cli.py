@@ -50,10 +50,11 @@ def run(args, job: Callable[[], object]) -> int:
     """Multi-host set-up, the compilation cache, then `job()`; the exit status."""
     if multihost.initialize(args):
         return 2
-    from neonav_jax.train.cache import enable_compilation_cache
+    from neonav_jax.train.cache import enable_compilation_cache, hoist_large_constants
     from neonav_jax.train.checkpoint import CheckpointError
     from neonav_jax.train.loop import NonFiniteError, WorkdirError
 
+    hoist_large_constants()
     enable_compilation_cache()
     try:
         job()

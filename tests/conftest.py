@@ -47,6 +47,8 @@ os.environ["XLA_FLAGS"] = " ".join([_flags, *_extra]).strip()
 # that the commands' subprocesses and the notebook kernels compile the same programs as the
 # tests' own processes and share their cache entries (the precision is part of each program).
 os.environ["JAX_DEFAULT_MATMUL_PRECISION"] = "highest"
+# The commands' way of compiling (`cache.hoist_large_constants`), in every process.
+os.environ["JAX_USE_SIMPLIFIED_JAXPR_CONSTANTS"] = "true"
 
 import random  # noqa: E402
 
@@ -54,9 +56,10 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from neonav_jax.train.cache import enable_compilation_cache  # noqa: E402
+from neonav_jax.train.cache import enable_compilation_cache, hoist_large_constants  # noqa: E402
 
 jax.config.update("jax_default_matmul_precision", "highest")  # in case jax came in first
+hoist_large_constants()
 enable_compilation_cache()
 
 SEED = 0

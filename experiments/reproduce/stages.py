@@ -210,8 +210,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     a = p.parse_args(argv)
     only = tuple(x for x in a.stages.split(",") if x) or None
-    from neonav_jax.train.cache import enable_compilation_cache
+    from neonav_jax.train.cache import enable_compilation_cache, hoist_large_constants
 
+    hoist_large_constants()
     # Every run of a model compiles the same programs: later runs (and a resumed call) load
     # them from the persistent cache instead of compiling again.
     enable_compilation_cache()

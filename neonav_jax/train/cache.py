@@ -1,4 +1,5 @@
-"""XLA's persistent compilation cache, so a rerun (a resume, an evaluation) skips compiling."""
+"""How the commands compile: large closed-over arrays passed as arguments, and XLA's
+persistent compilation cache, so a rerun (a resume, an evaluation) skips compiling."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ from pathlib import Path
 
 import jax
 
-__all__ = ["enable_compilation_cache"]
+__all__ = ["enable_compilation_cache", "hoist_large_constants"]
 
 
 def enable_compilation_cache(path: str | os.PathLike | None = None) -> Path | None:
@@ -31,3 +32,18 @@ def enable_compilation_cache(path: str | os.PathLike | None = None) -> Path | No
     jax.config.update("jax_persistent_cache_min_compile_time_secs", min_s)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     return path
+
+
+def hoist_large_constants() -> bool:
+    """Pass the arrays a jitted function closes over (an env's scene bank, distance fields,
+    view and feature tables) to the compiled program as arguments instead of embedding them in
+    its HLO (`jax_use_simplified_jaxpr_constants`; docs.jax.dev "internals/constants").
+    Embedded, they are printed into the lowered module, hashed for the cache key and stored
+    in every cache entry, and a program is compiled anew for every world of the same shapes;
+    the results are the same bit for bit (docs/performance.md, row 27). Returns False on a
+    JAX without the option (where hoisting is the only behaviour)."""
+    try:
+        jax.config.update("jax_use_simplified_jaxpr_constants", True)
+    except AttributeError:
+        return False
+    return True
