@@ -15,6 +15,7 @@ from experiments.reproduce import report
 from experiments.reproduce.claims import VERDICTS, claims
 from experiments.reproduce.runs import load_results, returns_by_room
 from experiments.reproduce.tables import build_tables
+from neonav_jax.env import metrics
 
 ROOMS = ("kitchen", "living_room", "bedroom", "bathroom")
 
@@ -242,6 +243,14 @@ def test_reward_is_rebuilt_from_the_episodes(tmp_path):
     got = returns_by_room(run)
     want = np.mean([10 * -0.01 + 2 * -0.1 + 10.0, 20 * -0.01])
     assert got["kitchen"] == pytest.approx(want)
+    # Without the records, from the tables' means of the same episodes: the same return.
+    rec = {k: np.array([e[k] for e in eps]) for k in ("steps", "collisions", "success")}
+    rec["shortest"] = np.array([5, 5])
+    run.tables["by_room_type"] = {"kitchen": metrics.summarize(rec)}
+    run.episodes = []
+    assert returns_by_room(run)["kitchen"] == pytest.approx(want)
+    del run.tables["by_room_type"]["kitchen"]["collisions"]  # tables from before the key
+    assert returns_by_room(run) == {}
 
 
 def test_cli_refuses_a_missing_folder(tmp_path, capsys):

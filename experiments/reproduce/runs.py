@@ -177,8 +177,11 @@ def target_metric(runs, target: str, metric: str, budget: int):
 
 
 def returns_by_room(run: RunResult) -> dict[str, float]:
-    """Mean episode return per room type, rebuilt from the episode records: steps * step
-    reward + collisions * collision reward + success * success reward (the env's reward)."""
+    """Mean episode return per room type with the run's reward parameters (the env's reward:
+    steps * step reward + collisions * collision reward + success * success reward), from the
+    episode records, or else from the tables' per-room means of the three (``path_length``,
+    ``collisions``, ``sr``; the reward is linear in them, so both give the same mean); empty
+    when the run has neither (tables written before ``collisions`` was kept)."""
     from neonav_jax.env.core import EnvParams
 
     d = EnvParams()
@@ -186,19 +189,25 @@ def returns_by_room(run: RunResult) -> dict[str, float]:
     r_step = p.get("reward_step", d.reward_step)
     r_coll = p.get("reward_collision", d.reward_collision)
     r_succ = p.get("reward_success", d.reward_success)
-    per: dict[str, list[float]] = {}
-    for e in run.episodes:
-        ret = e["steps"] * r_step + e["collisions"] * r_coll + float(e["success"]) * r_succ
-        per.setdefault(e["room_type"], []).append(ret)
-    out = {k: float(np.mean(v)) for k, v in per.items()}
+    out: dict[str, float] = {}
+    if run.episodes:
+        per: dict[str, list[float]] = {}
+        for e in run.episodes:
+            ret = e["steps"] * r_step + e["collisions"] * r_coll + float(e["success"]) * r_succ
+            per.setdefault(e["room_type"], []).append(ret)
+        out = {k: float(np.mean(v)) for k, v in per.items()}
+    else:
+        for room, m in run.tables.get("by_room_type", {}).items():
+            if room != "average" and {"path_length", "collisions", "sr"} <= set(m):
+                out[room] = m["path_length"] * r_step + m["collisions"] * r_coll + m["sr"] * r_succ
     if out:
         out["average"] = float(np.mean(list(out.values())))
     return out
 
 
 def reward_stat(runs, room):
-    """`stat` of the rebuilt mean return of one room type over the runs with episodes."""
-    return stat([returns_by_room(r).get(room) for r in runs if r.episodes])
+    """`stat` of the rebuilt mean return of one room type over the runs that have one."""
+    return stat([returns_by_room(r).get(room) for r in runs])
 
 
 def scale(s, k=100.0):

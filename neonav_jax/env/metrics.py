@@ -22,6 +22,7 @@ __all__ = [
     "soft_spl",
     "distance_to_goal",
     "collision_rate",
+    "collisions_per_episode",
     "path_length",
     "action_accuracy",
     "success_curve",
@@ -89,6 +90,13 @@ def collision_rate(collisions, steps) -> float:
     return float(np.mean(c / np.maximum(p, 1))) if c.size else float("nan")
 
 
+def collisions_per_episode(collisions) -> float:
+    """Mean number of collided actions per episode (with `path_length` and the SR, the mean
+    episode return follows, the env's reward being linear in the three)."""
+    c = _f(collisions)
+    return float(np.mean(c)) if c.size else float("nan")
+
+
 def path_length(steps, success=None) -> float:
     """Mean episode length in actions (over successful episodes only if `success` is given)."""
     p = _f(steps)
@@ -125,7 +133,8 @@ def wall_time_per_episode(total_seconds: float, num_episodes: int) -> float:
 
 
 def summarize(records: dict, max_budget: int | None = None) -> dict[str, float]:
-    """The standard metrics of one set of episodes: SR, SPL, collision rate, path length
+    """The standard metrics of one set of episodes: SR, SPL, collision rate, collisions per
+    episode, path length
     (all episodes and successful ones), action accuracy (if ``optimal`` is recorded), SoftSPL
     and the distance to goal at the end in actions and metres (``soft_spl``, ``dist_to_goal``,
     ``dist_to_goal_m``; if ``geodesic`` and ``final_geodesic`` are recorded), AUC (if
@@ -135,6 +144,7 @@ def summarize(records: dict, max_budget: int | None = None) -> dict[str, float]:
         "sr": success_rate(records["success"]),
         "spl": spl(records["success"], records["shortest"], records["steps"]),
         "collision_rate": collision_rate(records["collisions"], records["steps"]),
+        "collisions": collisions_per_episode(records["collisions"]),
         "path_length": path_length(records["steps"]),
         "path_length_success": path_length(records["steps"], records["success"]),
     }

@@ -29,6 +29,7 @@ def test_success_rate_and_spl():
 def test_collisions_path_accuracy():
     # per-episode rates 0, 0.5, 0.5, 0
     assert metrics.collision_rate(REC["collisions"], REC["steps"]) == pytest.approx(0.25)
+    assert metrics.collisions_per_episode(REC["collisions"]) == pytest.approx(2.0)
     assert metrics.path_length(REC["steps"]) == pytest.approx(5.5)
     assert metrics.path_length(REC["steps"], REC["success"]) == pytest.approx(4.0)
     assert metrics.action_accuracy(REC["optimal"], REC["steps"]) == pytest.approx(11 / 22)
