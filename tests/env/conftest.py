@@ -128,7 +128,7 @@ SCENE2 = {
 }
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")  # built once for tests/env
 def toy_bank() -> SceneBank:
     return make_bank([SCENE0, SCENE1, SCENE2])
 
@@ -284,12 +284,12 @@ def reference_fields(bank, cfg):
     return out
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")  # built once for tests/env
 def reference_bfs():
     return reference_distances
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")  # built once for tests/env
 def reference():
     """The independent expert: `distances`, `fields` (shaped like `NavEnv.dist`), `optimal`
     (optimal actions from a reference field) and `step` (the transition)."""
