@@ -12,6 +12,7 @@ Each suite lives in `experiments/bench/<name>.py` and exposes
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib
 import pkgutil
 import sys
@@ -31,6 +32,10 @@ def _suites() -> list[str]:
     return sorted(m.name for m in mods if not m.ispkg and m.name not in helpers)
 
 
+def _save_partial(out: Path, name: str, result: dict) -> None:
+    common.write_result(out, name, {**result, "partial": True})
+
+
 def main(argv: list[str] | None = None) -> int:
     suites = _suites()
     parser = argparse.ArgumentParser(prog="python -m experiments.benchmark", description=__doc__)
@@ -46,6 +51,9 @@ def main(argv: list[str] | None = None) -> int:
             mod.add_args(sub)
         args, _ = sub.parse_known_args(rest)
         args.quick = known.quick
+        # A suite may save what it has measured so far (marked ``"partial": true``), so that a
+        # run cut off by a time limit still leaves its finished rows on disk.
+        args.save_partial = functools.partial(_save_partial, Path(known.out), name)
         result = mod.run(args)
         path = common.write_result(Path(known.out), name, result)
         print(f"[benchmark {name}] wrote {path}")

@@ -31,6 +31,9 @@ at the measured time, and ``roofline_fraction`` / ``matmul_fraction`` against th
 of this device measured in the same run (``ceilings``: float32 matmul rate, memory bandwidth).
 ``backbone`` places the backbone's forward+backward on the 2B images of a step the same way.
 
+Each finished row is written at once (the JSON marked ``"partial": true`` until the suite
+ends), so a run cut off by a time limit keeps the rows it finished.
+
 ``components`` (the config's model at the first batch size): milliseconds per jitted call of
 the renderer, the backbone forward and forward+backward on the 2B images of a step, the
 generator, the latent divergence, the DAgger forward, and the whole train step, each alone.
@@ -129,7 +132,7 @@ def _time_chunk(cfg, world, learner, steps: int, repeats: int, reference: bool, 
 PREVIOUS_MODEL = ("model.backbone_kwargs.width=16", "model.backbone_kwargs.stem_width=16")
 
 
-def rows(args, cfg, world, ceil) -> list[dict[str, Any]]:
+def rows(args, cfg, world, ceil, saved=lambda done: None) -> list[dict[str, Any]]:
     from neonav_jax.env.views import table_bytes
     from neonav_jax.train import build
     from neonav_jax.train.config import apply_overrides
@@ -163,6 +166,7 @@ def rows(args, cfg, world, ceil) -> list[dict[str, Any]]:
         if same in timed:  # the config as it is may be an earlier row: its numbers, not a rerun
             out.append(dict(timed[same], name=name, same_as=timed[same]["name"]))
             print(f"[step] {name}: the same program as {timed[same]['name']!r}")
+            saved(out)
             continue
         row = _time_chunk(c, world, learners[id(base)], args.steps, args.repeats, ref, ceil)
         row = {"name": name, "backbone_kwargs": c.model.backbone_kwargs.to_dict(), **row}
@@ -175,6 +179,7 @@ def rows(args, cfg, world, ceil) -> list[dict[str, Any]]:
             f"ms/step), {row['achieved_gflops']:.1f} GFLOP/s, roofline "
             f"{row['roofline_fraction']:.2f}, matmul {row['matmul_fraction']:.3f}"
         )
+        saved(out)
     for r in out:
         r["speedup"] = r["frames_per_s"] / out[0]["frames_per_s"]
         r["speedup_same_model"] = r["frames_per_s"] / out[1]["frames_per_s"]
@@ -286,7 +291,7 @@ FROZEN_VARIANTS = (
 )
 
 
-def frozen_rows(args, ceil) -> list[dict[str, Any]]:
+def frozen_rows(args, ceil, saved=lambda done: None) -> list[dict[str, Any]]:
     """The frozen-feature path's training chunk (`features.frozen`: feature lookups, heads
     only): the config as it is, other batch sizes and head variants, each with its frames/s
     (`run` adds ``vs_end_to_end``, the ratio to the end-to-end row of the same run). The
@@ -320,6 +325,7 @@ def frozen_rows(args, ceil) -> list[dict[str, Any]]:
         row["feature_table_mb"] = train_env.table.nbytes / 2**20
         out.append(row)
         print(f"[step] {row_name}: {row['frames_per_s']:,.0f} frames/s")
+        saved(out)
     return out
 
 
@@ -339,8 +345,15 @@ def run(args) -> dict[str, Any]:
     # The frozen rows first: timed after the end-to-end rows in the same process they read
     # 1.5x below make train's own chunks (9,613 against 14,692 frames/s at a22d996), and
     # 13,900 first, as in a fresh process. The ratio is filled in once both are measured.
-    frozen = frozen_rows(args, ceil)
-    e2e = rows(args, cfg, world, ceil)
+    save = getattr(args, "save_partial", lambda result: None)
+    frozen = frozen_rows(args, ceil, lambda done: save({"ceilings": ceil, "frozen_rows": done}))
+    e2e = rows(
+        args,
+        cfg,
+        world,
+        ceil,
+        lambda done: save({"ceilings": ceil, "frozen_rows": frozen, "rows": done}),
+    )
     for row in frozen:
         row["vs_end_to_end"] = row["frames_per_s"] / e2e[-1]["frames_per_s"]
         print(f"[step] {row['name']}: x{row['vs_end_to_end']:.1f} the end-to-end row")

@@ -10,10 +10,27 @@ import math
 from experiments import benchmark
 
 
-def test_quick_step_suite_writes_rows(tmp_path):
+def test_quick_step_suite_writes_rows(tmp_path, monkeypatch):
+    saved = []  # what a run cut off after each row would have left on disk
+
+    def save_partial(out, name, result):
+        real_save(out, name, result)
+        saved.append(json.loads((out / f"{name}-cpu.json").read_text())["result"])
+
+    real_save = benchmark._save_partial
+    monkeypatch.setattr(benchmark, "_save_partial", save_partial)
     assert benchmark.main(["step", "--quick", "--no-components", "--out", str(tmp_path)]) == 0
     data = json.loads((tmp_path / "step-cpu.json").read_text())
     res = data["result"]
+    assert "partial" not in res  # the finished run replaced the partial file
+    # One save per finished row, frozen rows first, each with every row before it.
+    counts = [(len(s["frozen_rows"]), len(s.get("rows", []))) for s in saved]
+    n_frozen, n_rows = len(res["frozen_rows"]), len(res["rows"])
+    assert counts == [(i, 0) for i in range(1, n_frozen + 1)] + [
+        (n_frozen, i) for i in range(1, n_rows + 1)
+    ]
+    assert all(s["partial"] and s["ceilings"] == res["ceilings"] for s in saved)
+    assert [r["name"] for r in saved[-1]["rows"]] == [r["name"] for r in res["rows"]]
     names = [r["name"] for r in res["rows"]]
     assert names[:3] == ["reference", "default_reference", "view_table"]
     ref, same = res["rows"][0], res["rows"][1]
