@@ -124,10 +124,11 @@ def table(result: dict[str, Any]) -> str:
         for r in step["rows"]:
             j, t = r["jax"], r["torch"]
             mem = (j.get("memory_analysis") or {}).get("total")
+            flops = j.get("flops_per_sample_lowered") or j.get("flops_per_sample")
             lines.append(
                 f"| {r['backbone']} | {r['dtype']} | {_fmt(j.get('samples_per_s'))} | "
                 f"{_fmt(t.get('samples_per_s'))} | {_fmt(r['ratio_jax_over_torch'], '.2f')} | "
-                f"{_fmt((j.get('flops_per_sample') or 0) / 1e9 or None, '.2f')} | "
+                f"{_fmt(flops / 1e9 if flops else None, '.2f')} | "
                 f"{_fmt(mem / 2**20 if mem else None)} |"
             )
     e2e = result.get("e2e")

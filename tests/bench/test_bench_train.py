@@ -46,6 +46,12 @@ def test_quick_run_writes_figures(tmp_path):
     (row,) = res["step"]["rows"]
     j = row["jax"]
     assert j["samples_per_s"] > 0 and j["loss_finite"] and j["flops_per_sample"] > 0
+    # the achieved rate counts the lowered program's FLOPs (a GPU's cuDNN calls are not in the
+    # compiled program's count)
+    assert j["flops_per_sample_lowered"] > 0
+    assert j["achieved_flops_per_s"] == pytest.approx(
+        j["flops_per_sample_lowered"] * j["samples_per_s"]
+    )
     assert j["step_min_s"] <= j["step_median_s"]
     assert j["memory_analysis"]["total"] > 0
     if HAVE_TORCH:

@@ -40,6 +40,7 @@ __all__ = [
     "backbone_learner",
     "init_state",
     "compile_step",
+    "lowered_flops",
     "forget_step",
     "time_steps",
 ]
@@ -104,7 +105,7 @@ def jit_for(quick: bool):
 
 
 def flops_of(compiled) -> float | None:
-    """XLA's cost-analysis FLOPs of a compiled program; None where the backend has none."""
+    """XLA's cost-analysis FLOPs of a compiled or lowered program; None where there are none."""
     try:
         cost = compiled.cost_analysis()
     except Exception:  # noqa: BLE001 - not every backend implements it
@@ -209,12 +210,14 @@ def n_params(tree) -> int:
 # ----------------------------------------------------------------------------- learners
 _LEARNERS: dict[tuple, tuple] = {}
 _STEPS: dict[tuple, Any] = {}
+_LOWERED_FLOPS: dict[tuple, float | None] = {}
 
 
 def clear_caches() -> None:
     """Forget every learner and compiled step (at the start and end of a suite run)."""
     _LEARNERS.clear()
     _STEPS.clear()
+    _LOWERED_FLOPS.clear()
 
 
 def _learner_key(cfg, args) -> tuple:
@@ -251,7 +254,8 @@ def init_state(learner, args):
 
 def compile_step(learner, state, batch, args, key):
     """The jitted, donating `make_train_step` of a learner for this batch's shapes, compiled
-    (cached per learner and batch size): ``(compiled, compile_s, cached)``."""
+    (cached per learner and batch size): ``(compiled, compile_s, cached)``. XLA's FLOPs of the
+    lowered program are kept beside it (`lowered_flops`)."""
     from neonav_jax.train.imitation import make_train_step
 
     ck = (learner[0], batch["obs"].shape)
@@ -260,14 +264,24 @@ def compile_step(learner, state, batch, args, key):
     step = jit_for(args.quick)(make_train_step(learner[2]), donate_argnums=(0,))
     t = time.perf_counter()
     with matmul_precision(args):
-        compiled = step.lower(state, batch, key, learner[4]).compile()
+        lowered = step.lower(state, batch, key, learner[4])
+        compiled = lowered.compile()
     _STEPS[ck] = compiled
+    _LOWERED_FLOPS[ck] = flops_of(lowered)
     return compiled, time.perf_counter() - t, False
+
+
+def lowered_flops(learner, obs_shape: tuple) -> float | None:
+    """XLA's FLOPs of the lowered (unoptimised) step that `compile_step` compiled: the model's
+    arithmetic as written. On a GPU the compiled program's count leaves out the convolutions
+    that run as cuDNN calls (resnet50's step: 0.18 against 3.89 GFLOP a sample on an H100)."""
+    return _LOWERED_FLOPS.get((learner[0], obs_shape))
 
 
 def forget_step(learner, obs_shape: tuple) -> None:
     """Drop the compiled step of a learner at these observation shapes (one-off programs)."""
     _STEPS.pop((learner[0], obs_shape), None)
+    _LOWERED_FLOPS.pop((learner[0], obs_shape), None)
 
 
 def time_steps(compiled, state, batch, keys, weights, repeats: int):

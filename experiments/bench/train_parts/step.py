@@ -51,16 +51,21 @@ def jax_step(backbone: str, dtype: str, args, batch_np, iters: int, repeats: int
     t, losses, state = tc.time_steps(compiled, state, batch, keys, weights, repeats)
     b = batch_np["obs"].shape[0]
     flops = tc.flops_of(compiled)
+    lowered = tc.lowered_flops(learner, batch_np["obs"].shape)
     row = {
         **_rates(t, b, iters),
         "compile_s": compile_s,
         "flops_per_sample": flops / b if flops else None,
+        "flops_per_sample_lowered": lowered / b if lowered else None,
         "params": tc.n_params(state.params),
         **_losses(losses),
         "memory_analysis": tc.memory_analysis(compiled),
         "device_memory_after": tc.device_memory(),
     }
-    row["achieved_flops_per_s"] = row["flops_per_sample"] * row["samples_per_s"] if flops else None
+    # The rate of the model's arithmetic as written (the lowered count): the compiled count
+    # leaves out what XLA hands to a library (cuDNN's convolutions on a GPU).
+    per = row["flops_per_sample_lowered"] or row["flops_per_sample"]
+    row["achieved_flops_per_s"] = per * row["samples_per_s"] if per else None
     return row
 
 
