@@ -88,7 +88,7 @@ def cmd_procedural(args) -> int:
     jax.block_until_ready(bank.free)
     t2 = time.perf_counter()
     print(
-        f"{args.n} procedural rooms (types cycling), one jit call on {jax.devices()[0]}: "
+        f"{args.n} procedural rooms (types cycling), one compiled program on {jax.devices()[0]}: "
         f"first call (with compile) {t1 - t0:.1f} s, second call {t2 - t1:.1f} s"
     )
     s = per_scene(bank)

@@ -11,6 +11,7 @@ padding. Occupancy, components and goal poses come from `grid.compile_scene` (ji
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 
@@ -192,22 +193,10 @@ def derive_bank(
     Traceable (usable inside jit); `compile_bank` and `procedural` share it. `batch_size`
     compiles that many scenes at a time (`lax.map`), bounding memory for large N.
     """
-
-    def one(args):
-        return compile_scene(
-            *args,
-            grid_hw=tuple(grid_hw),
-            max_targets=max_targets,
-            max_goals=max_goals,
-            opts=options,
-        )
-
-    xs = (center, half, category, valid, origin, shape, room_type)
-    if batch_size is None:
-        fn = jax.jit(jax.vmap(lambda *a: one(a)))
-    else:
-        fn = jax.jit(lambda *a: jax.lax.map(one, a, batch_size=batch_size))
-    out = fn(*xs)
+    fn = _scene_compiler(
+        tuple(int(x) for x in grid_hw), int(max_targets), int(max_goals), options, batch_size
+    )
+    out = fn(center, half, category, valid, origin, shape, room_type)
     return SceneBank(
         **out,  # compile_scene's derived arrays: free, box_blocks, the targets and goal poses
         origin=jnp.asarray(origin, jnp.float32),
@@ -222,6 +211,21 @@ def derive_bank(
         scene_names=tuple(names),
         n_headings=options.n_headings,
     )
+
+
+@functools.lru_cache(maxsize=64)
+def _scene_compiler(grid_hw, max_targets, max_goals, options, batch_size):
+    """The jitted `compile_scene` over N scenes, one per static setting, so that every bank of
+    the same shapes reuses one trace (a bank's compile was traced anew at every call)."""
+
+    def one(args):
+        return compile_scene(
+            *args, grid_hw=grid_hw, max_targets=max_targets, max_goals=max_goals, opts=options
+        )
+
+    if batch_size is None:
+        return jax.jit(jax.vmap(lambda *a: one(a)))
+    return jax.jit(lambda *a: jax.lax.map(one, a, batch_size=batch_size))
 
 
 def pad_bank(

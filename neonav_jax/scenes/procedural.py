@@ -261,9 +261,10 @@ def sample_rooms(
     options: GridOptions | None = None,
     n_candidates: int = 8,
     narrow_gap: tuple[float, float, float, float] = NARROW_GAP,
-    batch_size: int = 256,
+    batch_size: int = 8,
 ) -> SceneBank:
-    """Draw `n` procedural rooms as a `SceneBank` (one jit call; `lax.map` over batches).
+    """Draw `n` procedural rooms as a `SceneBank`, `batch_size` rooms per call of one compiled
+    program (the last call padded), so that banks of any size share the program.
 
     Args:
       key: PRNG key. n: number of rooms (static).
@@ -274,7 +275,8 @@ def sample_rooms(
       n_candidates: positions tried per floor/wall object.
       narrow_gap: per room type, metres; candidates avoid leaving open gaps narrower than this
         next to blocking boxes and walls (0 disables).
-      batch_size: rooms compiled at once inside the jit (bounds memory).
+      batch_size: rooms drawn per call (bounds memory). Room i is drawn from the i-th key of
+        ``jax.random.split(key, n)``, whatever the batch size.
     Returns:
       `SceneBank` with scene names "proc-<type>-<i>".
     """
@@ -288,15 +290,20 @@ def sample_rooms(
         if room_type not in ROOM_TYPES:
             raise ValueError(f"unknown room type {room_type!r}; expected one of {ROOM_TYPES}")
         room_type = ROOM_TYPES.index(room_type)
-    rt = jnp.broadcast_to(jnp.asarray(room_type, jnp.int32), (n,))
-    fn = _sampler(n, hw, k, t, g, opts, n_candidates, tuple(narrow_gap), batch_size)
-    bank = fn(key, rt)
-    names = tuple(f"proc-{ROOM_TYPES[int(r)]}-{i}" for i, r in enumerate(np.asarray(rt)))
+    rt = np.broadcast_to(np.asarray(room_type, np.int32), (n,))
+    fn = _sampler(batch_size, hw, k, t, g, opts, n_candidates, tuple(narrow_gap))
+    keys = jax.random.split(key, n)
+    parts = []
+    for i in range(0, n, batch_size):  # the last batch padded with copies of the last room
+        idx = np.minimum(np.arange(i, i + batch_size), n - 1)
+        parts.append(fn(keys[idx], jnp.asarray(rt[idx])))
+    bank = jax.tree_util.tree_map(lambda *x: jnp.concatenate(x)[:n], *parts)
+    names = tuple(f"proc-{ROOM_TYPES[int(r)]}-{i}" for i, r in enumerate(rt))
     return bank.replace(scene_names=names)
 
 
 @functools.lru_cache(maxsize=32)
-def _sampler(n, hw, k, t, g, opts, n_candidates, narrow_gap, batch_size):
+def _sampler(n, hw, k, t, g, opts, n_candidates, narrow_gap):
     tables = {key: jnp.asarray(v) for key, v in slot_tables().items()}
     m = k - NUM_STRUCTURAL_BOXES
     colors = [jnp.asarray(ROOM_COLOR[c], jnp.float32) for c in ("floor", "wall", "ceiling")]
@@ -363,9 +370,8 @@ def _sampler(n, hw, k, t, g, opts, n_candidates, narrow_gap, batch_size):
         return b, out
 
     @jax.jit
-    def run(key, rt):
-        keys = jax.random.split(key, n)
-        b, out = jax.lax.map(one, (keys, rt), batch_size=batch_size)
+    def run(keys, rt):  # n rooms, one per key
+        b, out = jax.vmap(lambda key, r: one((key, r)))(keys, rt)
         return SceneBank(
             **out,  # compile_scene's derived arrays, as in compile.derive_bank
             origin=jnp.zeros((n, 2), jnp.float32),

@@ -19,7 +19,7 @@ pytestmark = pytest.mark.xdist_group("procedural")
 @pytest.fixture(scope="module")
 def proc():
     types = np.repeat(np.arange(4), N_PER_TYPE)
-    return sample_rooms(jax.random.key(0), len(types), types, batch_size=128)
+    return sample_rooms(jax.random.key(0), len(types), types)
 
 
 @pytest.fixture(scope="module")
@@ -85,3 +85,16 @@ def test_eight_headings():
     b = sample_rooms(jax.random.key(3), 4, "kitchen", options=GridOptions(n_headings=8))
     pose, valid = np.asarray(b.goal_pose), np.asarray(b.goal_valid)
     assert b.n_headings == 8 and valid.any() and pose[..., 2].max() < 8
+
+
+def test_a_room_is_the_same_in_a_bank_of_any_size():
+    """Room i comes from the i-th key of the bank's split, drawn 8 rooms per call of one
+    program: a bank of 3 is the first 3 rooms of a bank of 10 (two calls, the last padded)."""
+    a = sample_rooms(jax.random.key(5), 3, "kitchen")
+    b = sample_rooms(jax.random.key(5), 10, "kitchen")
+    assert b.num_scenes == 10 and len(b.scene_names) == 10 and b.scene_names[:3] == a.scene_names
+    for name in ("free", "goal_pose", "goal_valid", "box_center", "box_valid", "shape"):
+        first = np.asarray(getattr(b, name))[:3]
+        np.testing.assert_array_equal(np.asarray(getattr(a, name)), first)
+    # the padded tail holds real rooms of their own keys, not copies of the last one
+    assert not np.array_equal(np.asarray(b.box_center[8]), np.asarray(b.box_center[9]))
