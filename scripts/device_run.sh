@@ -52,11 +52,11 @@ stage_fit() {
   for c in "${cfgs[@]}"; do
     XLA_PYTHON_CLIENT_MEM_FRACTION=$frac timeout -s INT -k 30 "${FIT_S:-420}" \
       python3 -m experiments.train --config "experiments/configs/$c.py" --workdir "runs/$c" \
-      --config.total_steps="${FIT_STEPS:-2000}" ${FIT_ARGS:-} > "runs_$c.log" 2>&1 &
+      --config.total_steps="${FIT_STEPS:-2000}" ${FIT_ARGS:-} > "runs_${c//\//_}.log" 2>&1 &
     pids+=($!); n=$((n + 1))
   done
   for p in "${pids[@]}"; do wait "$p"; done
-  for c in "${cfgs[@]}"; do echo "--- $c"; tail -n 25 "runs_$c.log"; done
+  for c in "${cfgs[@]}"; do echo "--- $c"; tail -n 25 "runs_${c//\//_}.log"; done
   # A run stopped by SIGINT before its end has no final tables: evaluate its last checkpoint.
   for c in "${cfgs[@]}"; do
     [ -f "runs/$c/eval/tables.json" ] || timeout "${EVAL_S:-150}" python3 -m experiments.evaluate \
