@@ -143,3 +143,21 @@ def test_a_resumed_frozen_baseline_equals_the_uninterrupted_one(frozen_run, tmp_
         np.array_equal, _train_state(a / "checkpoints"), _train_state(b / "checkpoints")
     )
     assert all(jax.tree_util.tree_leaves(same))
+
+
+def test_the_shaped_td_a3c_config_is_the_frozen_one_with_shaping_and_more_frames():
+    """`frozen_td_a3c_shaped.py` changes the reward shaping and the frames, and with them the
+    schedules that `common.frozen` derives from the frames; nothing else."""
+    from experiments.configs.baselines import frozen_td_a3c_shaped as shaped
+
+    base = load_config(ROOT / "experiments" / "configs" / "baselines" / "frozen_td_a3c.py")
+    c = load_config(ROOT / "experiments" / "configs" / "baselines" / "frozen_td_a3c_shaped.py")
+    baselines.check(c)
+    assert c.rl.progress_reward == 0.1 and base.rl.progress_reward == 0.0
+    assert c.total_steps * c.num_envs * c.rl.rollout_length == shaped.SHAPED_FRAMES
+    assert c.curriculum.steps == c.total_steps // 2 and c.eval_every == c.total_steps // 4
+    derived = {"total_steps", "eval_every", "checkpoint_every", "curriculum", "rl"}
+    a, b = c.to_dict(), base.to_dict()
+    assert {k for k in a if a[k] != b[k]} <= derived
+    assert {k for k in a["rl"] if a["rl"][k] != b["rl"][k]} == {"progress_reward"}
+    assert {k for k in a["curriculum"] if a["curriculum"][k] != b["curriculum"][k]} == {"steps"}
