@@ -290,6 +290,8 @@ def sample_rooms(
         if room_type not in ROOM_TYPES:
             raise ValueError(f"unknown room type {room_type!r}; expected one of {ROOM_TYPES}")
         room_type = ROOM_TYPES.index(room_type)
+    if n < 1 or batch_size < 1:
+        raise ValueError(f"n and batch_size must be positive; got n={n}, batch_size={batch_size}")
     rt = np.broadcast_to(np.asarray(room_type, np.int32), (n,))
     fn = _sampler(batch_size, hw, k, t, g, opts, n_candidates, tuple(narrow_gap))
     keys = jax.random.split(key, n)

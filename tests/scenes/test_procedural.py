@@ -77,6 +77,8 @@ def test_deterministic_and_key_dependent():
     assert set(np.asarray(a.room_type).tolist()) == {3}
     with pytest.raises(ValueError, match="room type"):
         sample_rooms(jax.random.key(0), 2, "garage")
+    with pytest.raises(ValueError, match="batch_size=0"):
+        sample_rooms(jax.random.key(0), 2, "kitchen", batch_size=0)
 
 
 def test_eight_headings():
