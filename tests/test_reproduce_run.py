@@ -51,6 +51,36 @@ def test_the_cpu_plan_is_the_frozen_recipe_with_one_set_of_episodes(tmp_path):
     assert not build.frozen_features(gpu) and gpu.eval.episodes == 1000
 
 
+def test_the_shaped_plan_changes_the_learners_reward_and_frames_only(tmp_path):
+    """--shaped: each learned baseline is its paper recipe with the geodesic shaping and the
+    imitation learners' frames (and the schedules derived from the frames); the random walk,
+    the world, the features and the episodes stay the same; without --cpu it is refused."""
+    from experiments.configs.baselines import common
+
+    derived = {"total_steps", "eval_every", "checkpoint_every", "log_every", "steps_per_chunk"}
+    derived |= {"curriculum", "rl"}
+    for name in reproduce_stages.BASELINES:
+        paper = reproduce_stages.baseline_config(name, 1, cpu=True).to_dict()
+        shaped = reproduce_stages.baseline_config(name, 1, cpu=True, shaped=True).to_dict()
+        if name == "random_walk":
+            assert shaped == paper
+            continue
+        assert {k for k in shaped if shaped[k] != paper[k]} <= derived, name
+        assert {k for k, v in shaped["rl"].items() if v != paper["rl"][k]} == {"progress_reward"}
+        assert shaped["rl"]["progress_reward"] == common.SHAPING > 0
+        assert paper["rl"]["progress_reward"] == 0
+        frames = lambda c: c["total_steps"] * c["num_envs"] * c["rl"]["rollout_length"]
+        assert frames(shaped) == common.MATCHED_FRAMES > frames(paper)
+        assert shaped["curriculum"]["steps"] == shaped["total_steps"] // 2
+        assert shaped["total_steps"] % shaped["steps_per_chunk"] == 0
+    stages = reproduce_stages.plan(tmp_path, cpu=True, shaped=True)
+    hausr = next(s for s in stages if s.name == "hausr:0")
+    steps = common.MATCHED_FRAMES // (256 * 20)  # its final checkpoint's Table 4 folder
+    assert hausr.finished.parent.name == f"test-step{steps}-max1000"
+    with pytest.raises(ValueError, match="--cpu"):
+        reproduce_stages.baseline_config("td_a3c", 0, cpu=False, shaped=True)
+
+
 def test_table4_baselines_are_also_evaluated_within_1000_steps(tmp_path, monkeypatch):
     """GLA3C's and HAUSR's stages end with the 1000-step evaluation (Table 4), and a rerun
     after training finished runs only that evaluation; other baselines end at their tables."""
@@ -118,6 +148,23 @@ def test_stages_run_in_order_skip_when_done_and_resume(tmp_path, monkeypatch):
     assert calls == ["a", "b", "b", "c"] and len(written) == 2
     with pytest.raises(ValueError, match="unknown stage"):
         reproduce_stages.run(tmp_path, only=("nope",), stages=stages())
+
+
+def test_two_calls_sharing_a_workdir_keep_each_others_stage_times(tmp_path, monkeypatch):
+    """Two calls with different --stages on one workdir (one per GPU process): a stage's
+    time is written into the log as it is on disk then, not as it was when the call began."""
+    monkeypatch.setattr(reproduce_stages, "reproduce", lambda w, out: {"claims": []})
+    other = {"x:1": {"seconds": 5.0, "device": "cpu"}}
+
+    def start():  # the other call finishes x:1 while this one trains x:0
+        (tmp_path / "stages.json").write_text(json.dumps(other))
+        (tmp_path / "x0").mkdir()
+        (tmp_path / "x0" / "done").write_text("")
+        return {}
+
+    stage = Stage("x:0", tmp_path / "x0", tmp_path / "x0" / "done", start)
+    reproduce_stages.run(tmp_path, stages=[stage])
+    assert set(json.loads((tmp_path / "stages.json").read_text())) == {"x:0", "x:1"}
 
 
 def test_ctrl_c_while_a_stage_starts_stops_the_command_cleanly(tmp_path, monkeypatch):

@@ -19,6 +19,12 @@ budget) and the baselines of ``baselines/frozen_<name>.py`` (`common.frozen`: th
 encoder's features, 2,048,000 frames; the random walk on the same world), every held-out
 evaluation over `EVAL_EPISODES` episodes; without it the paper's sizes (sweeps/reproduce.py and
 the baseline configs as they are), for a GPU.
+
+--shaped (with --cpu): the learned baselines on `common.shaped`'s recipe instead, the geodesic
+progress shaping (`rl.progress_reward` = `common.SHAPING`) and the imitation learners' frames
+(`common.MATCHED_FRAMES`, 5,120,000); the env's reward and every evaluation stay the paper's.
+At 2,048,000 frames on the paper's reward TD-A3C and HAUSR stay under 20 % SR in the training
+rooms (docs/baselines.md); the shaped recipe is about 2.5x their frames, a GPU's job.
 """
 
 from __future__ import annotations
@@ -89,22 +95,26 @@ def _sweep_stage(workdir: Path, cpu: bool) -> Stage:
     return Stage("sweep", out, out / "summary.json", lambda: run_sweep(cfg, out))
 
 
-def baseline_config(name: str, seed: int, cpu: bool):
+def baseline_config(name: str, seed: int, cpu: bool, shaped: bool = False):
     """Baseline `name`'s config in the reproduction, with `seed`: the GPU config as it is, or
-    (`cpu`) its frozen-feature recipe (the random walk on that world), every held-out
-    evaluation over `EVAL_EPISODES` episodes."""
+    (`cpu`) its frozen-feature recipe (the random walk on that world; `shaped`: the shaped
+    recipe, `common.shaped`), every held-out evaluation over `EVAL_EPISODES` episodes."""
+    if shaped and not cpu:
+        raise ValueError("the shaped baselines are a recipe of the frozen-feature path: add --cpu")
     if not cpu:
         cfg = load_config(CONFIGS / "baselines" / f"{name}.py")
     elif name == "random_walk":
         cfg = common.frozen_world(load_config(CONFIGS / "baselines" / f"{name}.py"))
+    elif shaped:
+        cfg = common.shaped(load_config(CONFIGS / "baselines" / f"{name}.py"))
     else:
         cfg = load_config(CONFIGS / "baselines" / f"frozen_{name}.py")
     over = [f"seed={seed}"] + ([f"eval.episodes={EVAL_EPISODES}"] if cpu else [])
     return apply_overrides(cfg, over)
 
 
-def _baseline_stage(workdir: Path, name: str, seed: int, cpu: bool) -> Stage:
-    cfg = baseline_config(name, seed, cpu)
+def _baseline_stage(workdir: Path, name: str, seed: int, cpu: bool, shaped: bool) -> Stage:
+    cfg = baseline_config(name, seed, cpu, shaped)
     baselines.check(cfg)
     out = workdir / "baselines" / name / f"seed_{seed}"
     tables = out / "eval" / "tables.json"
@@ -126,12 +136,12 @@ def _baseline_stage(workdir: Path, name: str, seed: int, cpu: bool) -> Stage:
     return Stage(f"{name}:{seed}", out, extra, start)
 
 
-def plan(workdir: str | Path, cpu: bool = True) -> list[Stage]:
+def plan(workdir: str | Path, cpu: bool = True, shaped: bool = False) -> list[Stage]:
     """Every stage of the reproduction, in order: the sweep, then the baselines seed by seed
     (every baseline's first seed, then every second one: a cut run has them all at n=1 first;
     configs loaded and checked here, so a bad one fails before any training)."""
     workdir = Path(workdir)
-    rest = [_baseline_stage(workdir, b, k, cpu) for k in SEEDS for b in BASELINES]
+    rest = [_baseline_stage(workdir, b, k, cpu, shaped) for k in SEEDS for b in BASELINES]
     return [_sweep_stage(workdir, cpu), *rest]
 
 
@@ -140,6 +150,7 @@ def run(
     cpu: bool = True,
     only: tuple[str, ...] | None = None,
     stages: list[Stage] | None = None,
+    shaped: bool = False,
 ) -> dict:
     """Run the stages not yet finished (those in `only`, if given), then the tables.
 
@@ -148,7 +159,7 @@ def run(
     with its progress saved; the next run resumes it."""
     workdir = Path(workdir)
     workdir.mkdir(parents=True, exist_ok=True)
-    stages = stages if stages is not None else plan(workdir, cpu)
+    stages = stages if stages is not None else plan(workdir, cpu, shaped)
     if only:  # a name picks that stage; "td_a3c" picks every "td_a3c:<seed>"
         picked = lambda s: s.name in only or s.name.split(":")[0] in only
         unknown = set(only) - {n for s in stages for n in (s.name, s.name.split(":")[0])}
@@ -160,7 +171,8 @@ def run(
             )
         stages = [s for s in stages if picked(s)]
     log_path = workdir / "stages.json"
-    log = json.loads(log_path.read_text()) if log_path.exists() else {}
+    read_log = lambda: json.loads(log_path.read_text()) if log_path.exists() else {}
+    log = read_log()
     t0 = time.perf_counter()
     device = jax.devices()[0].device_kind
     for i, s in enumerate(stages, 1):
@@ -175,6 +187,8 @@ def run(
             print(f"\n{s.name}: interrupted while starting; nothing of it was lost")
             out = {"interrupted_at": None}
         seconds = time.perf_counter() - t
+        # Read again: another call with other --stages may share the workdir (and its log).
+        log = read_log()
         prev = log.get(s.name, {}).get("seconds", 0.0)  # a resumed stage adds its time
         log[s.name] = {"seconds": prev + seconds, "device": device}
         log_path.write_text(json.dumps(log, indent=1))
@@ -202,6 +216,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--workdir", required=True, help="where the runs and the tables go")
     p.add_argument("--cpu", action="store_true", help="the CPU sizes (see above)")
     p.add_argument(
+        "--shaped",
+        action="store_true",
+        help="with --cpu: the learned baselines on the shaped recipe (see above)",
+    )
+    p.add_argument(
         "--stages",
         default="",
         help="comma-separated subset of: sweep,"
@@ -217,7 +236,7 @@ def main(argv: list[str] | None = None) -> int:
     # them from the persistent cache instead of compiling again.
     enable_compilation_cache()
     try:
-        out = run(a.workdir, cpu=a.cpu, only=only)
+        out = run(a.workdir, cpu=a.cpu, only=only, shaped=a.shaped)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

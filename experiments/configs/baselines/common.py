@@ -120,11 +120,30 @@ def frozen(config: ml_collections.ConfigDict, frames: int = FROZEN_FRAMES):
     c.total_steps -= c.total_steps % c.steps_per_chunk
     c.log_every = c.steps_per_chunk
     c.checkpoint_every = 10 * c.steps_per_chunk
-    c.eval_every = c.total_steps // 4
+    c.eval_every = c.total_steps // 4 - (c.total_steps // 4) % c.steps_per_chunk  # whole chunks
     c.curriculum.start = 3
     c.curriculum.final = 30
     c.curriculum.steps = c.total_steps // 2
     c.optimizer.learning_rate = 1e-3  # heads only, as default.py's
+    return c
+
+
+#: The shaped recipe's frames per learned baseline (`shaped`): the imitation learners' budget
+#: (default.py: 512 envs x 10,000 steps), so that both kinds of learner see as many frames.
+MATCHED_FRAMES = 5_120_000
+#: The shaped recipe's reward shaping (`rl.progress_reward`): per action of progress along the
+#: geodesic to the goal, minus as much per action away.
+SHAPING = 0.1
+
+
+def shaped(config: ml_collections.ConfigDict, frames: int = MATCHED_FRAMES):
+    """`frozen(config, frames)` with the geodesic progress shaping `SHAPING`: potential-based,
+    so the best policy stays the paper's (the env's reward, the returns it reports and every
+    evaluation are unchanged). The reproduction's `--shaped` baselines: at 2,048,000 frames
+    on the paper's reward TD-A3C and HAUSR stay under 20 % SR in the training rooms
+    (docs/baselines.md)."""
+    c = frozen(config, frames)
+    c.rl.progress_reward = SHAPING
     return c
 
 

@@ -14,6 +14,4 @@ SHAPED_FRAMES = 2_560_000
 
 
 def get_config():
-    c = common.frozen(td_a3c.get_config(), frames=SHAPED_FRAMES)
-    c.rl.progress_reward = 0.1
-    return c
+    return common.shaped(td_a3c.get_config(), frames=SHAPED_FRAMES)
