@@ -16,11 +16,14 @@ from experiments import multihost
 from neonav_jax.train.config import ConfigError, apply_overrides, load_config, split_overrides
 
 
-def parse(prog: str, doc: str, argv: list[str] | None, what: str = "run"):
-    """``(args, overrides)`` of a run command's command line."""
+def parse(prog: str, doc: str, argv: list[str] | None, what: str = "run", add_args=None):
+    """``(args, overrides)`` of a run command's command line; `add_args(parser)` adds the
+    command's own flags."""
     parser = argparse.ArgumentParser(
         prog=prog, description=doc, formatter_class=argparse.RawDescriptionHelpFormatter
     )
+    if add_args is not None:
+        add_args(parser)
     parser.add_argument("--config", required=True, help=f"{what} config file with get_config()")
     parser.add_argument("--workdir", required=True, help=f"{what} folder (resumed if it exists)")
     parser.add_argument(

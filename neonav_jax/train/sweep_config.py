@@ -19,7 +19,7 @@ import ml_collections
 from neonav_jax.train.config import ConfigError, apply_overrides, validate
 from neonav_jax.train.sweep_summary import fmt_value
 
-__all__ = ["NUMERIC_AXES", "Run", "check_sweep", "expand_runs", "group_names"]
+__all__ = ["NUMERIC_AXES", "Run", "check_sweep", "expand_runs", "group_names", "select_groups"]
 
 #: The axes a sweep may vmap, and the run-config key each one sets.
 NUMERIC_AXES: dict[str, str] = {
@@ -76,6 +76,22 @@ def group_names(sweep) -> list[str]:
     """The names of the sweep's groups, in order (the config checked first)."""
     check_sweep(sweep)
     return list(sweep.groups.keys())
+
+
+def select_groups(sweep, names: list[str] | tuple[str, ...]):
+    """The sweep config with only the groups `names` (in the config's order), as a copy: a
+    sweep's groups split over processes (each with its own workdir) that share one GPU. An
+    unknown name is a `ConfigError` listing the groups."""
+    known = group_names(sweep)
+    unknown = [n for n in names if n not in known]
+    if unknown or not names:
+        raise ConfigError(
+            f"groups {unknown or list(names)}: not groups of this sweep; its groups: "
+            + ", ".join(known)
+        )
+    out = ml_collections.ConfigDict(sweep.to_dict())
+    out.groups = ml_collections.ConfigDict({g: sweep.groups[g] for g in known if g in names})
+    return out
 
 
 def expand_runs(sweep, group: str) -> list[Run]:

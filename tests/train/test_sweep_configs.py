@@ -28,3 +28,26 @@ def test_sweep_config_expands(path):
             for part in key.split("."):
                 got = got[part]
             assert str(got) == value.strip("'\"") or repr(got) == value, (group, override)
+
+
+def test_selected_groups_are_the_sweeps_own_runs_and_unknown_ones_are_named(capsys):
+    """`--groups`: the chosen groups expand to exactly the runs they have in the whole sweep
+    (one process per group on a GPU trains what the whole sweep would); the config itself is
+    not changed; a name that is not a group exits with status 2, listing the groups."""
+    from experiments import sweep as sweep_cli
+    from neonav_jax.train.config import ConfigError
+    from neonav_jax.train.sweep_config import select_groups
+
+    whole = load_config(SWEEPS / "frozen_claims.py")
+    some = select_groups(whole, ["neonav", "ablation_a"])
+    assert group_names(some) == ["ablation_a", "neonav"]  # the config's order
+    assert len(group_names(whole)) == 4
+    for g in group_names(some):
+        assert [r.config.to_dict() for r in expand_runs(some, g)] == [
+            r.config.to_dict() for r in expand_runs(whole, g)
+        ]
+    with pytest.raises(ConfigError, match="its groups: ablation_a, ablation_c, improved"):
+        select_groups(whole, ["neonav", "nope"])
+    argv = ["--config", str(SWEEPS / "frozen_claims.py"), "--workdir", "unused", "--groups", "x"]
+    assert sweep_cli.main(argv) == 2
+    assert "'x'" in capsys.readouterr().err
