@@ -77,11 +77,13 @@ stage_baselines() {
   for c in "${names[@]}"; do echo "--- $c"; tail -n 15 "runs_$c.log"; done
 }
 # The one-command reproduction at CPU sizes: REPRO_STAGES (default the baselines
-# and the random walk, the shorter part; "" = everything). SIGINT at REPRO_S saves what runs;
-# the same command resumes it.
+# and the random walk, the shorter part; "" = everything), REPRO_ARGS (e.g. "--shaped --jobs
+# 17": the learning baselines, every stage its own process on the one card). SIGINT at
+# REPRO_S saves what runs; the same command resumes it.
 stage_repro() {
   timeout -s INT -k 30 "${REPRO_S:-480}" python3 -m experiments.reproduce run --cpu \
-    --workdir runs/cpu_claims --stages "${REPRO_STAGES-td_a3c,gla3c,lstm_nav,hausr,random_walk}"
+    --workdir runs/cpu_claims --stages "${REPRO_STAGES-td_a3c,gla3c,lstm_nav,hausr,random_walk}" \
+    ${REPRO_ARGS:-}
 }
 # Variants of baselines at the CPU sizes, side by side on the card: GRID holds one
 # "label|flags" or "label|baseline|flags" per line (flags on top of `common.py --cpu`);

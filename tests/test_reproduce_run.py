@@ -21,10 +21,14 @@ from neonav_jax.train.config import load_config
 def test_plan_loads_every_stage_at_cpu_size(tmp_path):
     stages = reproduce_stages.plan(tmp_path, cpu=True)
     seeds = reproduce_stages.SEEDS
+    groups = ["ablation_a", "ablation_c", "improved", "neonav"]  # one stage per sweep group
     want = [f"{b}:{k}" for k in seeds for b in reproduce_stages.BASELINES]  # seed by seed
-    assert [s.name for s in stages] == ["sweep", *want] and len(seeds) >= 3
-    assert stages[0].finished == tmp_path / "sweep" / "summary.json"
-    second = 1 + len(reproduce_stages.BASELINES)  # td_a3c's second seed
+    assert [s.name for s in stages] == [*(f"sweep:{g}" for g in groups), *want]
+    assert len(seeds) >= 3
+    # A group is done where the sweep itself marks it (so older workdirs resume as they are).
+    assert stages[0].finished == tmp_path / "sweep" / "ablation_a" / "records.json"
+    assert {s.workdir for s in stages[:4]} == {tmp_path / "sweep"}
+    second = len(groups) + len(reproduce_stages.BASELINES)  # td_a3c's second seed
     assert stages[second].workdir == tmp_path / "baselines" / "td_a3c" / f"seed_{seeds[1]}"
 
 
@@ -165,6 +169,51 @@ def test_two_calls_sharing_a_workdir_keep_each_others_stage_times(tmp_path, monk
     stage = Stage("x:0", tmp_path / "x0", tmp_path / "x0" / "done", start)
     reproduce_stages.run(tmp_path, stages=[stage])
     assert set(json.loads((tmp_path / "stages.json").read_text())) == {"x:0", "x:1"}
+
+
+def test_jobs_run_stages_as_concurrent_processes_and_wait_for_all_before_the_tables(
+    tmp_path, monkeypatch
+):
+    """--jobs 2: each unfinished stage is its own process, two at a time (their run times
+    overlap), with its output in logs/; the tables come once all are done. A failed process
+    leaves no tables and is named; the rerun runs only what is still unfinished."""
+    import sys
+
+    written = []
+    monkeypatch.setattr(
+        reproduce_stages, "reproduce", lambda w, out: written.append(out) or {"claims": []}
+    )
+    stages = [_fake_stage(tmp_path, n, [], set()) for n in ("a", "b", "c")]
+    (tmp_path / "c" / "eval").mkdir(parents=True)
+    (tmp_path / "c" / "eval" / "tables.json").write_text("{}")  # done before: not started
+    script = (
+        "import json, pathlib, sys, time; t = time.time(); time.sleep(1.0); wd = pathlib.Path("
+        "sys.argv[1]); fail = sys.argv[2] == 'fail'; print('stage', wd.name); "
+        "wd.mkdir(parents=True, exist_ok=True); "
+        "(wd / 'span.json').write_text(json.dumps([t, time.time()])); "
+        "(wd / 'eval').mkdir(parents=True, exist_ok=True); "
+        "fail or (wd / 'eval' / 'tables.json').write_text('{}'); sys.exit(3 if fail else 0)"
+    )
+    fails = {"b"}
+    command = lambda s: [
+        sys.executable,
+        "-c",
+        script,
+        str(s.workdir),
+        "fail" if s.name in fails else "ok",
+    ]
+    out = reproduce_stages.run(tmp_path, stages=stages, jobs=2, command=command, poll_s=0.05)
+    assert out["failed"] == ["b"] and not written
+    assert "stage b" in (tmp_path / "logs" / "b.log").read_text()
+    assert not (tmp_path / "c" / "span.json").exists()
+    (a0, a1), (b0, b1) = (json.loads((tmp_path / n / "span.json").read_text()) for n in "ab")
+    assert a0 < b1 and b0 < a1  # both ran at once
+    fails.clear()
+    (tmp_path / "a" / "span.json").unlink()
+    out = reproduce_stages.run(tmp_path, stages=stages, jobs=2, command=command, poll_s=0.05)
+    assert "failed" not in out and written == [tmp_path / "reproduction"]
+    assert not (tmp_path / "a" / "span.json").exists()  # finished before: not run again
+    assert (tmp_path / "b" / "eval" / "tables.json").exists()
 
 
 def test_ctrl_c_while_a_stage_starts_stops_the_command_cleanly(tmp_path, monkeypatch):

@@ -2,10 +2,12 @@
 the improved model; three seeds each, one after another), the four learned baselines, the
 random walk, then every table, the claims and the figures (`report.reproduce`).
 
-    python -m experiments.reproduce run --cpu --workdir runs/claims [--stages ...]
+    python -m experiments.reproduce run --cpu --workdir runs/claims [--stages ...] [--jobs N]
 
-Stages run one after another, each in its own folder under the workdir (``sweep/``,
-``baselines/<name>/seed_<k>/``: every baseline, the random walk too, with the seeds of
+Stages run one after another (``--jobs N``: N at a time, each its own process, for a GPU
+that fits several), each in its own folder under the workdir (``sweep/``, one stage
+``sweep:<group>`` per group of the sweep; ``baselines/<name>/seed_<k>/``: every baseline,
+the random walk too, with the seeds of
 `SEEDS`, one stage ``<name>:<k>`` each, seed by seed; Table 4's baselines, `TABLE4`, are also
 evaluated within 1000 steps); a stage whose evaluation is written is skipped, and one cut
 short resumes from its checkpoints (the drivers' own resume), so rerunning the command after
@@ -30,6 +32,9 @@ rooms (docs/baselines.md); the shaped recipe is about 2.5x their frames, a GPU's
 from __future__ import annotations
 
 import json
+import os
+import signal
+import subprocess
 import sys
 import time
 from collections.abc import Callable
@@ -87,12 +92,22 @@ class Stage:
     start: Callable[[], Any]
 
 
-def _sweep_stage(workdir: Path, cpu: bool) -> Stage:
+def _sweep_stages(workdir: Path, cpu: bool) -> list[Stage]:
+    """One stage per group of the sweep (``sweep:<group>``), all in one sweep workdir: a
+    group is done when its ``records.json`` is written (the sweep's own marker), and the
+    last group to finish writes the sweep's summary."""
     cfg = load_config(CONFIGS / "sweeps" / ("frozen_claims.py" if cpu else "reproduce.py"))
-    for g in group_names(cfg):
+    names = group_names(cfg)
+    for g in names:
         expand_runs(cfg, g)  # validates every run's config
     out = workdir / "sweep"
-    return Stage("sweep", out, out / "summary.json", lambda: run_sweep(cfg, out))
+
+    def stage(g: str) -> Stage:
+        return Stage(
+            f"sweep:{g}", out, out / g / "records.json", lambda: run_sweep(cfg, out, only=[g])
+        )
+
+    return [stage(g) for g in names]
 
 
 def baseline_config(name: str, seed: int, cpu: bool, shaped: bool = False):
@@ -142,7 +157,43 @@ def plan(workdir: str | Path, cpu: bool = True, shaped: bool = False) -> list[St
     configs loaded and checked here, so a bad one fails before any training)."""
     workdir = Path(workdir)
     rest = [_baseline_stage(workdir, b, k, cpu, shaped) for k in SEEDS for b in BASELINES]
-    return [_sweep_stage(workdir, cpu), *rest]
+    return [*_sweep_stages(workdir, cpu), *rest]
+
+
+def _run_parallel(stages: list[Stage], jobs: int, command, logs: Path, poll_s: float) -> list[str]:
+    """Each stage's `command(stage)` as its own process, `jobs` at a time, its output in
+    ``logs/<stage>.log``; the names of the stages whose process failed. Ctrl-C sends SIGINT
+    to the running processes (each saves its checkpoints), waits for them, and re-raises."""
+    logs.mkdir(parents=True, exist_ok=True)
+    # Several processes on one accelerator: each takes the memory it needs, not 75 % of it.
+    env = dict(os.environ, XLA_PYTHON_CLIENT_PREALLOCATE="false")
+    queue, running, failed = list(stages), {}, []
+    try:
+        while queue or running:
+            while queue and len(running) < jobs:
+                s = queue.pop(0)
+                log = open(logs / f"{s.name.replace(':', '_')}.log", "w")  # noqa: SIM115
+                proc = subprocess.Popen(command(s), stdout=log, stderr=subprocess.STDOUT, env=env)
+                running[s.name] = (proc, log, time.perf_counter())
+                print(f"{s.name}: started ({log.name})", flush=True)
+            time.sleep(poll_s)
+            for name, (proc, log, t) in list(running.items()):
+                if proc.poll() is None:
+                    continue
+                log.close()
+                del running[name]
+                minutes = (time.perf_counter() - t) / 60
+                print(f"{name}: exit status {proc.returncode} after {minutes:.1f} min", flush=True)
+                if proc.returncode != 0:
+                    failed.append(name)
+    except KeyboardInterrupt:
+        for proc, _, _ in running.values():
+            proc.send_signal(signal.SIGINT)
+        for proc, log, _ in running.values():
+            proc.wait()
+            log.close()
+        raise
+    return failed
 
 
 def run(
@@ -151,12 +202,20 @@ def run(
     only: tuple[str, ...] | None = None,
     stages: list[Stage] | None = None,
     shaped: bool = False,
+    jobs: int = 1,
+    report: bool = True,
+    command=None,
+    poll_s: float = 2.0,
 ) -> dict:
     """Run the stages not yet finished (those in `only`, if given), then the tables.
 
     Returns ``{"stages": {name: {"seconds", "skipped"}}, "wall_s", "claims"}``; writes
     ``stages.json`` and ``reproduction/``. An interrupted stage (Ctrl-C) stops the command
-    with its progress saved; the next run resumes it."""
+    with its progress saved; the next run resumes it. ``jobs > 1`` runs the stages as that
+    many processes at once (each this command with ``--stages <stage> --no-report``, or
+    `command(stage)`; logs in ``logs/``), for one GPU that fits several: a failed or cut
+    process leaves its stage to the next call (``"failed"`` names them), and the tables
+    wait for every stage."""
     workdir = Path(workdir)
     workdir.mkdir(parents=True, exist_ok=True)
     stages = stages if stages is not None else plan(workdir, cpu, shaped)
@@ -175,7 +234,25 @@ def run(
     log = read_log()
     t0 = time.perf_counter()
     device = jax.devices()[0].device_kind
-    for i, s in enumerate(stages, 1):
+    if jobs > 1:
+        todo = [s for s in stages if not s.finished.exists()]
+        flags = (["--cpu"] if cpu else []) + (["--shaped"] if shaped else [])
+        me = [sys.executable, "-m", "experiments.reproduce", "run", "--workdir", str(workdir)]
+        command = command or (lambda s: [*me, "--stages", s.name, "--no-report", *flags])
+        done = len(stages) - len(todo)
+        print(f"{done} of {len(stages)} stages done before; {jobs} at a time", flush=True)
+        try:
+            failed = _run_parallel(todo, jobs, command, workdir / "logs", poll_s)
+        except KeyboardInterrupt:
+            print("\ninterrupted; rerun the same command to resume the cut stages")
+            return {"stages": read_log(), "wall_s": time.perf_counter() - t0, "interrupted": "jobs"}
+        log = read_log()
+        if failed:
+            names = ", ".join(failed)
+            print(f"{names}: did not finish (logs: {workdir / 'logs'}); rerun to resume")
+            return {"stages": log, "wall_s": time.perf_counter() - t0, "failed": failed}
+    n_stages = len(stages)
+    for i, s in enumerate(stages if jobs == 1 else [], 1):  # jobs > 1: each ran in a process
         if s.finished.exists():
             print(f"[{i}/{len(stages)}] {s.name}: done before ({s.finished}), skipped")
             continue
@@ -195,11 +272,13 @@ def run(
         if isinstance(out, dict) and "interrupted_at" in out:
             print(f"{s.name} interrupted; rerun the same command to resume it")
             return {"stages": log, "wall_s": time.perf_counter() - t0, "interrupted": s.name}
+    if not report:
+        return {"stages": log, "wall_s": time.perf_counter() - t0}
     res = reproduce(workdir, workdir / "reproduction")
     wall = time.perf_counter() - t0
     total = sum(v["seconds"] for v in log.values())
     print(
-        f"\nreproduction: {len(stages)} stages; this command {wall / 60:.1f} min, all stages "
+        f"\nreproduction: {n_stages} stages; this command {wall / 60:.1f} min, all stages "
         f"{total / 60:.1f} min ({device}); tables in {workdir / 'reproduction'}"
     )
     return {"stages": log, "wall_s": wall, "claims": res["claims"]}
@@ -227,7 +306,16 @@ def main(argv: list[str] | None = None) -> int:
         + ",".join(BASELINES)
         + " (a baseline's seeds: <name>:<seed>; default: all)",
     )
+    p.add_argument(
+        "--jobs",
+        type=int,
+        default=1,
+        help="stages run at once, each its own process (a GPU that fits several; default 1)",
+    )
+    p.add_argument("--no-report", action="store_true", help="train only; no tables at the end")
     a = p.parse_args(argv)
+    if a.jobs < 1:
+        p.error(f"--jobs must be at least 1, got {a.jobs}")
     only = tuple(x for x in a.stages.split(",") if x) or None
     from neonav_jax.train.cache import enable_compilation_cache, hoist_large_constants
 
@@ -236,8 +324,10 @@ def main(argv: list[str] | None = None) -> int:
     # them from the persistent cache instead of compiling again.
     enable_compilation_cache()
     try:
-        out = run(a.workdir, cpu=a.cpu, only=only, shaped=a.shaped)
+        out = run(
+            a.workdir, cpu=a.cpu, only=only, shaped=a.shaped, jobs=a.jobs, report=not a.no_report
+        )
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    return 130 if "interrupted" in out else 0
+    return 130 if "interrupted" in out else 1 if "failed" in out else 0

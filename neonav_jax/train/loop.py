@@ -16,6 +16,7 @@ uninterrupted run writes.
 
 from __future__ import annotations
 
+import os
 import shutil
 import signal
 import time
@@ -133,10 +134,19 @@ def prepare_workdir(config, workdir: Path, force: bool) -> bool:
             )
         for name in ("metrics.jsonl", "timing.jsonl"):
             (workdir / name).unlink(missing_ok=True)
-        path.write_text(text)
+        _write_atomic(path, text)
         return False
-    path.write_text(text)
+    if not path.exists():
+        _write_atomic(path, text)
     return True
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    """`text` into `path` through a rename: processes sharing a workdir (a sweep's groups on
+    one GPU) never read a half-written file."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}")
+    tmp.write_text(text)
+    os.replace(tmp, path)
 
 
 class Interrupt:

@@ -41,7 +41,7 @@ import numpy as np
 from neonav_jax import losses, rollouts
 from neonav_jax.train import build, encoder, evaluation, imitation, loop, parallel
 from neonav_jax.train.checkpoint import Checkpointer
-from neonav_jax.train.config import to_json
+from neonav_jax.train.config import ConfigError, to_json
 from neonav_jax.train.sweep_config import Run, expand_runs, group_names
 from neonav_jax.train.sweep_eval import final_evaluation, make_group_eval
 from neonav_jax.train.sweep_summary import summarise_sweep, write_summary
@@ -345,29 +345,43 @@ def _run_record(group: str, res: dict, status: dict) -> dict:
     }
 
 
-def run_sweep(sweep, workdir: str | Path, force: bool = False, *, verbose: bool = True) -> dict:
+def run_sweep(
+    sweep,
+    workdir: str | Path,
+    force: bool = False,
+    *,
+    verbose: bool = True,
+    only: list[str] | tuple[str, ...] | None = None,
+) -> dict:
     """Every group of the sweep, one after another (each one compiled program), then the
     summary table; a rerun of the same sweep skips the groups that finished (their records
-    in ``<group>/records.json``) and resumes the others from their checkpoints."""
+    in ``<group>/records.json``) and resumes the others from their checkpoints. `only`: just
+    those groups, as one of several processes sharing the workdir; the summary is written by
+    the call that finds every group's records there (the others return ``"pending"``)."""
     workdir = Path(workdir)
     names = group_names(sweep)
     for g in names:  # expand (and validate) everything before any work
         expand_runs(sweep, g)
+    if only is not None and (not only or set(only) - set(names)):
+        raise ConfigError(f"groups {sorted(only)}: the sweep's groups are {', '.join(names)}")
     resume = loop.prepare_workdir(sweep, workdir, force)
-    records, worlds = [], {}
+    by_group, worlds = {}, {}
+    done = {g: _group_dir(workdir, g) / "records.json" for g in names}
     t0 = time.perf_counter()
-    for g in names:
-        done = _group_dir(workdir, g) / "records.json"
-        if resume and done.exists():  # trained and evaluated by an earlier call
+    for g in names if only is None else [g for g in names if g in only]:
+        if resume and done[g].exists():  # trained and evaluated by an earlier call
             if verbose:
-                print(f"[sweep {g}] finished earlier: {done}")
-            records.extend(json.loads(done.read_text()))
+                print(f"[sweep {g}] finished earlier: {done[g]}")
             continue
         out = run_group(sweep, g, workdir, resume, verbose=verbose, worlds=worlds)
         if out and "interrupted_at" in out[0]:
             return {"interrupted_at": out[0]["interrupted_at"], "group": g}
-        done.write_text(json.dumps(out, indent=2, default=float))
-        records.extend(out)
+        done[g].write_text(json.dumps(out, indent=2, default=float))
+        by_group[g] = out
+    pending = [g for g in names if not done[g].exists()]
+    if pending:  # other processes' groups, still training
+        return {"runs": [r for out in by_group.values() for r in out], "pending": pending}
+    records = [r for g in names for r in by_group.get(g) or json.loads(done[g].read_text())]
     (workdir / "runs.json").write_text(json.dumps(records, indent=2, default=float))
     table = summarise_sweep(records, seed_axis="seed")
     write_summary(table, workdir)

@@ -8,6 +8,7 @@ import json
 from pathlib import Path
 
 import jax
+import ml_collections
 import numpy as np
 import orbax.checkpoint as ocp
 import pytest
@@ -247,6 +248,39 @@ def test_run_axis_sharded_over_two_host_devices_matches_one_device(swept, sweep_
         assert ours["learner"]["overall"]["episodes"] == theirs["learner"]["overall"]["episodes"]
         for k in ("sr", "spl", "path_length", "collision_rate"):
             assert ours["random_walk"]["overall"][k] == theirs["random_walk"]["overall"][k], k
+
+
+def test_groups_run_by_separate_calls_share_a_workdir_and_the_last_one_writes_the_summary(
+    swept, sweep_cfg, tmp_path
+):
+    """`run_sweep(only=...)`, as the reproduction's parallel stages call it: a call trains
+    only its groups, returns the others as pending without a summary, and the call that finds
+    every group's records writes the summary over all of them. (The records are copied from
+    the finished sweep, so nothing trains here.)"""
+    import shutil
+
+    from neonav_jax.train.config import ConfigError
+
+    workdir, result = swept
+    two = ml_collections.ConfigDict(sweep_cfg.to_dict())
+    two.groups = ml_collections.ConfigDict(
+        {"neonav": sweep_cfg.groups.neonav, "copy": sweep_cfg.groups.neonav}
+    )
+    shared = tmp_path / "shared"
+    shared.mkdir()
+    shutil.copytree(workdir / "neonav", shared / "neonav")  # its group trained and evaluated
+    first = sweep.run_sweep(two, shared, verbose=False, only=["neonav"])
+    assert first["pending"] == ["copy"] and not (shared / "summary.json").exists()
+    (shared / "copy").mkdir()
+    records = json.loads((shared / "neonav" / "records.json").read_text())
+    copied = [dict(r, group="copy") for r in records]
+    (shared / "copy" / "records.json").write_text(json.dumps(copied))
+    last = sweep.run_sweep(two, shared, verbose=False, only=["copy"])
+    rows = json.loads((shared / "summary.json").read_text())
+    assert {r["group"] for r in rows} == {"neonav", "copy"} and "pending" not in last
+    assert len(last["runs"]) == 2 * len(result["runs"])
+    with pytest.raises(ConfigError, match="the sweep's groups are"):
+        sweep.run_sweep(two, shared, verbose=False, only=["nope"])
 
 
 def test_a_rerun_skips_finished_groups_and_finishes_a_cut_evaluation(swept, sweep_cfg, tmp_path):
