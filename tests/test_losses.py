@@ -22,6 +22,12 @@ jit = functools.partial(
 )
 
 
+# The Sinkhorn solver called outside `jit` compiles each of its operations on its own (526
+# programs and 13 s in a cold suite, docs/measurements.md): the tests call it jitted, epsilon
+# traced.
+sinkhorn_divergence = jit(losses.sinkhorn_divergence)
+
+
 # -- KL ---------------------------------------------------------------------------------------
 def _np_kl(mq, sq, mp, sp):
     return np.sum(np.log(sp / sq) + (sq**2 + (mq - mp) ** 2) / (2 * sp**2) - 0.5, axis=-1)
@@ -57,7 +63,7 @@ def _pot(x, y, eps):
 def test_sinkhorn_matches_pot(rng, k, m, d, eps, shift):
     x = rng.normal(size=(k, d)).astype(np.float32)
     y = (1.3 * rng.normal(size=(m, d)) + shift).astype(np.float32)
-    got = float(losses.sinkhorn_divergence(jnp.asarray(x), jnp.asarray(y), eps))
+    got = float(sinkhorn_divergence(jnp.asarray(x), jnp.asarray(y), eps))
     ref = _pot(x, y, eps)
     assert ref > 0
     assert abs(got - ref) <= 1e-4 * abs(ref), (got, ref)
@@ -66,11 +72,11 @@ def test_sinkhorn_matches_pot(rng, k, m, d, eps, shift):
 def test_sinkhorn_identical_clouds_is_zero(rng):
     x = jnp.asarray(rng.normal(size=(16, 400)), jnp.float32)
     mean_cost = float(jnp.mean(jnp.sum((x[:, None] - x[None]) ** 2, -1)))
-    val = float(losses.sinkhorn_divergence(x, x, 10.0))
+    val = float(sinkhorn_divergence(x, x, 10.0))
     assert abs(val) <= 1e-5 * mean_cost, (val, mean_cost)
     # and a distinct cloud is far from zero on the same scale (the check can fail)
     y = x + 0.5
-    assert float(losses.sinkhorn_divergence(x, y, 10.0)) > 1e-2 * mean_cost
+    assert float(sinkhorn_divergence(x, y, 10.0)) > 1e-2 * mean_cost
 
 
 def test_sinkhorn_gradients_match_finite_differences(rng):
@@ -119,7 +125,10 @@ def test_latent_sinkhorn_grads_finite_and_gaussian_w2(key):
     # pulling q's mean towards p lowers the divergence: d/d mq[0] > 0
     assert float(grads[0][0, 0]) > 0
     # common noise: identical q and p give exactly 0
-    same = losses.latent_sinkhorn(key, mq, sq, mq, sq, 0.05, num_samples=16, common_noise=True)
+    common = lambda m, s: losses.latent_sinkhorn(
+        key, m, s, m, s, 0.05, num_samples=16, common_noise=True
+    )
+    same = jit(common)(mq, sq)
     assert abs(float(same[0])) < 1e-5
 
 
@@ -265,8 +274,8 @@ def test_independent_clouds_are_biased_at_q_equals_p(key):
     64-D are far apart, and a narrower q scores lower than q = p."""
     b, d = 32, 64
     zeros, ones = jnp.zeros((b, d)), jnp.ones((b, d))
-    same = float(_latent_s(key, zeros, ones, zeros, ones, common_noise=False))
-    narrow = float(_latent_s(key, zeros, 0.2 * ones, zeros, ones, common_noise=False))
+    f = jit(lambda sq: _latent_s(key, zeros, sq, zeros, ones, common_noise=False))
+    same, narrow = float(f(ones)), float(f(0.2 * ones))
     assert same > 10.0 and narrow < same, (same, narrow)
 
 
