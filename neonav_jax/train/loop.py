@@ -49,6 +49,7 @@ __all__ = [
     "check_chunking",
     "prepare_workdir",
     "run",
+    "write_atomic",
     "write_eval",
 ]
 
@@ -134,14 +135,14 @@ def prepare_workdir(config, workdir: Path, force: bool) -> bool:
             )
         for name in ("metrics.jsonl", "timing.jsonl"):
             (workdir / name).unlink(missing_ok=True)
-        _write_atomic(path, text)
+        write_atomic(path, text)
         return False
     if not path.exists():
-        _write_atomic(path, text)
+        write_atomic(path, text)
     return True
 
 
-def _write_atomic(path: Path, text: str) -> None:
+def write_atomic(path: Path, text: str) -> None:
     """`text` into `path` through a rename: processes sharing a workdir (a sweep's groups on
     one GPU) never read a half-written file."""
     tmp = path.with_name(f".{path.name}.{os.getpid()}")

@@ -376,7 +376,7 @@ def run_sweep(
         out = run_group(sweep, g, workdir, resume, verbose=verbose, worlds=worlds)
         if out and "interrupted_at" in out[0]:
             return {"interrupted_at": out[0]["interrupted_at"], "group": g}
-        done[g].write_text(json.dumps(out, indent=2, default=float))
+        loop.write_atomic(done[g], json.dumps(out, indent=2, default=float))  # read by others
         by_group[g] = out
     pending = [g for g in names if not done[g].exists()]
     if pending:  # other processes' groups, still training
