@@ -216,6 +216,47 @@ def test_jobs_run_stages_as_concurrent_processes_and_wait_for_all_before_the_tab
     assert (tmp_path / "b" / "eval" / "tables.json").exists()
 
 
+def test_ctrl_c_under_jobs_reaches_each_running_stage_once(tmp_path, monkeypatch):
+    """Ctrl-C during --jobs: each running process, in a session of its own (a terminal's
+    Ctrl-C does not reach it directly), gets exactly one SIGINT from the command, which waits
+    for it and stops as interrupted, without tables."""
+    import os
+    import signal
+    import sys
+    import threading
+
+    monkeypatch.setattr(reproduce_stages, "reproduce", lambda w, out: pytest.fail("no tables"))
+    stages = [_fake_stage(tmp_path, n, [], set()) for n in ("a", "b")]
+    script = "\n".join(
+        [
+            "import os, pathlib, signal, sys, time",
+            "wd = pathlib.Path(sys.argv[1])",
+            "wd.mkdir(parents=True, exist_ok=True)",
+            "hits = []",
+            "signal.signal(signal.SIGINT, lambda *_: hits.append(1))",
+            "(wd / 'pgid').write_text(str(os.getpgid(0)))",
+            "t = time.time()",
+            "while not hits and time.time() - t < 20:",
+            "    time.sleep(0.02)",
+            "time.sleep(0.3)  # a second SIGINT would land here",
+            "(wd / 'sigints').write_text(str(len(hits)))",
+        ]
+    )
+    command = lambda s: [sys.executable, "-c", script, str(s.workdir)]
+
+    def ctrl_c():  # once both processes are up
+        while not all((tmp_path / n / "pgid").exists() for n in "ab"):
+            threading.Event().wait(0.02)
+        os.kill(os.getpid(), signal.SIGINT)
+
+    threading.Thread(target=ctrl_c, daemon=True).start()
+    out = reproduce_stages.run(tmp_path, stages=stages, jobs=2, command=command, poll_s=0.05)
+    assert out["interrupted"] == "jobs"
+    for n in "ab":
+        assert (tmp_path / n / "sigints").read_text() == "1"
+        assert int((tmp_path / n / "pgid").read_text()) != os.getpgid(0)
+
+
 def test_ctrl_c_while_a_stage_starts_stops_the_command_cleanly(tmp_path, monkeypatch):
     monkeypatch.setattr(reproduce_stages, "reproduce", lambda w, out: pytest.fail("no tables"))
 

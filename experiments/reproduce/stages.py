@@ -162,18 +162,26 @@ def plan(workdir: str | Path, cpu: bool = True, shaped: bool = False) -> list[St
 
 def _run_parallel(stages: list[Stage], jobs: int, command, logs: Path, poll_s: float) -> list[str]:
     """Each stage's `command(stage)` as its own process, `jobs` at a time, its output in
-    ``logs/<stage>.log``; the names of the stages whose process failed. Ctrl-C sends SIGINT
-    to the running processes (each saves its checkpoints), waits for them, and re-raises."""
+    ``logs/<stage>.log``; the names of the stages whose process failed. Ctrl-C (or SIGTERM)
+    sends one SIGINT to each running process (each saves its checkpoints), waits for them,
+    and re-raises. The processes get sessions of their own, so a terminal's Ctrl-C reaches
+    them only through this one: a second SIGINT would make a trainer quit without saving."""
     logs.mkdir(parents=True, exist_ok=True)
     # Several processes on one accelerator: each takes the memory it needs, not 75 % of it.
     env = dict(os.environ, XLA_PYTHON_CLIENT_PREALLOCATE="false")
     queue, running, failed = list(stages), {}, []
+
+    def on_term(*_):
+        raise KeyboardInterrupt
+
+    old_term = signal.signal(signal.SIGTERM, on_term)
     try:
         while queue or running:
             while queue and len(running) < jobs:
                 s = queue.pop(0)
                 log = open(logs / f"{s.name.replace(':', '_')}.log", "w")  # noqa: SIM115
-                proc = subprocess.Popen(command(s), stdout=log, stderr=subprocess.STDOUT, env=env)
+                out = dict(stdout=log, stderr=subprocess.STDOUT)
+                proc = subprocess.Popen(command(s), **out, env=env, start_new_session=True)
                 running[s.name] = (proc, log, time.perf_counter())
                 print(f"{s.name}: started ({log.name})", flush=True)
             time.sleep(poll_s)
@@ -193,6 +201,8 @@ def _run_parallel(stages: list[Stage], jobs: int, command, logs: Path, poll_s: f
             proc.wait()
             log.close()
         raise
+    finally:
+        signal.signal(signal.SIGTERM, old_term)
     return failed
 
 
