@@ -217,7 +217,7 @@ def test_jobs_run_stages_as_concurrent_processes_and_wait_for_all_before_the_tab
 
 
 def test_ctrl_c_under_jobs_reaches_each_running_stage_once(tmp_path, monkeypatch):
-    """Ctrl-C during --jobs: each running process, in a session of its own (a terminal's
+    """Ctrl-C during --jobs: each running process, in a process group of its own (a terminal's
     Ctrl-C does not reach it directly), gets exactly one SIGINT from the command, which waits
     for it and stops as interrupted, without tables."""
     import os

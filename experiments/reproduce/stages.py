@@ -164,8 +164,9 @@ def _run_parallel(stages: list[Stage], jobs: int, command, logs: Path, poll_s: f
     """Each stage's `command(stage)` as its own process, `jobs` at a time, its output in
     ``logs/<stage>.log``; the names of the stages whose process failed. Ctrl-C (or SIGTERM)
     sends one SIGINT to each running process (each saves its checkpoints), waits for them,
-    and re-raises. The processes get sessions of their own, so a terminal's Ctrl-C reaches
-    them only through this one: a second SIGINT would make a trainer quit without saving."""
+    and re-raises. The processes start detached from the terminal (their own process group),
+    so its Ctrl-C reaches them only through this one: a second SIGINT would make a trainer
+    quit without saving."""
     logs.mkdir(parents=True, exist_ok=True)
     # Several processes on one accelerator: each takes the memory it needs, not 75 % of it.
     env = dict(os.environ, XLA_PYTHON_CLIENT_PREALLOCATE="false")
