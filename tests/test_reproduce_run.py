@@ -216,14 +216,18 @@ def test_jobs_run_stages_as_concurrent_processes_and_wait_for_all_before_the_tab
     assert (tmp_path / "b" / "eval" / "tables.json").exists()
 
 
-def test_ctrl_c_under_jobs_reaches_each_running_stage_once(tmp_path, monkeypatch):
-    """Ctrl-C during --jobs: each running process, in a process group of its own (a terminal's
-    Ctrl-C does not reach it directly), gets exactly one SIGINT from the command, which waits
-    for it and stops as interrupted, without tables."""
+@pytest.mark.parametrize("signame", ["SIGINT", "SIGTERM"])
+def test_ctrl_c_under_jobs_reaches_each_running_stage_once(tmp_path, monkeypatch, signame):
+    """Ctrl-C (or SIGTERM) during --jobs: each running process, in a process group of its own
+    (a terminal's Ctrl-C does not reach it directly), gets exactly one SIGINT from the
+    command, which waits for it and stops as interrupted, without tables."""
     import os
     import signal
     import sys
     import threading
+
+    # Python's own Ctrl-C handling, which an xdist worker turns off for its process.
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
 
     monkeypatch.setattr(reproduce_stages, "reproduce", lambda w, out: pytest.fail("no tables"))
     stages = [_fake_stage(tmp_path, n, [], set()) for n in ("a", "b")]
@@ -247,10 +251,13 @@ def test_ctrl_c_under_jobs_reaches_each_running_stage_once(tmp_path, monkeypatch
     def ctrl_c():  # once both processes are up
         while not all((tmp_path / n / "pgid").exists() for n in "ab"):
             threading.Event().wait(0.02)
-        os.kill(os.getpid(), signal.SIGINT)
+        os.kill(os.getpid(), getattr(signal, signame))
 
     threading.Thread(target=ctrl_c, daemon=True).start()
-    out = reproduce_stages.run(tmp_path, stages=stages, jobs=2, command=command, poll_s=0.05)
+    try:
+        out = reproduce_stages.run(tmp_path, stages=stages, jobs=2, command=command, poll_s=0.05)
+    finally:
+        signal.signal(signal.SIGINT, previous)
     assert out["interrupted"] == "jobs"
     for n in "ab":
         assert (tmp_path / n / "sigints").read_text() == "1"
