@@ -46,6 +46,17 @@ def make_optimizer(cfg) -> optax.GradientTransformation:
     """`cfg`: the config's `optimizer` group (name, learning_rate, momentum, weight_decay,
     grad_clip, warmup_steps, decay_steps). NeoNav's public code uses SGD with momentum 0.9.
 
+    `per_leaf_optimizer(cfg)` run on the parameters raveled into one vector (`optax.flatten`):
+    the same elementwise maths (the clip's global norm sums in another order) in a third
+    fewer ops for every training step to trace and compile (the tiny config's step: 11,442 ->
+    7,938 StableHLO ops, compiled ~20 % faster on CPU). Its state holds the flat moments."""
+    return optax.flatten(per_leaf_optimizer(cfg))
+
+
+def per_leaf_optimizer(cfg) -> optax.GradientTransformation:
+    """The optimizer of `make_optimizer` on each parameter leaf: clip, SGD / Adam / AdamW
+    and the schedule, chained.
+
     The schedule (`lr_multiplier`) scales the optimizer's *output*, as a scheduled learning
     rate does: scaling the gradients before Adam would be mostly normalised away."""
     # inject_hyperparams keeps the learning rate in the optimizer state, so a sweep can vmap

@@ -10,7 +10,7 @@ import numpy as np
 import optax
 import pytest
 
-from neonav_jax.train.state import make_optimizer
+from neonav_jax.train.state import make_optimizer, per_leaf_optimizer
 
 LR = 1e-3
 
@@ -99,6 +99,42 @@ def test_no_schedule_is_the_plain_optimizer():
         np.asarray(_updates(optax.adam(LR), grads)),
         rtol=1e-4,  # inject_hyperparams' float32 hyperparameters round differently
     )
+
+
+@pytest.mark.parametrize("name, decay", [("adam", 0), ("sgd", 40), ("adamw", 20)])
+def test_the_flat_optimizer_is_the_per_leaf_one(name, decay):
+    """`make_optimizer` runs on the parameters raveled into one vector: over a tree of
+    leaves of several shapes, with the clip active (gradient norms over 1), weight decay
+    and a schedule, its updates are the per-leaf chain's, leaf by leaf, for 30 steps."""
+    cfg = _cfg(name=name, decay=decay, clip=1.0)
+    cfg.weight_decay = 0.01
+    rng = np.random.default_rng(1)
+    params = {
+        "conv": jnp.ones((3, 3, 2, 4)),
+        "dense": {"kernel": jnp.ones((5, 3)), "b": 0.5 * jnp.ones(3)},
+    }
+    grads = [
+        jax.tree.map(lambda p: jnp.asarray(rng.normal(1.0, 2.0, p.shape), jnp.float32), params)
+        for _ in range(30)
+    ]
+    assert all(optax.tree.norm(g) > 2 for g in grads)  # the clip scales every step
+
+    def run(tx):
+        state, p, out = tx.init(params), params, []
+        for g in grads:
+            u, state = jax.jit(tx.update)(g, state, p)
+            p = optax.apply_updates(p, u)
+            out.append(u)
+        return out
+
+    flat, leaf = run(make_optimizer(cfg)), run(per_leaf_optimizer(cfg))
+    for a, b in zip(flat, leaf, strict=True):
+        jax.tree.map(lambda x, y: np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-9), a, b)
+    assert jax.tree.structure(flat[-1]) == jax.tree.structure(params)
+    # one vector of moments, not one per leaf
+    assert {x.shape for x in jax.tree.leaves(make_optimizer(cfg).init(params)) if x.ndim} == {
+        (3 * 3 * 2 * 4 + 5 * 3 + 3,)
+    }
 
 
 def test_a_restored_state_lowers_to_the_program_of_a_fresh_one(tmp_path):
