@@ -49,7 +49,9 @@ def test_reset_draws_valid_episodes(mode_env, toy_bank, key, reference):
     heading = np.asarray(st.heading)
     d = np.asarray(env.dist)[scene, target, field, heading, pos[:, 0], pos[:, 1]]
     np.testing.assert_array_equal(d, shortest)
-    np.testing.assert_array_equal(np.asarray(jax.vmap(env.geodesic_distance)(st)), shortest)
+    np.testing.assert_array_equal(
+        np.asarray(jax.jit(jax.vmap(env.geodesic_distance))(st)), shortest
+    )
     # shortest is the scipy BFS distance to the displayed pose's region (pose mode) or to the
     # region of any of the target's poses (object mode)
     poses, valid = np.asarray(toy_bank.goal_pose), np.asarray(toy_bank.goal_valid)
@@ -150,8 +152,9 @@ def test_step_rewards_collision_and_success(env):
 def test_truncation_at_max_steps(env):
     params = env.default_params.replace(max_steps=3)
     st = _state(env, 2, 0, (0, 0), 2, params)
+    step = jax.jit(env.step)  # one program, not ~100 eager ones
     for i in range(3):
-        _, st, _, term, trunc, _ = env.step(jax.random.key(i), st, core.ROTATE_LEFT, params)
+        _, st, _, term, trunc, _ = step(jax.random.key(i), st, core.ROTATE_LEFT, params)
         assert not bool(term)
         assert bool(trunc) == (i == 2)
 
@@ -211,6 +214,7 @@ def test_auto_reset(env, key, table):
     step = jax.jit(jax.vmap(wrapped.step, in_axes=(0, 0, 0, None)))
     observe = jax.jit(jax.vmap(env.observe, in_axes=(0, None)))
     labels = jax.jit(jax.vmap(env.optimal_actions))
+    goal_view = jax.jit(jax.vmap(env.goal_view, in_axes=(0, None)))
     ends = 0
     for t in range(12):
         ks = jax.random.split(jax.random.fold_in(key, t), n)
@@ -224,7 +228,7 @@ def test_auto_reset(env, key, table):
         # the returned observation and expert labels belong to the returned state
         ref = observe(st, params)
         np.testing.assert_array_equal(np.asarray(obs["rgb"]), np.asarray(ref["rgb"]))
-        goal = jax.vmap(env.goal_view, in_axes=(0, None))(st, params)
+        goal = goal_view(st, params)
         np.testing.assert_array_equal(np.asarray(obs["goal_rgb"]), np.asarray(goal))
         np.testing.assert_array_equal(np.asarray(info["optimal_actions"]), np.asarray(labels(st)))
         assert info["final_obs"]["rgb"].shape == (n, S, S, 3)

@@ -121,25 +121,27 @@ def test_windowed_reads_equal_the_whole_field(toy_bank, n_headings):
     hh, ww = toy_bank.grid_shape
     grid = np.meshgrid(*map(np.arange, (n, t, g, n_headings, hh, ww)), indexing="ij")
     s, tg, gl, h, r, c = (jnp.asarray(a.ravel(), jnp.int32) for a in grid)
-    state = jax.vmap(lambda *a: env.reset_state(jax.random.PRNGKey(0), env.default_params))(s)
+    # jitted: one program each, not hundreds of eager ones
+    reset = jax.jit(jax.vmap(lambda *a: env.reset_state(jax.random.PRNGKey(0), env.default_params)))
+    state = reset(s)
     state = state.replace(scene=s, target=tg, goal=gl, heading=h, pos=jnp.stack([r, c], 1))
-    whole = jax.vmap(
-        lambda st: expert.optimal_actions_at(
-            expert.goal_field(env.dist, st.scene, st.target, st.goal), st.pos, st.heading
+    whole = jax.jit(
+        jax.vmap(
+            lambda st: expert.optimal_actions_at(
+                expert.goal_field(env.dist, st.scene, st.target, st.goal), st.pos, st.heading
+            )
         )
     )(state)
-    windowed = jax.vmap(env.optimal_actions)(state)
+    windowed = jax.jit(jax.vmap(env.optimal_actions))(state)
+    step_state = jax.jit(jax.vmap(env.step_state, in_axes=(None, 0, 0, None)))
+    transition = jax.jit(jax.vmap(core.transition, in_axes=(0, 0, 0, 0, None)), static_argnums=4)
     np.testing.assert_array_equal(np.asarray(windowed), np.asarray(whole))
     assert np.asarray(whole).any() and not np.asarray(whole).all()
     key = jax.random.PRNGKey(1)
     for a in range(core.STOP + 1):
         action = jnp.full(s.shape, a, jnp.int32)
-        got = jax.vmap(env.step_state, in_axes=(None, 0, 0, None))(
-            key, state, action, env.default_params
-        )[0]
-        want = jax.vmap(core.transition, in_axes=(0, 0, 0, 0, None))(
-            toy_bank.free[s], state.pos, state.heading, action, n_headings
-        )
+        got = step_state(key, state, action, env.default_params)[0]
+        want = transition(toy_bank.free[s], state.pos, state.heading, action, n_headings)
         np.testing.assert_array_equal(np.asarray(got.pos), np.asarray(want[0]), err_msg=str(a))
         np.testing.assert_array_equal(np.asarray(got.heading), np.asarray(want[1]))
         np.testing.assert_array_equal(np.asarray(got.collisions - state.collisions), want[2])

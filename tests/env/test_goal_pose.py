@@ -69,7 +69,7 @@ def expert_stream(env, key):
     the action, success and the state after."""
     params = env.default_params
     k_reset, k_run = jax.random.split(key)
-    start = jax.vmap(env.reset_state, in_axes=(0, None))(
+    start = jax.jit(jax.vmap(env.reset_state, in_axes=(0, None)))(
         jax.random.split(k_reset, N_EPISODES), params
     )
     step = jax.vmap(env.step_state, in_axes=(0, 0, 0, None))
@@ -124,7 +124,7 @@ def test_expert_heads_for_the_displayed_pose(envs, bank, key, reference):
     assert share["object"] < 1.0  # the any-pose expert often heads for another pose
     # the episode's geodesic distance is the displayed pose's, and each Stop the expert takes
     # succeeds, ending inside that pose's region
-    dist = np.asarray(jax.vmap(envs["pose"].geodesic_distance)(states))[idx]
+    dist = np.asarray(jax.jit(jax.vmap(envs["pose"].geodesic_distance))(states))[idx]
     np.testing.assert_array_equal(
         dist,
         [

@@ -41,7 +41,7 @@ def world(env):
     """The draw, the stepped states, the keys, and one compiled program per block (done is
     an argument: every done count below reuses them)."""
     fresh = _draws(env)
-    base = fresh(jax.random.split(jax.random.key(3), B))
+    base = jax.jit(fresh)(jax.random.split(jax.random.key(3), B))  # one program, not ~150
     keys = jax.random.split(jax.random.key(4), B)
     ref = jax.jit(lambda d: where_rows(fresh, keys, d, base))
     fns = {b: jax.jit(lambda d, b=b: map_rows(fresh, keys, d, base, b)) for b in BLOCKS}

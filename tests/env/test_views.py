@@ -93,11 +93,12 @@ def test_wrapped_env_runs_the_same_episodes_and_auto_resets(rooms_env):
         np.testing.assert_array_equal(looked[k], plain[k], err_msg=k)
 
     auto = AutoReset(wrapped)
-    obs, state = auto.reset(key, params)
+    obs, state = jax.jit(auto.reset)(key, params)
+    render = jax.jit(env.render_pose)
     # a move, then Stop: it ends the episode and the observation is the next one's start
     for action in (jnp.int32(0), jnp.int32(STOP)):
         obs, state, *_ = jax.jit(auto.step)(key, state, action, params)
-        fresh = env.render_pose(state.scene, state.pos, state.heading, params)[0]
+        fresh = render(state.scene, state.pos, state.heading, params)[0]
         np.testing.assert_array_equal(np.asarray(obs["rgb"]), np.asarray(fresh))
     with pytest.raises(ViewTableTooLarge, match="would need"):
         ViewTableEnv(env, params, max_bytes=table_bytes(env) - 1)

@@ -81,7 +81,7 @@ def test_output_shapes(key, generator, size):
     model = NeoNav(StandIn(), generator=generator, deconv_channels=SMALL_DECONV, **SMALL)
     k1, k2, k3 = jax.random.split(key, 3)
     variables = init_variables(model, k1, image_size=size)
-    out = _apply(model, variables, _batch(k2, s=size), k3)
+    out = jit(functools.partial(_apply, model))(variables, _batch(k2, s=size), k3)
     x_shape = (3, size, size, 3) if generator == "pixel" else (3, 16)
     assert out["x_hat"].shape == out["target"].shape == x_shape
     assert out["logits"].shape == (3, 7)
@@ -102,7 +102,7 @@ def test_feature_mode_one_backbone_call_and_stop_gradient(key):
     k1, k2, k3 = jax.random.split(key, 3)
     variables = init_variables(model, k1, image_size=32)
     batch = _batch(k2)
-    out = _apply(model, variables, batch, k3)
+    out = jit(functools.partial(_apply, model))(variables, batch, k3)
     bb_vars = {c: v["backbone"] for c, v in variables.items()}
     for name, field in (("next_obs", "target"), ("obs", "features")):
         ref, _ = StandIn().apply(bb_vars, normalize_images(batch[name]), train=False)
@@ -112,8 +112,8 @@ def test_feature_mode_one_backbone_call_and_stop_gradient(key):
         o = _apply(model, {**variables, "params": params}, batch, k3)
         return jnp.sum(o[field])
 
-    g_target = jax.grad(total)(variables["params"], "target")
-    g_feat = jax.grad(total)(variables["params"], "features")
+    grad = jit(jax.grad(total), static_argnums=1)
+    g_target, g_feat = grad(variables["params"], "target"), grad(variables["params"], "features")
     assert max(float(jnp.max(jnp.abs(g))) for g in jax.tree.leaves(g_target)) == 0.0
     assert max(float(jnp.max(jnp.abs(g))) for g in jax.tree.leaves(g_feat)) > 0.0
 

@@ -46,10 +46,18 @@ def test_lookups_equal_the_encoder_on_fresh_renders(world):
     for env in (train_env, test_env):
         nav = env.env
         keys = jax.random.split(jax.random.PRNGKey(3), 64)
-        states = jax.vmap(env.env.reset_state, in_axes=(0, None))(keys, params)
-        obs = jax.vmap(env.observe)(states)
-        rgb = jax.vmap(lambda s, e=nav: e.render_pose(s.scene, s.pos, s.heading, params)[0])(states)
-        goal = jax.vmap(lambda s, e=nav: e.goal_view(s, params))(states)
+
+        @jax.jit  # one program, not hundreds of eager ones
+        def looked_up_and_rendered(keys, env=env, nav=nav):
+            states = jax.vmap(nav.reset_state, in_axes=(0, None))(keys, params)
+            rgb = jax.vmap(lambda s: nav.render_pose(s.scene, s.pos, s.heading, params)[0])
+            return (
+                jax.vmap(env.observe)(states),
+                rgb(states),
+                jax.vmap(lambda s: nav.goal_view(s, params))(states),
+            )
+
+        obs, rgb, goal = looked_up_and_rendered(keys)
         fresh, fresh_goal = enc.encode(rgb), enc.encode(goal)
         assert float(jnp.std(fresh)) > 1e-3  # real features, not zeros
         # float16 storage: within its rounding (relative 2^-11 of each value, plus tiny ones)
@@ -69,8 +77,8 @@ def test_float32_table_matches_the_encoder_and_the_budget_is_enforced(world):
     first = [cells[cells[:, 0] == i][0] for i in range(2)]
     pos = jnp.asarray([c[1:] for c in first], jnp.int32)
     h = jnp.asarray([0, 3], jnp.int32)
-    got = jax.vmap(t32.lookup)(s, pos, h)
-    rgb = jax.vmap(lambda a, b, c: env.render_pose(a, b, c, params)[0])(s, pos, h)
+    got = jax.jit(jax.vmap(t32.lookup))(s, pos, h)
+    rgb = jax.jit(jax.vmap(lambda a, b, c: env.render_pose(a, b, c, params)[0]))(s, pos, h)
     np.testing.assert_allclose(np.asarray(got), np.asarray(enc.encode(rgb)), rtol=1e-5, atol=1e-6)
     with pytest.raises(FeatureTableTooLarge, match=r"would need .* MiB.*features.max_mb"):
         build_feature_table(

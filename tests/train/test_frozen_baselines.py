@@ -49,8 +49,9 @@ def test_the_network_on_features_equals_it_on_images(variant):
     reset = jnp.asarray([[True, True], [False, False], [False, True]])
     head = jnp.asarray([[0, 1]] * t, jnp.int32)
     inputs = ACInputs(rgb, goal, prev, reset, head)
-    variables = pix.init(k3, pix.initialize_carry(b), inputs)
-    _, want = pix.apply(variables, pix.initialize_carry(b), inputs)
+    # jitted: one program each, not hundreds of eager ones
+    variables = jax.jit(pix.init)(k3, pix.initialize_carry(b), inputs)
+    _, want = jax.jit(pix.apply)(variables, pix.initialize_carry(b), inputs)
 
     backbone = get_backbone("resnet50", **BACKBONE)
     bvars = {"params": variables["params"]["backbone"]}
@@ -63,7 +64,8 @@ def test_the_network_on_features_equals_it_on_images(variant):
 
     feat = build_baseline(variant, backbone=None, feature_dim=backbone.num_features, **kw)
     heads = {"params": {k: v for k, v in variables["params"].items() if k != "backbone"}}
-    _, got = feat.apply(
+    encode = jax.jit(encode)
+    _, got = jax.jit(feat.apply)(
         heads, feat.initialize_carry(b), inputs._replace(rgb=encode(rgb), goal=encode(goal))
     )
     np.testing.assert_allclose(
