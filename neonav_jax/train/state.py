@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import optax
 from flax.training import train_state
 
-__all__ = ["TrainState", "lr_multiplier", "make_optimizer"]
+__all__ = ["TrainState", "lr_multiplier", "make_optimizer", "per_leaf_optimizer"]
 
 
 class TrainState(train_state.TrainState):
