@@ -87,6 +87,14 @@ class Checkpointer:
             restored = self._manager.restore(step, args=args)
             tree = {k: restored[k] for k in like}
         except Exception as e:  # orbax raises many types for a damaged folder
+            if "tree structures do not match" in str(e):  # whole, but not this code's layout
+                raise CheckpointError(
+                    f"checkpoint {self.directory / str(step)} holds a train state of another "
+                    f"layout than this code builds ({str(e).splitlines()[0]}): it was written "
+                    f"by another version of neonav-jax (the optimizer state is one flat vector "
+                    f"since commit eb4d2e2) or for another model. Resume it with the code that "
+                    f"wrote it, or start a new workdir."
+                ) from e
             raise CheckpointError(
                 f"checkpoint {self.directory / str(step)} is unreadable ({type(e).__name__}: "
                 f"{str(e).splitlines()[0] if str(e) else ''}). Move that folder aside to resume "

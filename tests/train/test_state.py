@@ -153,3 +153,19 @@ def test_a_restored_state_lowers_to_the_program_of_a_fresh_one(tmp_path):
     assert step.lower(restored).as_text() == step.lower(fresh).as_text()
     np.testing.assert_array_equal(np.asarray(restored["w"]), np.asarray(fresh["w"]))
     ckpt.close()
+
+
+def test_a_checkpoint_of_another_layout_is_refused_by_name(tmp_path):
+    """A whole checkpoint whose train state has another tree (per-leaf optimizer moments
+    from before the flat optimizer, or another model) is named as such, not as damaged."""
+    from neonav_jax.train.checkpoint import Checkpointer, CheckpointError
+
+    params = {"a": jnp.ones(3), "b": jnp.ones((2, 2))}
+    leaf, flat = per_leaf_optimizer(_cfg()), make_optimizer(_cfg())
+    ckpt = Checkpointer(tmp_path / "ckpt")
+    ckpt.save(5, {"opt_state": leaf.init(params)})
+    with pytest.raises(CheckpointError, match=r"ckpt/5 holds a train state of another layout"):
+        ckpt.restore({"opt_state": flat.init(params)})
+    _, back = ckpt.restore({"opt_state": leaf.init(params)})  # the same layout still loads
+    assert jax.tree.structure(back["opt_state"]) == jax.tree.structure(leaf.init(params))
+    ckpt.close()
