@@ -89,6 +89,7 @@ def test_sinkhorn_gradients_match_finite_differences(rng):
         )
         x = jnp.asarray(x0)
         g = np.asarray(jax.jit(jax.grad(f))(x))
+        f = jax.jit(f)  # one program for both sides, not the solver's ops one by one
         h = 1e-5
         fd = (float(f(x + h * v)) - float(f(x - h * v))) / (2 * h)
     assert np.all(np.isfinite(g))
@@ -263,7 +264,7 @@ def test_latent_sinkhorn_is_a_divergence_between_q_and_p(key):
     k_s = jax.random.fold_in(key, 1)
     f = jax.jit(lambda s: _latent_s(k_s, mean, s * ones, mean, s * ones))
     val, grad = jax.value_and_grad(f)(0.5)
-    far = float(_latent_s(k_s, mean + 1.0, 0.2 * ones, mean, ones))
+    far = float(jit(_latent_s)(k_s, mean + 1.0, 0.2 * ones, mean, ones))
     assert far > 1.0, far
     assert abs(float(val)) <= 1e-4 * far, (float(val), far)
     assert abs(float(grad)) <= 1e-4 * far, (float(grad), far)
@@ -291,7 +292,7 @@ def test_latent_sinkhorn_falls_as_q_moves_towards_p(key):
     vals = np.array([float(f(t)) for t in np.linspace(0.0, 1.0, 6)])
     assert np.all(np.diff(vals) < 0), vals
     assert abs(vals[-1]) <= 1e-5 * vals[0], vals
-    shift = float(_latent_s(k_s, mp + 0.3, sp, mp, sp))
+    shift = float(jit(_latent_s)(k_s, mp + 0.3, sp, mp, sp))
     np.testing.assert_allclose(shift, d * 0.3**2, rtol=1e-3)
 
 
@@ -320,9 +321,11 @@ def test_off_path_transition_adds_nothing_to_the_generative_terms(key, divergenc
     gen = losses.generative_mask_of(labels, action)
     np.testing.assert_array_equal(np.asarray(gen), [True, True, True, False])
     w = losses.LossWeights.create(epsilon=1.0)
-    obj = lambda o: losses.objective(
-        o, labels, key, w, divergence=divergence, num_samples=4, generative_mask=gen
-    )[1]
+    obj = jit(  # one program for the five calls, not each op eagerly
+        lambda o: losses.objective(
+            o, labels, key, w, divergence=divergence, num_samples=4, generative_mask=gen
+        )[1]
+    )
     m = obj(out)
     # the masked terms are means over the on-path examples only
     recon_b = np.asarray(losses.reconstruction(out["x_hat"], out["target"]))
@@ -342,7 +345,9 @@ def test_off_path_transition_adds_nothing_to_the_generative_terms(key, divergenc
     ce_b = np.asarray(losses.action_cross_entropy(out["logits"], labels))
     np.testing.assert_allclose(float(m["ce"]), ce_b.mean(), rtol=1e-6)
     # and with no mask, example 3 counts in the generative terms too
-    m_all = losses.objective(out, labels, key, w, divergence=divergence, num_samples=4)[1]
+    m_all = jit(
+        lambda o: losses.objective(o, labels, key, w, divergence=divergence, num_samples=4)
+    )(out)[1]
     np.testing.assert_allclose(float(m_all["recon"]), recon_b.mean(), rtol=1e-6)
 
 
