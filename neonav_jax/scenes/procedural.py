@@ -299,7 +299,10 @@ def sample_rooms(
     for i in range(0, n, batch_size):  # the last batch padded with copies of the last room
         idx = np.minimum(np.arange(i, i + batch_size), n - 1)
         parts.append(fn(keys[idx], jnp.asarray(rt[idx])))
-    bank = jax.tree_util.tree_map(lambda *x: jnp.concatenate(x)[:n], *parts)
+    # joined on the host: jnp.concatenate would compile a program per leaf and bank size
+    bank = jax.tree_util.tree_map(
+        lambda *x: jnp.asarray(np.concatenate([np.asarray(a) for a in x])[:n]), *parts
+    )
     names = tuple(f"proc-{ROOM_TYPES[int(r)]}-{i}" for i, r in enumerate(rt))
     return bank.replace(scene_names=names)
 

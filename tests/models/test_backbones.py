@@ -34,6 +34,11 @@ def init(module, x):
     return jit(functools.partial(module.init, train=False))(jax.random.key(0, impl="rbg"), x)
 
 
+def _cast(a: np.ndarray, leaf) -> np.ndarray:
+    """`a` in `leaf`'s dtype, cast by numpy (jnp.asarray's cast compiles a program per shape)."""
+    return a.astype(leaf.dtype)
+
+
 def random_variables(module, x, seed=0):
     """Variables of ``module`` without compiling its init: shapes from ``eval_shape``, He-normal
     kernels, unit BN scales and statistics (init itself runs in the train-step tests)."""
@@ -44,10 +49,10 @@ def random_variables(module, x, seed=0):
         name = path[-1].key
         if name == "kernel":
             fan_in = int(np.prod(leaf.shape[:-1]))
-            return jnp.asarray(rng.normal(size=leaf.shape) * np.sqrt(2 / fan_in), leaf.dtype)
+            return jnp.asarray(_cast(rng.normal(size=leaf.shape) * np.sqrt(2 / fan_in), leaf))
         if name in ("scale", "var"):
-            return jnp.ones(leaf.shape, leaf.dtype)
-        return jnp.asarray(rng.normal(size=leaf.shape) * 0.01, leaf.dtype)
+            return jnp.asarray(np.ones(leaf.shape, leaf.dtype))
+        return jnp.asarray(_cast(rng.normal(size=leaf.shape) * 0.01, leaf))
 
     return jax.tree_util.tree_map_with_path(fill, shapes)
 

@@ -122,11 +122,19 @@ def test_grouped_conv_equals_feature_group_count(key, groups, bias):
         return y + params["bias"] if bias else y
 
     new = lambda p, x: m.apply({"params": p}, x)
-    proj = jax.random.normal(k3, ref(params, x).shape)
-    assert_trees_close(new(params, x), ref(params, x))
-    grads = [
-        jax.grad(lambda p, x, f=f: jnp.sum(f(p, x) * proj), (0, 1))(params, x) for f in (new, ref)
-    ]
+    proj = jax.random.normal(k3, jax.eval_shape(ref, params, x).shape)
+
+    @jax.jit  # one program, not each op eagerly
+    def values_and_grads(params, x):
+        vals = [f(params, x) for f in (new, ref)]
+        grads = [
+            jax.grad(lambda p, x, f=f: jnp.sum(f(p, x) * proj), (0, 1))(params, x)
+            for f in (new, ref)
+        ]
+        return vals, grads
+
+    vals, grads = values_and_grads(params, x)
+    assert_trees_close(*vals)
     assert_trees_close(*grads)
 
 
@@ -141,14 +149,17 @@ def test_subpixel_equals_conv_transpose(key, side):
     assert_trees_close(params, old.init(k2, x)["params"], atol=0)
     assert params["kernel"].shape == (4, 4, 5, 3) and params["bias"].shape == (3,)
     params = jax.tree.map(lambda p: jax.random.normal(k3, p.shape), params)
-    y_new, y_old = new.apply({"params": params}, x), old.apply({"params": params}, x)
+    proj = jax.random.normal(k3, (2, 2 * side, 2 * side + 2, 3))
+
+    @jax.jit  # one program, not each op eagerly
+    def values_and_grads(params, x):
+        ys = [m.apply({"params": params}, x) for m in (new, old)]
+        loss = lambda p, x, m: jnp.sum(m.apply({"params": p}, x) * proj)
+        return ys, [jax.grad(loss, (0, 1))(params, x, m) for m in (new, old)]
+
+    (y_new, y_old), grads = values_and_grads(params, x)
     assert y_new.shape == (2, 2 * side, 2 * side + 2, 3)
     assert_trees_close(y_new, y_old)
-    proj = jax.random.normal(k3, y_old.shape)
-    grads = [
-        jax.grad(lambda p, x, m=m: jnp.sum(m.apply({"params": p}, x) * proj), (0, 1))(params, x)
-        for m in (new, old)
-    ]
     assert_trees_close(*grads)
 
 

@@ -53,6 +53,10 @@ def _tiny_world_and_learner(overrides=()):
     return config, env, params, loss_fn, act_fn, weights, state
 
 
+#: A copy of a tree of arrays in one program (eager `jnp.copy` compiles one per leaf shape).
+copy_tree = jax.jit(lambda tree: jax.tree_util.tree_map(jnp.copy, tree))
+
+
 def test_host_loop_chunk_matches_the_scan_chunk():
     config, env, params, loss_fn, act_fn, weights, state = _tiny_world_and_learner(
         ["dagger_prob=0.5", "prev_action_dropout=0.5", "steps_per_chunk=2"]
@@ -60,7 +64,7 @@ def test_host_loop_chunk_matches_the_scan_chunk():
     out = {}
     for loop in ("host", "scan"):
         config.chunk_loop = loop
-        fresh = jax.tree_util.tree_map(jnp.copy, state)  # the chunk donates its carry
+        fresh = copy_tree(state)  # the chunk donates its carry
         carry = imitation.init_carry(env, params, fresh, jax.random.PRNGKey(1), config.num_envs)
         chunk = imitation.make_chunk(config, env, params, loss_fn, act_fn)
         carry, metrics = chunk(carry, jax.random.PRNGKey(2), jnp.asarray(0, jnp.int32), weights)

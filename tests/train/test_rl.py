@@ -566,7 +566,8 @@ def test_host_loop_chunk_equals_the_scan_chunk(key):
     model = build_baseline("lstm_nav", backbone=TinyConv(), hidden_dim=8, lstm_dim=8)
     env, params, carry = setup(model, key, max_steps=4, num_envs=4)
     cfg = rl_config(algorithm="ppo", rollout_length=3)
-    copy = jax.tree_util.tree_map(jnp.copy, carry)  # the host loop donates its carry
+    # the host loop donates its carry; copied in one program, not one per leaf shape
+    copy = jax.jit(lambda c: jax.tree_util.tree_map(jnp.copy, c))(carry)
     scan, m_scan = jax.jit(rl.make_train_chunk(cfg, env, params, model, 3))(
         carry, key, jnp.int32(5)
     )
