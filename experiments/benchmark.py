@@ -43,6 +43,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default="experiments/results/bench", help="folder for JSON")
     parser.add_argument("--quick", action="store_true", help="small sizes (CPU smoke runs)")
     known, rest = parser.parse_known_args(argv)
+    common.git_state()  # the tree as the run starts, before any result file is written
     names = suites if known.suite == "all" else [known.suite]
     for name in names:
         mod = importlib.import_module(f"experiments.bench.{name}")

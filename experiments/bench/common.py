@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import platform
 import subprocess
@@ -16,14 +17,11 @@ import jax
 PACKAGES = ("jax", "jaxlib", "flax", "optax", "ott-jax", "mujoco", "mujoco-mjx", "numpy", "torch")
 
 
-def environment() -> dict[str, Any]:
-    """Device kind, versions and commit, so a figure can always be traced to what made it."""
-    versions = {}
-    for p in PACKAGES:
-        try:
-            versions[p] = metadata.version(p)
-        except metadata.PackageNotFoundError:
-            versions[p] = None
+@functools.cache
+def git_state() -> tuple[str | None, bool | None]:
+    """``(commit, dirty)`` of the working tree when first called in this process (None, None
+    outside git). Taken once: a suite's partial saves rewrite a tracked result file, which
+    would make every later write of the same run report its own output as a local change."""
     try:
         commit = subprocess.run(
             ["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True
@@ -37,6 +35,18 @@ def environment() -> dict[str, Any]:
         )
     except (OSError, subprocess.CalledProcessError):
         commit, dirty = None, None
+    return commit, dirty
+
+
+def environment() -> dict[str, Any]:
+    """Device kind, versions and commit, so a figure can always be traced to what made it."""
+    versions = {}
+    for p in PACKAGES:
+        try:
+            versions[p] = metadata.version(p)
+        except metadata.PackageNotFoundError:
+            versions[p] = None
+    commit, dirty = git_state()
     devices = jax.devices()
     return {
         "device": devices[0].device_kind,
