@@ -21,6 +21,7 @@ change the results); lookups return float32.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import time
 from collections.abc import Callable
@@ -96,10 +97,23 @@ def feature_table_bytes(env, dim: int, dtype: str = "float16") -> int:
     return (int(free.sum()) * env.n_headings + n * t * g) * dim * item + free.size * 4
 
 
+def _architecture(module) -> str:
+    """`module`'s repr with its list fields as tuples: a config restored from a run's
+    config.json holds ``stage_sizes=[1, 1, 1, 1]`` where the config file said ``(1, 1, 1, 1)``,
+    the same network, and `experiments.evaluate` must find the tables the run made."""
+    lists = {
+        f.name: tuple(getattr(module, f.name))
+        for f in dataclasses.fields(module)
+        if f.name not in ("parent", "name") and isinstance(getattr(module, f.name), list)
+    }
+    return repr(module.clone(**lists) if lists else module)
+
+
 def encoder_digest(module, variables, dtype: str) -> str:
     """SHA-256 of what a feature depends on beyond the views: the encoder's architecture
-    (its repr), its variables (bytes), the storage dtype and the models' source."""
-    h = hashlib.sha256(f"{module!r}|{dtype}".encode())
+    (its repr, sequences as tuples), its variables (bytes), the storage dtype and the models'
+    source."""
+    h = hashlib.sha256(f"{_architecture(module)}|{dtype}".encode())
     for path, leaf in jax.tree_util.tree_flatten_with_path(variables)[0]:
         a = np.asarray(leaf)
         h.update(f"{jax.tree_util.keystr(path)}{a.dtype}{a.shape}".encode())

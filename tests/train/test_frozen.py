@@ -368,3 +368,20 @@ def test_dense_encoder_key_covers_every_module_the_backbones_import():
                     continue
                 target = target / "__init__.py" if target.is_dir() else target
                 assert target.resolve() in files, (f.name, node.module)
+
+
+def test_a_run_config_read_back_from_json_names_the_same_feature_tables(world):
+    """`experiments.evaluate` rebuilds the encoder from the run's config.json, where tuples
+    come back as lists (``stage_sizes``): the same network, so the same table key, while
+    another architecture or dtype is another key."""
+    from neonav_jax.env.features import encoder_digest
+    from neonav_jax.train.config import from_json, to_json
+
+    cfg, enc, *_ = world
+    again = encoder.backbone_of(from_json(to_json(cfg)))
+    assert isinstance(again.stage_sizes, list)  # what the JSON gives back
+    digest = enc.digest("float16")
+    assert encoder_digest(again, enc.variables, "float16") == digest
+    assert encoder_digest(again, enc.variables, "float32") != digest
+    other = again.clone(stage_sizes=[*again.stage_sizes[:-1], 2])
+    assert encoder_digest(other, enc.variables, "float16") != digest
