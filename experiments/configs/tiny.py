@@ -7,9 +7,9 @@ def get_config():
     c = end_to_end.get_config()
     # NeoNav (KL) compiles fastest; the improved variant has its own one-step tests.
     c.model.variant = "neonav"  # 32x32 views and the width-8 backbone of end_to_end.py ...
-    # ... with two stages, not four: the training step traces, lowers and compiles in ~4.6 s
-    # instead of ~7.5 s at the tests' XLA level (9,059 -> 7,792 StableHLO lines), and nearly
-    # every test that trains end to end, or evaluates, compiles it or its policy.
+    # ... with two stages, not four: a smaller training step to trace, lower and compile
+    # (9,059 -> 7,792 lines of StableHLO), and nearly every test that trains end to end, or
+    # evaluates, compiles it or its policy.
     c.model.backbone_kwargs.stage_sizes = (1, 1)
     c.data.max_scenes_per_type = 2
     c.data.room_types = ("kitchen", "bathroom")
