@@ -70,7 +70,7 @@ def pytest_runtest_protocol(item, nextitem):
     _current[0] = "<between tests>"
 
 
-def pytest_sessionfinish(session):
+def pytest_unconfigure(config):
     OUT.mkdir(parents=True, exist_ok=True)
     worker = os.environ.get("PYTEST_XDIST_WORKER", "main")
     (OUT / f"{worker}.json").write_text(json.dumps({k: dict(v) for k, v in _acc.items()}))
