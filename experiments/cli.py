@@ -55,13 +55,14 @@ def run(args, job: Callable[[], object]) -> int:
         return 2
     from neonav_jax.train.cache import enable_compilation_cache, hoist_large_constants
     from neonav_jax.train.checkpoint import CheckpointError
+    from neonav_jax.train.encoder import EncoderError
     from neonav_jax.train.loop import NonFiniteError, WorkdirError
 
     hoist_large_constants()
     enable_compilation_cache()
     try:
         job()
-    except (WorkdirError, ConfigError, CheckpointError) as e:
+    except (WorkdirError, ConfigError, CheckpointError, EncoderError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     except NonFiniteError as e:

@@ -28,7 +28,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument("--workdir", required=True)
     p.add_argument("--checkpoint", type=int, default=None, help="step (default: latest)")
-    p.add_argument("--split", default="test", choices=["train", "test", "all"])
+    p.add_argument("--split", default="test", choices=("train", "test", "all", "fit", "val"))
     p.add_argument("--episodes", type=int, default=None, help="default: config.eval.episodes")
     p.add_argument("--max-steps", type=int, default=None, help="default: config.eval.max_steps")
     p.add_argument("--strip", type=int, default=4, help="episodes drawn in strip.png (0: none)")

@@ -159,7 +159,7 @@ def parser() -> argparse.ArgumentParser:
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--split", default="train", choices=["train", "test", "all"])
+    p.add_argument("--split", default="train", choices=("train", "test", "all", "fit", "val"))
     p.add_argument("--room-types", default="bathroom", help="comma-separated ('': all four)")
     p.add_argument("--scenes-per-type", type=int, default=1, help="first N rooms per type")
     p.add_argument("--image-size", type=int, default=16)

@@ -17,7 +17,7 @@ import jax
 from neonav_jax.env import EnvConfig, NavEnv
 from neonav_jax.rollouts import make_random_policy, run_episodes, summary_tables
 from neonav_jax.scenes.compile import compile_bank
-from neonav_jax.scenes.ithor import load_ithor
+from neonav_jax.scenes.ithor import SPLITS, load_ithor
 
 __all__ = ["main"]
 
@@ -29,7 +29,7 @@ def main(argv: list[str] | None = None) -> int:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--policy", choices=["random", "random_no_stop"], default="random")
-    p.add_argument("--split", choices=["train", "test", "all"], default="test")
+    p.add_argument("--split", choices=SPLITS, default="test")
     p.add_argument("--episodes", type=int, default=1000)
     p.add_argument("--max-steps", type=int, default=100)
     p.add_argument("--seed", type=int, default=0)

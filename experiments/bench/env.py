@@ -44,7 +44,7 @@ def add_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--modes", default="step,auto_reset,auto_reset_table")
     parser.add_argument("--steps", type=int, default=None, help="env steps per timed call")
     parser.add_argument("--image-size", type=int, default=64)
-    parser.add_argument("--split", default="all", choices=["train", "test", "all"])
+    parser.add_argument("--split", default="all", choices=("train", "test", "all", "fit", "val"))
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--peers", default="navix", help="'navix' or '' (none)")
     parser.add_argument("--navix-env", default=NAVIX_ENV)

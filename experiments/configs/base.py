@@ -96,11 +96,14 @@ def get_config() -> ml_collections.ConfigDict:
     c.features = ml_collections.ConfigDict(
         dict(
             frozen=False,  # False: the backbone trains with the heads on pixels (end to end)
-            encoder="dense",  # random | imitation (an end-to-end phase) | dense (depth+semantic)
+            # random | imitation (an end-to-end phase) | dense (depth+semantic) | file (shipped)
+            encoder="dense",
+            encoder_file="",  # the "file" recipe's encoder.msgpack (experiments.make_encoder)
             pretrain_steps=600,  # optimizer steps of the imitation or dense phase
             pretrain_envs=64,  # the imitation phase's envs
             pretrain_batch=128,  # the dense phase's views per step
-            pretrain_views=16384,  # the dense phase's fixed sample of training views
+            pretrain_views=16384,  # the dense phase's fixed sample of training views; 0: all
+            pretrain_procedural_per_type=0,  # the dense phase's extra procedural rooms per type
             pretrain_lr=1e-3,
             dense_grid=8,  # the dense targets' G x G cells (G divides the image side)
             dtype="float16",  # storage of the table: float16 | float32

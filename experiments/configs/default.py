@@ -25,8 +25,16 @@ def get_config():
     c = base.cpu_improved()
     c.model.variant = "neonav_resnest"  # = ablation_c; "improved" for CSP-ResNeSt + Sinkhorn
     c.features.frozen = True
-    c.features.encoder = "dense"
-    c.features.pretrain_steps = 600
+    # The shipped encoder (experiments/pretrained/encoder: its README has the command that
+    # remakes it); `--config.features.encoder=dense` makes one from scratch by this recipe,
+    # which the file was made by (on a GPU: 4,000 steps take over an hour on 2 CPU cores).
+    c.features.encoder = "file"
+    c.features.encoder_file = "experiments/pretrained/encoder/encoder.msgpack"
+    c.model.backbone_kwargs = dict(width=32, stage_sizes=(2, 2, 2, 2), stem_width=16)
+    c.features.pretrain_steps = 4000
+    c.features.pretrain_batch = 256
+    c.features.pretrain_views = 0  # every view of the training rooms
+    c.features.pretrain_procedural_per_type = 100  # and of 400 procedural rooms, encoder only
     c.model.kwargs = dict(
         generator="feature",
         latent_dim=64,

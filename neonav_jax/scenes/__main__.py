@@ -22,7 +22,7 @@ from neonav_jax.scenes.bank import ROOM_TYPES
 from neonav_jax.scenes.compile import compile_bank
 from neonav_jax.scenes.draw import draw_scene
 from neonav_jax.scenes.grid import GridOptions
-from neonav_jax.scenes.ithor import get_room, load_ithor
+from neonav_jax.scenes.ithor import SPLITS, get_room, load_ithor
 from neonav_jax.scenes.mjcf import to_mjcf
 from neonav_jax.scenes.procedural import sample_rooms
 from neonav_jax.scenes.schema import SceneError, load_room, save_room
@@ -133,7 +133,7 @@ def main(argv=None) -> int:
     p.add_argument("--out", required=True)
     p.set_defaults(fn=cmd_mjcf)
     p = sub.add_parser("stats", help="per room type means over the iTHOR rooms")
-    p.add_argument("--split", default="all", choices=("train", "test", "all"))
+    p.add_argument("--split", default="all", choices=SPLITS)
     p.set_defaults(fn=cmd_stats)
     p = sub.add_parser("procedural", help="time procedural rooms and compare them with iTHOR")
     p.add_argument("--n", type=int, default=10000)

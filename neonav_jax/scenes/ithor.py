@@ -2,7 +2,10 @@
 
 Names: kitchens FloorPlan1-30, living rooms FloorPlan201-230, bedrooms FloorPlan301-330,
 bathrooms FloorPlan401-430. The paper's split: within each room type the first 20 scenes train
-and the last 10 test. The bundled file is derived by `scripts/derive_ithor.py` (see its
+and the last 10 test. Choices are made on a validation split inside the training rooms: "fit"
+(the first 16 per type) trains and "val" (the next 4) scores, so that "test" is read once per
+chosen recipe (habitat's train / val / test); the final recipes train on all of "train". The
+bundled file is derived by `scripts/derive_ithor.py` (see its
 docstring for every simplification: floor AABB as the room, objects in closed containers
 dropped). Non-rectangular iTHOR rooms are approximated by their floor's bounding rectangle.
 """
@@ -24,7 +27,9 @@ __all__ = ["load_ithor", "get_room", "ithor_names", "bundled_stats", "SPLITS", "
 FIRST_SCENE = {"kitchen": 1, "living_room": 201, "bedroom": 301, "bathroom": 401}
 SCENES_PER_TYPE = 30
 TRAIN_PER_TYPE = 20
-SPLITS = ("train", "test", "all")
+VAL_PER_TYPE = 4  # the last 4 training rooms of each type: "val"; the first 16: "fit"
+SPLITS = ("train", "test", "all", "fit", "val")
+Split = Literal["train", "test", "all", "fit", "val"]
 DATA_FILE = "ithor_rooms.json.gz"
 
 
@@ -47,7 +52,8 @@ def bundled_stats() -> dict:
 
 
 def ithor_names(
-    split: Literal["train", "test", "all"] = "all", room_types: Sequence[str] | None = None
+    split: Split = "all",
+    room_types: Sequence[str] | None = None,
 ) -> list[str]:
     """Scene names of `split` for `room_types` (default all four), in room-type then number
     order."""
@@ -63,14 +69,18 @@ def ithor_names(
         "train": range(TRAIN_PER_TYPE),
         "test": range(TRAIN_PER_TYPE, SCENES_PER_TYPE),
         "all": range(SCENES_PER_TYPE),
+        "fit": range(TRAIN_PER_TYPE - VAL_PER_TYPE),
+        "val": range(TRAIN_PER_TYPE - VAL_PER_TYPE, TRAIN_PER_TYPE),
     }[split]
     return [f"FloorPlan{FIRST_SCENE[t] + i}" for t in ROOM_TYPES if t in types for i in idx]
 
 
 def load_ithor(
-    split: Literal["train", "test", "all"] = "train", room_types: Sequence[str] | None = None
+    split: Split = "train",
+    room_types: Sequence[str] | None = None,
 ) -> list[Room]:
-    """The iTHOR rooms of `split` ("train": first 20 per type, "test": last 10, "all": 30).
+    """The iTHOR rooms of `split` ("train": first 20 per type, "test": last 10, "all": 30;
+    inside "train", "fit": first 16 and "val": the 4 after them).
 
     Args:
       split: which part of the paper's split.

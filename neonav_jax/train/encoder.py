@@ -10,6 +10,12 @@ here, by one of three recipes (``config.features.encoder``):
   renderer gives for free, a coarse depth map and the semantic category of each cell of a
   ``G x G`` grid over the view, from its global feature (a dense task, as ImageNet
   classification was for ResNet-50; the features must then encode the room's layout).
+  ``features.pretrain_views = 0`` trains on every view of the rooms instead of a sample, and
+  ``features.pretrain_procedural_per_type = N`` adds N procedural rooms of each type to the
+  encoder's rooms only (the heads still train on ``data.train_split``);
+- ``"file"``: a shipped encoder (``features.encoder_file``, made once by
+  ``python -m experiments.make_encoder``, e.g. on a GPU), read as a timm weight would be;
+  the file names its architecture and the config must ask for the same one.
 
 Every recipe keeps the variant's backbone (ResNet-50, ResNeSt-50, CSP-ResNeSt-50 at the
 config's width), so the ablations of Figure 8 still compare backbones. The encoder is saved
@@ -37,7 +43,7 @@ import numpy as np
 import optax
 from tqdm.auto import tqdm
 
-from neonav_jax.env import EnvParams, render_cache
+from neonav_jax.env import EnvConfig, EnvParams, NavEnv, render_cache
 from neonav_jax.env.features import encoder_digest
 from neonav_jax.models.backbones import get_backbone
 from neonav_jax.models.neonav import IMAGENET_MEAN, IMAGENET_STD, normalize_images
@@ -51,16 +57,21 @@ __all__ = [
     "EncoderError",
     "backbone_of",
     "dense_targets",
+    "architecture_of",
+    "check_architecture",
     "encoder_seed",
     "load_encoder",
+    "pretrain_env",
     "make_encoder",
     "pretrain_dense",
     "save_encoder",
 ]
 
-RECIPES = ("random", "imitation", "dense")
+RECIPES = ("random", "imitation", "dense", "file")
 ENCODER_FILE = "encoder.msgpack"
-_FORMAT = 2  # bump when the file layout changes (2: the shared params_file layout)
+# bump when the file layout changes (2: the shared params_file layout; the meta's
+# "architecture", which a shipped file is checked against, is an optional JSON key)
+_FORMAT = 2
 
 
 class EncoderError(RuntimeError):
@@ -93,6 +104,39 @@ def backbone_of(config) -> nn.Module:
     if config.get("precision", "float32") == "bfloat16":
         kwargs["dtype"] = jnp.bfloat16
     return get_backbone(build.encoder_backbone(config), **kwargs)
+
+
+def architecture_of(config) -> dict:
+    """What an encoder file must match to serve `config`: the backbone's name, its kwargs
+    (sequences as lists, as JSON has them) and the view size."""
+    kwargs = {
+        k: list(v) if isinstance(v, tuple | list) else v
+        for k, v in sorted(config.model.backbone_kwargs.to_dict().items())
+    }
+    return {
+        "backbone": build.encoder_backbone(config),
+        "backbone_kwargs": kwargs,
+        "image_size": int(config.env.image_size),
+        "precision": config.get("precision", "float32"),
+    }
+
+
+def check_architecture(path: Path, meta: dict, config) -> None:
+    """Raise `EncoderError` naming both sides when the file at `path` (its `meta`) holds
+    another architecture than `config` asks for."""
+    want, got = architecture_of(config), meta.get("architecture")
+    if got is None:
+        raise EncoderError(
+            f"{path} names no architecture (a workdir's encoder made before shipped files "
+            "were), so it cannot be shipped; remake it with `python -m experiments.make_encoder`"
+        )
+    diff = [k for k in want if want[k] != got.get(k)]
+    if diff:
+        parts = ", ".join(f"{k}: file {got.get(k)!r}, config {want[k]!r}" for k in diff)
+        raise EncoderError(
+            f"{path} holds another encoder than the config asks for ({parts}); set the "
+            "config's model.backbone_kwargs / features.backbone / env.image_size to the file's"
+        )
 
 
 def _init(module: nn.Module, key: jax.Array, image_size: int) -> dict:
@@ -128,11 +172,18 @@ def make_encoder(config, workdir: Path | None, train_env=None, env_params=None) 
     path = Path(workdir) / ENCODER_FILE if workdir is not None else None
     if path is not None and path.exists():
         enc, meta = load_encoder(path, module, size)
+        if "architecture" in meta:  # older workdirs' files name none; their shapes checked
+            check_architecture(path, meta, config)
         print(f"encoder: {meta['recipe']} (loaded from {path})", flush=True)
         return enc
     recipe = config.features.encoder
     if recipe not in RECIPES:
         raise ValueError(f"features.encoder must be one of {RECIPES}, got {recipe!r}")
+    if recipe == "file":
+        enc, meta = read_shipped(config)
+        if path is not None:
+            shutil.copyfile(config.features.encoder_file, path)
+        return enc
     key = jax.random.fold_in(jax.random.PRNGKey(encoder_seed(config)), 0xE0C)
     t0 = time.perf_counter()
     cached = None
@@ -141,8 +192,8 @@ def make_encoder(config, workdir: Path | None, train_env=None, env_params=None) 
     elif recipe == "imitation":
         enc = _imitation_encoder(config, module, Path(workdir) / "encoder_phase")
     else:
-        if train_env is None:
-            train_env = build.build_env(config.copy_and_resolve_references(), "train")
+        if train_env is None or config.features.get("pretrain_procedural_per_type", 0):
+            train_env = pretrain_env(config)
         params = env_params or EnvParams(**config.env_params.to_dict())
         cached = dense_cache_path(config, train_env, params)
         if cached is not None and cached.exists():
@@ -156,7 +207,7 @@ def make_encoder(config, workdir: Path | None, train_env=None, env_params=None) 
                     shutil.copyfile(cached, path)
                 return enc
         enc = pretrain_dense(config, module, train_env, params, key)
-    meta = {"recipe": recipe, "seconds": round(time.perf_counter() - t0, 1)}
+    meta = encoder_meta(config, time.perf_counter() - t0)
     if recipe == "dense" and cached is not None:
         try:
             save_encoder(cached, enc, meta)
@@ -165,6 +216,53 @@ def make_encoder(config, workdir: Path | None, train_env=None, env_params=None) 
     if path is not None:
         save_encoder(path, enc, meta)
     return enc
+
+
+def encoder_meta(config, seconds: float) -> dict:
+    """What an encoder file records beside its weights: the recipe and its settings, the
+    rooms it saw, the architecture (`architecture_of`) and the time it took."""
+    f = config.features
+    return {
+        "recipe": f.encoder,
+        "settings": {k: f[k] for k in sorted(f) if k.startswith("pretrain_") or k == "dense_grid"},
+        "rooms": config.data.train_split,
+        "seed": encoder_seed(config),
+        "architecture": architecture_of(config),
+        "seconds": round(seconds, 1),
+    }
+
+
+def read_shipped(config) -> tuple[Encoder, dict]:
+    """The encoder file ``config.features.encoder_file`` and its meta, checked against the
+    architecture `config` asks for (`EncoderError` naming the file and what differs)."""
+    name = config.features.get("encoder_file", "")
+    if not name:
+        raise EncoderError("features.encoder='file' needs features.encoder_file (a path)")
+    path = Path(name)
+    if not path.exists():
+        raise EncoderError(
+            f"{path} not found: make it with `python -m experiments.make_encoder --config "
+            "<config> --workdir <folder>` or point features.encoder_file at a shipped encoder"
+        )
+    enc, meta = load_encoder(path, backbone_of(config), config.env.image_size)
+    check_architecture(path, meta, config)
+    print(f"encoder: {meta['recipe']} (shipped, {path})", flush=True)
+    return enc, meta
+
+
+def pretrain_env(config):
+    """The dense recipe's rooms: ``data.train_split`` plus, when
+    ``features.pretrain_procedural_per_type`` is N > 0, N procedural rooms of each type (for
+    the encoder alone: `build.build_env` of the heads never sees them). Views of procedural
+    rooms are ray cast as drawn, not tabled."""
+    n = int(config.features.get("pretrain_procedural_per_type", 0))
+    if not n:
+        return build.build_env(config.copy_and_resolve_references(), config.data.train_split)
+    data = config.data.copy_and_resolve_references()
+    with data.unlocked():
+        data.procedural_per_type = data.get("procedural_per_type", 0) + n
+    bank = build.build_bank(data, data.train_split, encoder_seed(config))
+    return NavEnv(bank, EnvConfig(**config.env.to_dict()))
 
 
 def encoder_seed(config) -> int:
@@ -271,16 +369,28 @@ def dense_targets(depth: jax.Array, semantic: jax.Array, grid: int, max_depth: f
     return d.astype(jnp.float32), c.astype(jnp.int32)
 
 
-def _dense_data(config, env, env_params, key):
-    """A fixed sample of training views (uniform over free cells and headings): ``(rgb [n,
-    S, S, 3] uint8, depth [n, G, G] f32, classes [n, G, G] int32)``."""
-    n = config.features.pretrain_views
+def dense_poses(env, n: int, seed: int) -> np.ndarray:
+    """``[n, 4] int32`` (scene, row, col, heading) poses of `env`'s views: n drawn uniformly
+    over free cells and headings (with replacement), or with ``n = 0`` every view once."""
     free = np.asarray(env.bank.free)
     scene, row, col = (a.astype(np.int32) for a in np.nonzero(free))
-    rng = np.random.default_rng(int(jax.random.randint(key, (), 0, 2**31 - 1)))
+    if n == 0:
+        h = np.arange(env.n_headings, dtype=np.int32)
+        cells = np.stack([scene, row, col], -1)
+        return np.concatenate(
+            [np.repeat(cells, env.n_headings, 0), np.tile(h, scene.size)[:, None]], -1
+        )
+    rng = np.random.default_rng(seed)
     pick = rng.integers(0, scene.size, n)
     heading = rng.integers(0, env.n_headings, n).astype(np.int32)
-    idx = jnp.asarray(np.stack([scene[pick], row[pick], col[pick], heading], -1))
+    return np.stack([scene[pick], row[pick], col[pick], heading], -1)
+
+
+def _dense_data(config, env, env_params, key):
+    """The views the dense recipe trains on (`dense_poses`): ``(rgb [n, S, S, 3] uint8,
+    depth [n, G, G] f32, classes [n, G, G] int32)``."""
+    seed = int(jax.random.randint(key, (), 0, 2**31 - 1))
+    idx = jnp.asarray(dense_poses(env, int(config.features.pretrain_views), seed))
     grid, max_depth = config.features.dense_grid, float(env_params.max_depth)
 
     def one(i):
@@ -323,8 +433,10 @@ def pretrain_dense(config, module: nn.Module, env, env_params, key) -> Encoder:
         acc = jnp.mean(jnp.argmax(logits, -1) == c)
         return mse + ce, (upd.get("batch_stats", {}), dict(depth_mse=mse, ce=ce, acc=acc))
 
+    # The views are arguments, not closed over: a closed-over table of every view (1.4 GB
+    # with procedural rooms) is embedded in the program where constants are not hoisted.
     @jax.jit
-    def step(params, stats, opt, k):
+    def step(params, stats, opt, k, rgb, depth, cls):
         i = jax.random.randint(k, (f.pretrain_batch,), 0, rgb.shape[0])
         (_, (stats, m)), g = jax.value_and_grad(loss_fn, has_aux=True)(
             params, stats, rgb[i], depth[i], cls[i]
@@ -340,7 +452,8 @@ def pretrain_dense(config, module: nn.Module, env, env_params, key) -> Encoder:
         mininterval=1,
     )
     for s in bar:
-        params, stats, opt, m = step(params, stats, opt, jax.random.fold_in(k_steps, s))
+        k = jax.random.fold_in(k_steps, s)
+        params, stats, opt, m = step(params, stats, opt, k, rgb, depth, cls)
         if s % 50 == 0 or s == f.pretrain_steps - 1:
             m = jax.device_get(m)
             bar.set_postfix(

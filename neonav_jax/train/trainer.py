@@ -27,8 +27,9 @@ def feature_world(config, workdir: Path, resume: bool = True):
         shutil.rmtree(workdir / "encoder_phase", ignore_errors=True)
     params = EnvParams(**config.env_params.to_dict())
     pixels = None
-    if config.features.encoder == "dense" and not (workdir / encoder.ENCODER_FILE).exists():
-        pixels = build.build_env(config, config.data.train_split)
+    dense = config.features.encoder == "dense"
+    if dense and not (workdir / encoder.ENCODER_FILE).exists():
+        pixels = encoder.pretrain_env(config)  # the heads' rooms (view table), or more
     enc = encoder.make_encoder(config, workdir, pixels, params)
     train_env = build.build_feature_env(config, config.data.train_split, enc, params)
     test_env = build.build_feature_env(config, config.data.test_split, enc, params)

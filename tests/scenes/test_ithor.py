@@ -23,9 +23,20 @@ def test_split_names():
     assert [r.id for r in rooms] == [f"FloorPlan{321 + i}" for i in range(10)]
     assert {r.room_type for r in rooms} == {"bedroom"}
     with pytest.raises(ValueError, match="split"):
-        load_ithor("val")
+        load_ithor("validation")
     with pytest.raises(ValueError, match="room type"):
         load_ithor("all", ["garage"])
+
+
+def test_validation_split_is_disjoint_from_the_training_and_test_rooms():
+    fit, val, test = (set(ithor_names(s)) for s in ("fit", "val", "test"))
+    # fit and val partition the training rooms; neither touches a test room
+    assert fit | val == set(ithor_names("train")) and not fit & val
+    assert not (fit | val) & test
+    for t in ROOM_TYPES:  # 16 + 4 of every room type, val the last 4 training rooms
+        v = ithor_names("val", [t])
+        assert len(ithor_names("fit", [t])) == 16 and len(v) == 4
+        assert v == ithor_names("train", [t])[-4:]
 
 
 def test_all_rooms_compile(bank):

@@ -1,0 +1,24 @@
+"""`make train`'s recipe (`default.py`: the shipped encoder's features, the heads' 5,120,000
+frames) at three seeds vmapped in one program, scored once on the test rooms (1,000 episodes)
+and in the training rooms (200).
+
+    python -m experiments.sweep --config experiments/configs/sweeps/shipped_seeds.py \\
+        --workdir runs/shipped_seeds
+    python -m experiments.summarise_frozen runs/shipped_seeds
+"""
+
+import ml_collections
+
+from experiments.configs import default
+from experiments.configs.sweeps.common import over_seeds
+
+
+def get_config() -> ml_collections.ConfigDict:
+    c = default.get_config()
+    c.eval_every = 0
+    c.checkpoint_every = c.total_steps // 2
+    s = over_seeds(c)
+    s.run_by_run = False  # no convolution in the step: the three runs vmapped, one scan
+    s.train_rooms_episodes = 200
+    s.groups = ml_collections.ConfigDict(dict(shipped=()))
+    return s
