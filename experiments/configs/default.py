@@ -35,6 +35,9 @@ def get_config():
     c.features.pretrain_batch = 256
     c.features.pretrain_views = 0  # every view of the training rooms
     c.features.pretrain_procedural_per_type = 100  # and of 400 procedural rooms, encoder only
+    # Its 1024-D features PCA-projected to 256 (fitted on training views, stored in the file):
+    # the heads' cost per frame grows with the width (docs/learning.md F8)
+    c.features.project_dim = 256
     c.model.kwargs = dict(
         generator="feature",
         latent_dim=64,
@@ -56,4 +59,19 @@ def get_config():
     c.eval.episodes = 1000  # the claims sweep's held-out episodes: SR to about +-1.5 points
     c.eval.episodes_during_training = 200
     c.log_every = 500
+    return c
+
+
+def in_run_encoder(c):
+    """`c` with the encoder `default.py` read before the shipped one: the variant's own
+    backbone at width 8 (stages 1-1-1-1), dense-pretrained inside the run for 600 steps of 128
+    views on a sample of 16,384 training views. The claims sweeps and the frozen baselines keep
+    it (each variant's backbone, made where it runs), so their folders mean what they did."""
+    c.features.encoder = "dense"
+    c.features.encoder_file = ""
+    c.model.backbone_kwargs = dict(width=8, stage_sizes=(1, 1, 1, 1), stem_width=8)
+    c.features.pretrain_steps = 600
+    c.features.pretrain_batch = 128
+    c.features.pretrain_views = 16384
+    c.features.pretrain_procedural_per_type = 0
     return c

@@ -206,6 +206,8 @@ def feature_dim(config) -> int | None:
     config's width), None end to end."""
     if not frozen_features(config):
         return None
+    if config.features.get("project_dim", 0):  # the encoder's PCA projection (encoder.py)
+        return int(config.features.project_dim)
     return num_features(encoder_backbone(config), **config.model.backbone_kwargs.to_dict())
 
 

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import hashlib
 import inspect
+import json
 import math
 import shutil
 import time
@@ -60,6 +61,7 @@ __all__ = [
     "architecture_of",
     "check_architecture",
     "encoder_seed",
+    "fit_projection",
     "load_encoder",
     "pretrain_env",
     "make_encoder",
@@ -79,22 +81,54 @@ class EncoderError(RuntimeError):
 
 
 class Encoder(NamedTuple):
-    """A frozen backbone: `module` (Flax) and its `variables` (params, batch_stats)."""
+    """A frozen backbone: `module` (Flax) and its `variables` (params, batch_stats, and an
+    optional ``projection``: ``{"mean": [D], "basis": [D, K]}``, a PCA of its features on the
+    training views that the feature tables store instead of the D-wide features)."""
 
     module: nn.Module
     variables: dict
 
     def encode(self, images: jax.Array) -> jax.Array:
-        """``[n, S, S, 3] uint8 -> [n, D] float32``, BatchNorm in inference mode."""
-        feats, _ = self.module.apply(self.variables, normalize_images(images), train=False)
-        return feats.astype(jnp.float32)
+        """``[n, S, S, 3] uint8 -> [n, D] float32`` (``[n, K]`` with a projection),
+        BatchNorm in inference mode."""
+        net = {k: v for k, v in self.variables.items() if k != "projection"}
+        feats, _ = self.module.apply(net, normalize_images(images), train=False)
+        feats = feats.astype(jnp.float32)
+        if "projection" in self.variables:
+            p = self.variables["projection"]
+            feats = (feats - p["mean"]) @ p["basis"]
+        return feats
 
     @property
     def dim(self) -> int:
+        if "projection" in self.variables:
+            return int(self.variables["projection"]["basis"].shape[1])
         return int(self.module.num_features)
 
     def digest(self, dtype: str) -> str:
         return encoder_digest(self.module, self.variables, dtype)
+
+
+def fit_projection(enc: Encoder, env, env_params, k: int, views: int = 16384, seed: int = 0):
+    """`enc` with a projection onto the top `k` principal directions of its features on
+    `views` views of `env` drawn uniformly (`dense_poses`): the heads then read K-wide
+    features (their cost per frame grows with the width; docs/learning.md F8)."""
+    if "projection" in enc.variables:
+        raise ValueError("the encoder already has a projection")
+    if not 0 < k <= enc.dim:
+        raise ValueError(f"features.project_dim={k} must be in [1, {enc.dim}]")
+    idx = jnp.asarray(dense_poses(env, views, seed))
+
+    def one(i):
+        rgb = env.render_pose(i[0], i[1:3], i[3], env_params)[0]
+        return enc.encode(rgb[None])[0]
+
+    feats = np.asarray(jax.jit(lambda ix: jax.lax.map(one, ix, batch_size=512))(idx), np.float64)
+    mean = feats.mean(0)
+    _, sv, vt = np.linalg.svd(feats - mean, full_matrices=False)
+    kept = float((sv[:k] ** 2).sum() / (sv**2).sum())
+    proj = {"mean": jnp.asarray(mean, jnp.float32), "basis": jnp.asarray(vt[:k].T, jnp.float32)}
+    return Encoder(enc.module, {**enc.variables, "projection": proj}), kept
 
 
 def backbone_of(config) -> nn.Module:
@@ -104,6 +138,23 @@ def backbone_of(config) -> nn.Module:
     if config.get("precision", "float32") == "bfloat16":
         kwargs["dtype"] = jnp.bfloat16
     return get_backbone(build.encoder_backbone(config), **kwargs)
+
+
+def project_dim(config) -> int:
+    """K of the encoder's PCA projection (``features.project_dim``; 0: none)."""
+    return int(config.features.get("project_dim", 0))
+
+
+def meta_architecture(path: Path) -> dict | None:
+    """The architecture an encoder file's meta names, read without a template (None when
+    the file names none or is not readable: `load_encoder` then says what is wrong)."""
+    try:
+        from flax import serialization
+
+        payload = serialization.msgpack_restore(Path(path).read_bytes())
+        return json.loads(payload["meta"]).get("architecture")
+    except Exception:  # torn or foreign: load_encoder reports it with its own message
+        return None
 
 
 def architecture_of(config) -> dict:
@@ -118,6 +169,7 @@ def architecture_of(config) -> dict:
         "backbone_kwargs": kwargs,
         "image_size": int(config.env.image_size),
         "precision": config.get("precision", "float32"),
+        "project_dim": project_dim(config),
     }
 
 
@@ -130,12 +182,14 @@ def check_architecture(path: Path, meta: dict, config) -> None:
             f"{path} names no architecture (a workdir's encoder made before shipped files "
             "were), so it cannot be shipped; remake it with `python -m experiments.make_encoder`"
         )
+    got = {"project_dim": 0, **got}  # files made before projections have none
     diff = [k for k in want if want[k] != got.get(k)]
     if diff:
         parts = ", ".join(f"{k}: file {got.get(k)!r}, config {want[k]!r}" for k in diff)
         raise EncoderError(
             f"{path} holds another encoder than the config asks for ({parts}); set the "
-            "config's model.backbone_kwargs / features.backbone / env.image_size to the file's"
+            "config's model.backbone_kwargs / features.backbone / env.image_size / "
+            "features.project_dim to the file's"
         )
 
 
@@ -153,12 +207,21 @@ def save_encoder(path: Path, encoder: Encoder, meta: dict) -> None:
     params_file.write(path, "encoder", _FORMAT, encoder.variables, meta)
 
 
-def load_encoder(path: Path, module: nn.Module, image_size: int) -> tuple[Encoder, dict]:
-    """``(encoder, meta)`` from `path`, checked against `module`'s variable structure."""
+def load_encoder(
+    path: Path, module: nn.Module, image_size: int, project_dim: int = 0
+) -> tuple[Encoder, dict]:
+    """``(encoder, meta)`` from `path`, checked against `module`'s variable structure (and a
+    ``[D, project_dim]`` projection when `project_dim` > 0)."""
     # Shapes only: an initialisation would compile the backbone's init (40 programs, ~30 s
     # on a cold cache) to be thrown away.
     x = jax.ShapeDtypeStruct((2, image_size, image_size, 3), jnp.float32)
     like = dict(jax.eval_shape(lambda x: module.init(jax.random.PRNGKey(0), x, train=False), x))
+    if project_dim:
+        d = int(module.num_features)
+        like["projection"] = {
+            "mean": jax.ShapeDtypeStruct((d,), jnp.float32),
+            "basis": jax.ShapeDtypeStruct((d, project_dim), jnp.float32),
+        }
     variables, meta = params_file.read(path, "encoder", _FORMAT, like, EncoderError, _FIX)
     return Encoder(module, variables), meta
 
@@ -171,7 +234,7 @@ def make_encoder(config, workdir: Path | None, train_env=None, env_params=None) 
     size = config.env.image_size
     path = Path(workdir) / ENCODER_FILE if workdir is not None else None
     if path is not None and path.exists():
-        enc, meta = load_encoder(path, module, size)
+        enc, meta = load_encoder(path, module, size, project_dim(config))
         if "architecture" in meta:  # older workdirs' files name none; their shapes checked
             check_architecture(path, meta, config)
         print(f"encoder: {meta['recipe']} (loaded from {path})", flush=True)
@@ -184,6 +247,11 @@ def make_encoder(config, workdir: Path | None, train_env=None, env_params=None) 
         if path is not None:
             shutil.copyfile(config.features.encoder_file, path)
         return enc
+    if project_dim(config):
+        raise EncoderError(
+            f"features.project_dim={project_dim(config)} belongs to a shipped file: make one "
+            "with `python -m experiments.make_encoder` and read it with features.encoder=file"
+        )
     key = jax.random.fold_in(jax.random.PRNGKey(encoder_seed(config)), 0xE0C)
     t0 = time.perf_counter()
     cached = None
@@ -198,7 +266,7 @@ def make_encoder(config, workdir: Path | None, train_env=None, env_params=None) 
         cached = dense_cache_path(config, train_env, params)
         if cached is not None and cached.exists():
             try:
-                enc, meta = load_encoder(cached, module, size)
+                enc, meta = load_encoder(cached, module, size)  # made without a projection
             except EncoderError as e:  # a torn or stale cache entry: pretrain again
                 print(f"encoder cache: {e}; pretraining again", flush=True)
             else:
@@ -244,10 +312,33 @@ def read_shipped(config) -> tuple[Encoder, dict]:
             f"{path} not found: make it with `python -m experiments.make_encoder --config "
             "<config> --workdir <folder>` or point features.encoder_file at a shipped encoder"
         )
-    enc, meta = load_encoder(path, backbone_of(config), config.env.image_size)
+    arch = meta_architecture(path)
+    if arch is not None and arch.get("project_dim", 0) != project_dim(config):
+        check_architecture(path, {"architecture": arch}, config)  # names the difference
+    enc, meta = load_encoder(path, backbone_of(config), config.env.image_size, project_dim(config))
     check_architecture(path, meta, config)
     print(f"encoder: {meta['recipe']} (shipped, {path})", flush=True)
     return enc, meta
+
+
+def file_sha256(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def read_exported(config, folder: Path) -> Encoder:
+    """The shipped encoder an exported policy in `folder` was trained on: its
+    ``features.encoder_file``, checked against the bytes ``export.json`` recorded (another
+    file there would give the heads other features: an `EncoderError` naming both)."""
+    enc, _ = read_shipped(config)
+    export = Path(folder) / "export.json"
+    want = json.loads(export.read_text()).get("encoder_sha256") if export.exists() else None
+    got = file_sha256(config.features.encoder_file)
+    if want is not None and want != got:
+        raise EncoderError(
+            f"{config.features.encoder_file} is not the encoder {folder} was trained on "
+            f"(sha256 {got[:12]}, export.json says {want[:12]}); restore that file or retrain"
+        )
+    return enc
 
 
 def pretrain_env(config):

@@ -75,7 +75,11 @@ def export_policy(workdir: Path, out: Path, checkpoint: int | None = None) -> Pa
     tree = {"params": state.params, "batch_stats": state.batch_stats}
     meta = {"step": step, "variant": config.model.variant, "frames": step * config.num_envs}
     params_file.write(out / POLICY_FILE, "policy", FORMAT, tree, meta)
-    if build.frozen_features(config):
+    if build.frozen_features(config) and config.features.encoder == "file":
+        # the shipped encoder stays where it is, named by its path and bytes, not copied
+        meta["encoder_file"] = config.features.encoder_file
+        meta["encoder_sha256"] = encoder.file_sha256(workdir / encoder.ENCODER_FILE)
+    elif build.frozen_features(config):
         shutil.copyfile(workdir / encoder.ENCODER_FILE, out / encoder.ENCODER_FILE)
     for name in ("tables.md", "tables.json"):
         if (workdir / "eval" / name).exists():

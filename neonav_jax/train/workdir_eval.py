@@ -25,6 +25,9 @@ def learner_env(config, workdir: Path, split: str, env_params: EnvParams):
     its features of `split` made again, or read from the render cache)."""
     if not build.frozen_features(config):
         return build.build_env(config, split)
+    if not (Path(workdir) / encoder.ENCODER_FILE).exists() and config.features.encoder == "file":
+        enc = encoder.read_exported(config, workdir)  # an exported policy: the shipped file
+        return build.build_feature_env(config, split, enc, env_params)
     if not (Path(workdir) / encoder.ENCODER_FILE).exists():
         raise encoder.EncoderError(
             f"{Path(workdir) / encoder.ENCODER_FILE} is missing: this frozen-feature run's "

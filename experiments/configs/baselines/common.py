@@ -104,7 +104,7 @@ def frozen(config: ml_collections.ConfigDict, frames: int = FROZEN_FRAMES):
     """
     from experiments.configs import default  # a config module, not a package dependency
 
-    d = default.get_config()
+    d = default.in_run_encoder(default.get_config())
     c = frozen_world(config)
     c.features = d.features
     # The improved model's encoder (CSP-ResNeSt), whatever variant make train runs: the paper

@@ -33,7 +33,9 @@ BIG = (  # the width-32 encoder made from every view
 
 
 def base() -> ml_collections.ConfigDict:
-    c = default.get_config()
+    """`default.py`'s heads and budget on the encoder it had before the shipped one (the
+    ``w8`` row): a dense encoder made in the run, from the fit rooms."""
+    c = default.in_run_encoder(default.get_config())
     c.data.train_split = "fit"
     c.data.test_split = "val"
     c.eval_every = 0

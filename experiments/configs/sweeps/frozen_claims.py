@@ -17,7 +17,7 @@ from experiments.configs.sweeps.common import over_seeds, variant_groups
 
 
 def get_config() -> ml_collections.ConfigDict:
-    c = over_seeds(default.get_config())
+    c = over_seeds(default.in_run_encoder(default.get_config()))
     c.base.eval.episodes = 1000  # = experiments.reproduce.stages.EVAL_EPISODES
     c.base.eval_every = 0
     c.run_by_run = False  # no convolution in the step: the three seeds vmapped, one scan

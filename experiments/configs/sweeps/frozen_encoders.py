@@ -26,7 +26,7 @@ from experiments.configs.sweeps.common import over_seeds
 
 
 def base(steps: int = 10_000) -> ml_collections.ConfigDict:
-    c = default.get_config()
+    c = default.in_run_encoder(default.get_config())
     # The recipe's rows (docs/learning.md F2) were measured on the improved variant over 400
     # held-out episodes, before default.py moved to ResNeSt + KL and 1,000 episodes.
     c.model.variant = "improved"
