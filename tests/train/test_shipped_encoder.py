@@ -171,3 +171,37 @@ def test_the_projection_is_the_features_principal_components(shipped):
                 "features.project_dim=4",
             )
         )
+
+
+def test_make_encoder_from_a_file_adds_the_projection_and_both_commands(shipped, tmp_path):
+    out = tmp_path / "projected"
+    argv = ["--config", str(TINY), "--workdir", str(out), "--from", str(shipped)]
+    assert make_encoder.main([*argv, "--config.features.project_dim=3", "--config.seed=3"]) == 0
+    with pytest.raises(encoder.EncoderError, match="project_dim: file 3, config 2"):
+        encoder.read_shipped(tiny(*_file(out), "features.project_dim=2"))
+    enc, meta = encoder.read_shipped(tiny(*_file(out), "features.project_dim=3"))
+    # project_dim 0 reads the backbone alone: the source's full-width features
+    full = encoder.read_shipped(tiny(*_file(out)))[0]
+    x = _images()
+    np.testing.assert_array_equal(
+        np.asarray(full.encode(x)),
+        np.asarray(encoder.read_shipped(tiny(*_file(shipped.parent)))[0].encode(x)),
+    )
+    assert full.dim == enc.module.num_features
+    assert (
+        enc.dim == 3
+        and meta["projection"]["dim"] == 3
+        and 0 < meta["projection"]["variance_kept"] <= 1
+    )
+    lines = (out / "command.txt").read_text().splitlines()
+    assert len(lines) == 2 and "--from" in lines[1] and "--from" not in lines[0]
+    # the backbone is the source file's, bit for bit
+    src = encoder.read_shipped(tiny(*_file(shipped.parent)))[0]
+    same = jax.tree_util.tree_map(
+        np.array_equal, src.variables, {k: v for k, v in enc.variables.items() if k != "projection"}
+    )
+    assert all(jax.tree_util.tree_leaves(same))
+
+
+def _file(folder: Path) -> tuple[str, str]:
+    return ("features.encoder=file", f"features.encoder_file={folder / encoder.ENCODER_FILE}")

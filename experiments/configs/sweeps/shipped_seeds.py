@@ -1,6 +1,7 @@
 """`make train`'s recipe (`default.py`: the shipped encoder's features, the heads' 5,120,000
 frames) at three seeds vmapped in one program, scored once on the test rooms (1,000 episodes)
-and in the training rooms (200).
+and in the training rooms (200); and the same with the file's full 1,024-D features (the
+projection dropped).
 
     python -m experiments.sweep --config experiments/configs/sweeps/shipped_seeds.py \\
         --workdir runs/shipped_seeds
@@ -20,5 +21,6 @@ def get_config() -> ml_collections.ConfigDict:
     s = over_seeds(c)
     s.run_by_run = False  # no convolution in the step: the three runs vmapped, one scan
     s.train_rooms_episodes = 200
-    s.groups = ml_collections.ConfigDict(dict(shipped=()))
+    # pca256: default.py as it is; full: the same file's backbone alone, 1024-D features
+    s.groups = ml_collections.ConfigDict(dict(pca256=(), full=("features.project_dim=0",)))
     return s
