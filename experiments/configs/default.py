@@ -74,4 +74,5 @@ def in_run_encoder(c):
     c.features.pretrain_batch = 128
     c.features.pretrain_views = 16384
     c.features.pretrain_procedural_per_type = 0
+    c.features.project_dim = 0
     return c

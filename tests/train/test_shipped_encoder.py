@@ -205,3 +205,18 @@ def test_make_encoder_from_a_file_adds_the_projection_and_both_commands(shipped,
 
 def _file(folder: Path) -> tuple[str, str]:
     return ("features.encoder=file", f"features.encoder_file={folder / encoder.ENCODER_FILE}")
+
+
+def test_the_shipped_file_is_the_encoder_default_py_reads():
+    cfg = validate(load_config(ROOT / "experiments" / "configs" / "default.py"))
+    assert cfg.features.encoder == "file"
+    path = ROOT / cfg.features.encoder_file
+    assert path.stat().st_size < 20 * 2**20  # the artifact's budget
+    with_root = cfg.copy_and_resolve_references()
+    with_root.features.encoder_file = str(path)
+    enc, meta = encoder.read_shipped(with_root)
+    assert enc.dim == cfg.features.project_dim == build.feature_dim(cfg) == 256
+    assert meta["rooms"] == "train" and meta["settings"]["pretrain_procedural_per_type"] == 100
+    assert meta["architecture"] == encoder.architecture_of(cfg)
+    basis = np.asarray(enc.variables["projection"]["basis"])
+    np.testing.assert_allclose(basis.T @ basis, np.eye(256), atol=1e-4)  # a PCA's basis

@@ -32,6 +32,12 @@ BIG = (  # the width-32 encoder made from every view
 )
 
 
+def _with(overrides: tuple[str, ...], *more: str) -> tuple[str, ...]:
+    """`overrides` with `more` in place of the overrides of the same keys."""
+    keys = {m.split("=", 1)[0] for m in more}
+    return (*(o for o in overrides if o.split("=", 1)[0] not in keys), *more)
+
+
 def base() -> ml_collections.ConfigDict:
     """`default.py`'s heads and budget on the encoder it had before the shipped one (the
     ``w8`` row): a dense encoder made in the run, from the fit rooms."""
@@ -47,12 +53,12 @@ def get_config() -> ml_collections.ConfigDict:
     c = over_seeds(base())
     c.run_by_run = False  # no convolution in the step: the three runs vmapped, one scan
     c.train_rooms_episodes = 200  # each run in its training (fit) rooms too
-    w16 = tuple(s.replace("width=32", "width=16") for s in BIG)
+    w16 = _with(BIG, "model.backbone_kwargs.width=16")
     c.groups = ml_collections.ConfigDict(
         dict(
             w8=(),
             w32=BIG,
-            w32_long=(*BIG, "features.pretrain_steps=12000"),
+            w32_long=_with(BIG, "features.pretrain_steps=12000"),
             w32_proc=(*BIG, "features.pretrain_procedural_per_type=100"),
             w16_64=(*w16, "env.image_size=64"),
             w32_64=(*BIG, "env.image_size=64"),
