@@ -11,12 +11,13 @@ The config is an imitation config whose ``features`` section says how the encode
 encoder such a config reads; the ``pretrain_*`` keys; ``data.train_split``: the rooms it
 sees, "fit" while choosing on the validation rooms) and whose ``model.backbone_kwargs`` /
 ``env.image_size`` say what it is. With ``features.project_dim = K`` the encoder's features
-are then projected onto their top K principal directions over 16,384 views of the training
-rooms (a PCA, stored in the file: the heads read K-wide features). ``--from FILE`` skips the
-pretraining and starts from FILE's backbone (made on a GPU, say). The folder gets
-``encoder.msgpack`` (weights and meta: recipe, settings, rooms, architecture, seconds),
-``config.json`` and ``command.txt`` (this command line, added to FILE's folder's own when
-``--from``). A folder that already holds an encoder is kept (exit 2) unless ``--force``.
+are then projected onto their top K principal directions over ``features.project_views``
+(16,384) views of the training rooms (a PCA, stored in the file: the heads read K-wide
+features). ``--from FILE`` skips the pretraining and starts from FILE's backbone (made on a
+GPU, say). The folder gets ``encoder.msgpack`` (weights and meta: recipe, settings, rooms,
+architecture, seconds), ``config.json``, ``meta.json`` and ``command.txt`` (this command
+line, after FILE's folder's own with ``--from``). A folder that already holds an encoder
+is kept (exit 2) unless ``--force``.
 """
 
 from __future__ import annotations
@@ -82,8 +83,9 @@ def main(argv: list[str] | None = None) -> int:
         if k:
             env = build.build_env(plain, plain.data.train_split)
             params = EnvParams(**plain.env_params.to_dict())
-            enc, kept = encoder.fit_projection(enc, env, params, k)
-            meta["projection"] = {"dim": k, "views": 16384, "variance_kept": round(kept, 4)}
+            n = int(config.features.get("project_views", 16384))
+            enc, kept = encoder.fit_projection(enc, env, params, k, views=n)
+            meta["projection"] = {"dim": k, "views": n, "variance_kept": round(kept, 4)}
             print(f"encoder: PCA to {k} of {enc.module.num_features} dims keeps {kept:.1%}")
         meta["architecture"] = encoder.architecture_of(config)
         out.mkdir(parents=True, exist_ok=True)

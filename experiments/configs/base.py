@@ -105,6 +105,7 @@ def get_config() -> ml_collections.ConfigDict:
             pretrain_views=16384,  # the dense phase's fixed sample of training views; 0: all
             pretrain_procedural_per_type=0,  # the dense phase's extra procedural rooms per type
             project_dim=0,  # > 0: the encoder's features PCA-projected to this width (a file's)
+            project_views=16384,  # the training views the projection is fitted on
             pretrain_lr=1e-3,
             dense_grid=8,  # the dense targets' G x G cells (G divides the image side)
             dtype="float16",  # storage of the table: float16 | float32

@@ -177,6 +177,7 @@ RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "features.encoder_file": (lambda v: isinstance(v, str), "a path (str)"),
     "features.pretrain_procedural_per_type": _nonneg_int,
     "features.project_dim": _nonneg_int,
+    "features.project_views": _positive_int,
     "features.pretrain_steps": _positive_int,
     "features.pretrain_envs": _positive_int,
     "features.pretrain_batch": _positive_int,

@@ -176,7 +176,8 @@ def test_the_projection_is_the_features_principal_components(shipped):
 def test_make_encoder_from_a_file_adds_the_projection_and_both_commands(shipped, tmp_path):
     out = tmp_path / "projected"
     argv = ["--config", str(TINY), "--workdir", str(out), "--from", str(shipped)]
-    assert make_encoder.main([*argv, "--config.features.project_dim=3", "--config.seed=3"]) == 0
+    more = ["--config.features.project_dim=3", "--config.features.project_views=300"]
+    assert make_encoder.main([*argv, *more, "--config.seed=3"]) == 0
     with pytest.raises(encoder.EncoderError, match="project_dim: file 3, config 2"):
         encoder.read_shipped(tiny(*_file(out), "features.project_dim=2"))
     enc, meta = encoder.read_shipped(tiny(*_file(out), "features.project_dim=3"))
