@@ -81,9 +81,10 @@ class Encoder(NamedTuple):
 
 
 def fit_projection(enc: Encoder, env, env_params, k: int, views: int = 16384, seed: int = 0):
-    """`enc` with a projection onto the top `k` principal directions of its features on
-    `views` views of `env` drawn uniformly (`dense_poses`): the heads then read K-wide
-    features (their cost per frame grows with the width; docs/learning.md F8)."""
+    """``(projected, kept)``: `enc` with a projection onto the top `k` principal directions
+    of its features on `views` views of `env` drawn uniformly (`dense_poses`), and the share
+    of their variance those directions keep. The heads then read K-wide features (their cost
+    per frame grows with the width; docs/learning.md F8)."""
     if "projection" in enc.variables:
         raise ValueError("the encoder already has a projection")
     if not 0 < k <= enc.dim:
