@@ -67,12 +67,8 @@ def in_run_encoder(c):
     backbone at width 8 (stages 1-1-1-1), dense-pretrained inside the run for 600 steps of 128
     views on a sample of 16,384 training views. The claims sweeps and the frozen baselines keep
     it (each variant's backbone, made where it runs), so their folders mean what they did."""
-    c.features.encoder = "dense"
-    c.features.encoder_file = ""
-    c.model.backbone_kwargs = dict(width=8, stage_sizes=(1, 1, 1, 1), stem_width=8)
-    c.features.pretrain_steps = 600
-    c.features.pretrain_batch = 128
-    c.features.pretrain_views = 16384
-    c.features.pretrain_procedural_per_type = 0
-    c.features.project_dim = 0
+    cpu = base.cpu_improved()  # base's encoder recipe at CPU width, with this run's switch
+    cpu.features.frozen = c.features.frozen
+    c.features = cpu.features
+    c.model.backbone_kwargs = cpu.model.backbone_kwargs
     return c
