@@ -77,7 +77,9 @@ def add_args(parser: argparse.ArgumentParser) -> None:
         help="float32 convs/matmuls on both sides: TF32 tensor cores (both libraries' GPU "
         "default for convs) or full float32",
     )
-    parser.add_argument("--e2e-configs", default="improved,neonav")
+    parser.add_argument(
+        "--e2e-configs", default="improved,neonav", help="configs, each as name[:precision]"
+    )
     parser.add_argument("--e2e-num-envs", default=None, help="comma-separated (256,1024)")
     parser.add_argument("--e2e-steps", type=int, default=None, help="scan steps per call (20)")
     parser.add_argument(

@@ -75,11 +75,13 @@ def _time_chunk(jit, train_chunk, carry, *, weights, steps, repeats, key):
 
 def e2e_one(name: str, num_envs: int, args, world_cache: dict) -> dict[str, Any]:
     """One config at one number of envs: the chunk, the env alone (with and without the
-    goal-view lookup), the model alone, and the shares of env and model."""
+    goal-view lookup), the model alone, and the shares of env and model. ``name`` is a config
+    module, optionally with its compute precision: ``improved:bfloat16``."""
     from neonav_jax.train import imitation
 
+    name, _, precision = name.partition(":")
     mod = importlib.import_module(f"experiments.configs.{name}").get_config()
-    cfg = tc.config(mod.model.variant, mod.precision, args, name=name)
+    cfg = tc.config(mod.model.variant, precision or mod.precision, args, name=name)
     cfg.num_envs = num_envs
     steps = args.e2e_steps or (2 if args.quick else 20)
     repeats = args.repeats or (2 if args.quick else 3)
