@@ -68,4 +68,11 @@ def run(args, job: Callable[[], object]) -> int:
     except NonFiniteError as e:
         print(f"error: {e}", file=sys.stderr)
         return 3
+    except KeyboardInterrupt:  # the loop saves on Ctrl-C; before it (tables, compiling) not
+        print(
+            "interrupted before the training loop (building tables or compiling): nothing new "
+            "to save; rerun the same command to resume from the last checkpoint",
+            file=sys.stderr,
+        )
+        return 130
     return 0

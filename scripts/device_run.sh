@@ -4,9 +4,10 @@
 #   bash scripts/device_run.sh STAGE [STAGE ...]
 #
 # Stages: smoke | env | e2e | loss | step_bench | train_bench | fit | baselines | repro |
-# rlgrid | sweep | sweep_groups | pack. Each stage runs under its own `timeout` and a failure does not stop the next. Everything lands under $OUT (default
-# ./out): log.txt, the benchmark JSON, and results.tgz with the run folders' small files
-# (configs, metrics, evaluation tables, PNGs; no checkpoints). Knobs, as environment:
+# rlgrid | sweep | sweep_groups | pack. Each stage runs under its own `timeout` and a failure
+# does not stop the next. Everything lands under $OUT (default ./out): log.txt, the benchmark
+# JSON, and results.tgz with the run folders' small files (configs, metrics, evaluation
+# tables, PNGs; no checkpoints). Knobs, as environment:
 #   FIT_STEPS (optimizer steps per imitation run), FIT_S (seconds before SIGINT),
 #   RL_STEPS, RL_S, BENCH_S (train-bench budget), CONFIGS (imitation configs for `fit`),
 #   SWEEP (a sweep config name for `sweep`), SWEEP_S, SWEEP_ARGS, SWEEP_GROUPS (its groups, one
