@@ -322,3 +322,29 @@ def test_held_out_against_training_rooms_for_every_method(tmp_path):
         "Held-out rooms against training rooms"
         in (tmp_path / "out" / "reproduction.md").read_text()
     )
+
+
+def test_figure_12_time_is_not_comparable_however_far_apart(tmp_path):
+    """Batched evaluations' seconds per episode decide nothing: even with the improved model
+    ten times faster than the other three (every interval on the paper's side), the claim
+    reads "not comparable" with its reason, never "held" or "did not hold"; with a method
+    missing it is "not measured"."""
+    root = tmp_path / "r"
+    for name, t in (("hausr", 1.0), ("gla3c", 1.0), ("neonav", 1.0), ("improved", 0.1)):
+        for i, jitter in enumerate((0.0, 0.01, 0.02)):
+            wd = _workdir(root, f"{name}{i}", name, 0.5)
+            tables = json.loads((wd / "eval" / "tables.json").read_text())
+            tables["learner"]["overall"]["wall_time_per_episode"] = t + jitter
+            (wd / "eval" / "tables.json").write_text(json.dumps(tables))
+    rows = claims(build_tables(load_results(root)))
+    row = _claim(rows, "Figure 12: the improved model takes the least time")
+    assert row["verdict"] == "not comparable"
+    assert "batched evaluation" in row["difference"]
+    assert "Improved 1.10e-01 ± 1.0e-02 s (n=3)" in row["ours"]
+    (root / "hausr0").rename(tmp_path / "gone0")
+    for i in (1, 2):
+        (root / f"hausr{i}").rename(tmp_path / f"gone{i}")
+    rows = claims(build_tables(load_results(root)))
+    assert _claim(rows, "Figure 12: the improved model takes the least time")["verdict"] == (
+        "not measured"
+    )

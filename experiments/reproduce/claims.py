@@ -2,19 +2,29 @@
 difference it states lies on the paper's side of zero, "did not hold" where one lies on the
 other side, "inconclusive" otherwise (`intervals`: Welch t intervals over seeds),
 "no counterpart here" where the paper's data has none in this world (what stands in is
-named), and "not measured" where a run is missing."""
+named), "not comparable" where our figure cannot mean what the paper's does (the reason is
+given), and "not measured" where a run is missing."""
 
 from __future__ import annotations
 
 from experiments import paper_numbers as paper
 from experiments.reproduce.intervals import INCONCLUSIVE, difference, fmt_difference, verdict
-from experiments.reproduce.tables import NM, fmt_stat, markdown_table
+from experiments.reproduce.tables import NM, fmt_seconds, fmt_stat, markdown_table
 
 __all__ = ["claims", "claims_markdown", "VERDICTS"]
 
 #: A claim on data this world has no counterpart of (the AVD's Exit target).
 NO_COUNTERPART = "no counterpart here"
-VERDICTS = ("held", "did not hold", INCONCLUSIVE, NO_COUNTERPART, NM)
+#: A claim whose figure here cannot carry its meaning (the reason is in the row).
+NOT_COMPARABLE = "not comparable"
+VERDICTS = ("held", "did not hold", INCONCLUSIVE, NO_COUNTERPART, NOT_COMPARABLE, NM)
+
+#: Why Figure 12's seconds per episode decide nothing here.
+TIME_NOT_COMPARABLE = (
+    "not comparable: the paper's seconds are a robot's time to finish an episode; ours are a "
+    "batched evaluation's wall clock divided by its episodes, set by the batch size and by "
+    "whatever shared the device, not by the policy (path lengths: Figure 10 and 11 rows)"
+)
 
 
 def _point(value: float) -> dict:
@@ -199,17 +209,12 @@ def claims(tables: dict) -> list[dict]:
         ", ".join(f"{rt} {fmt_stat(f12['Improved']['collision_rate'][rt], 3)}" for rt in rooms),
         *_compare(((_point(0.16), f12["Improved"]["collision_rate"][rt]) for rt in rooms), 3),
     )
+    times = {m: f12[m]["time_s"]["average"] for m in f12}
     add(
         "Figure 12: the improved model takes the least time per episode of the four",
         "8-17 s, below the others",
-        ", ".join(f"{m} {fmt_stat(f12[m]['time_s']['average'], 4)}" for m in f12),
-        *_compare(
-            (
-                (f12[m]["time_s"]["average"], f12["Improved"]["time_s"]["average"])
-                for m in ("HAUSR", "GLA3C", "NeoNav")
-            ),
-            4,
-        ),
+        ", ".join(f"{m} {fmt_seconds(t)}" for m, t in times.items()),
+        *(("", NM) if None in times.values() else (TIME_NOT_COMPARABLE, NOT_COMPARABLE)),
     )
     return out
 

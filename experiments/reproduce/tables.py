@@ -20,7 +20,15 @@ from experiments.reproduce.runs import (
     train_curve,
 )
 
-__all__ = ["ROOM_COLUMNS", "NM", "fmt_stat", "fmt_paper", "markdown_table", "build_tables"]
+__all__ = [
+    "ROOM_COLUMNS",
+    "NM",
+    "fmt_stat",
+    "fmt_seconds",
+    "fmt_paper",
+    "markdown_table",
+    "build_tables",
+]
 
 ROOM_COLUMNS = (*paper.ROOM_TYPES, "average")
 NM = "not measured"
@@ -33,6 +41,15 @@ def fmt_stat(s, digits=1) -> str:
     if s["n"] > 1:
         return f"{s['mean']:.{digits}f} ± {s['std']:.{digits}f} (n={s['n']})"
     return f"{s['mean']:.{digits}f} (n=1)"
+
+
+def fmt_seconds(s) -> str:
+    """A time `stat` in seconds at a precision that shows it (a batched evaluation's episode
+    takes about 1e-4 s of its wall clock): "1.02e-04 ± 3.1e-06 s (n=3)"."""
+    if s is None:
+        return NM
+    spread = f" ± {s['std']:.1e}" if s["n"] > 1 else ""
+    return f"{s['mean']:.2e}{spread} s (n={s['n']})"
 
 
 def fmt_paper(v) -> str:
@@ -364,7 +381,7 @@ def build_tables(runs: list[RunResult], fig11_baseline: str = "NeoNav") -> dict[
     rows = [
         [m]
         + [
-            f"{fmt_stat(v['collision_rate'][rt], 3)} / {fmt_stat(v['time_s'][rt], 4)}"
+            f"{fmt_stat(v['collision_rate'][rt], 3)} / {fmt_seconds(v['time_s'][rt])}"
             for rt in rooms
         ]
         + [fmt_paper(v["paper_collision_max"])]
