@@ -11,7 +11,6 @@ Each suite lives in `experiments/bench/<name>.py` and exposes
 
 from __future__ import annotations
 
-import argparse
 import functools
 import importlib
 import pkgutil
@@ -19,6 +18,7 @@ import sys
 from pathlib import Path
 
 from experiments.bench import common
+from experiments.cli import Parser
 
 
 def _suites() -> list[str]:
@@ -38,7 +38,7 @@ def _save_partial(out: Path, name: str, result: dict) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     suites = _suites()
-    parser = argparse.ArgumentParser(prog="python -m experiments.benchmark", description=__doc__)
+    parser = Parser(prog="python -m experiments.benchmark", description=__doc__)
     parser.add_argument("suite", choices=[*suites, "all"], help="which measurement to run")
     parser.add_argument("--out", default="experiments/results/bench", help="folder for JSON")
     parser.add_argument("--quick", action="store_true", help="small sizes (CPU smoke runs)")
@@ -47,7 +47,7 @@ def main(argv: list[str] | None = None) -> int:
     names = suites if known.suite == "all" else [known.suite]
     for name in names:
         mod = importlib.import_module(f"experiments.bench.{name}")
-        sub = argparse.ArgumentParser(prog=f"benchmark {name}")
+        sub = Parser(prog=f"benchmark {name}")
         if hasattr(mod, "add_args"):
             mod.add_args(sub)
         args, _ = sub.parse_known_args(rest)

@@ -16,10 +16,17 @@ from experiments import multihost
 from neonav_jax.train.config import ConfigError, apply_overrides, load_config, split_overrides
 
 
+class Parser(argparse.ArgumentParser):
+    """argparse with a usage error on one line (the usage itself is one ``--help`` away)."""
+
+    def error(self, message):
+        self.exit(2, f"error: {message} (see {self.prog} --help)\n")
+
+
 def parse(prog: str, doc: str, argv: list[str] | None, what: str = "run", add_args=None):
     """``(args, overrides)`` of a run command's command line; `add_args(parser)` adds the
     command's own flags."""
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog=prog, description=doc, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     if add_args is not None:

@@ -11,9 +11,11 @@ import argparse
 import sys
 from pathlib import Path
 
+from experiments.cli import Parser
+
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(
+    p = Parser(
         prog="python -m experiments.export",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,

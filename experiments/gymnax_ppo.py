@@ -25,6 +25,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
+from experiments.cli import Parser
 from neonav_jax import rollouts
 from neonav_jax.env import gymnax_env
 
@@ -154,7 +155,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = Parser(
         prog="python -m experiments.gymnax_ppo",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,

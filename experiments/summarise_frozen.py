@@ -10,12 +10,13 @@ its seeds (room-type averages, as `make train` prints them), mean ± standard de
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
 
 import numpy as np
+
+from experiments.cli import Parser
 
 
 def room_average(tables: dict, key: str) -> float:
@@ -83,7 +84,9 @@ def markdown(rows: list[dict]) -> str:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = Parser(
+        prog="python -m experiments.summarise_frozen", description=__doc__.splitlines()[0]
+    )
     parser.add_argument("sweep_dir", type=Path, nargs="?")
     parser.add_argument("--runs", type=Path, nargs="+", help="single runs' folders: one row")
     parser.add_argument("--name", default="runs", help="the row's name with --runs")
@@ -91,6 +94,10 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if (args.sweep_dir is None) == (args.runs is None):
         parser.error("give a sweep folder or --runs, not both")
+    missing = [p for p in (args.runs or [args.sweep_dir]) if not p.is_dir()]
+    if missing:
+        print(f"error: {missing[0]} is not a folder", file=sys.stderr)
+        return 2
     rows = [run_row(args.runs, args.name)] if args.runs else group_rows(args.sweep_dir)
     text = markdown(rows)
     print(text)

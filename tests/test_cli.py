@@ -39,3 +39,50 @@ def test_run_config_error_is_one_line(capsys):
 
 def test_run_success_is_zero():
     assert cli.run(_args(), lambda: None) == 0
+
+
+def _status(fn, argv):
+    try:
+        return fn(argv)
+    except SystemExit as e:  # argparse's usage errors exit
+        return e.code
+
+
+def _mains():
+    from experiments import benchmark, export, summarise_frozen, sweep, train
+    from experiments.reproduce import report, stages
+
+    return {
+        "train": train.main,
+        "sweep": sweep.main,
+        "export": export.main,
+        "summarise_frozen": summarise_frozen.main,
+        "benchmark": benchmark.main,
+        "reproduce": report.main,
+        "reproduce run": stages.main,
+    }
+
+
+@pytest.mark.parametrize("name", list(_mains()))
+def test_every_command_answers_a_bad_flag_in_one_line(name, capsys):
+    assert _status(_mains()[name], ["--no-such-flag"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and "--help" in err[0], err
+
+
+def test_a_config_that_does_not_run_is_one_line(tmp_path, capsys):
+    from experiments import train
+
+    bad = tmp_path / "bad.py"
+    bad.write_text("def get_config(:\n    pass\n")
+    assert train.main(["--config", str(bad), "--workdir", str(tmp_path / "w")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "fails to load: SyntaxError" in err[0], err
+    assert not (tmp_path / "w").exists()
+
+
+def test_summarise_frozen_names_a_missing_folder(tmp_path, capsys):
+    from experiments import summarise_frozen
+
+    assert summarise_frozen.main([str(tmp_path / "nope")]) == 2
+    assert capsys.readouterr().err.strip() == f"error: {tmp_path / 'nope'} is not a folder"

@@ -31,6 +31,7 @@ import json
 import sys
 from pathlib import Path
 
+from experiments.cli import Parser
 from experiments.reproduce.claims import claims, claims_markdown
 from experiments.reproduce.figures import draw_figures
 from experiments.reproduce.runs import load_results
@@ -83,7 +84,7 @@ def reproduce(
 def main(argv: list[str] | None = None) -> int:
     """``python -m experiments.reproduce --results ...`` (the ``run`` subcommand is
     `stages.main`; `experiments.reproduce.__main__` picks between them)."""
-    p = argparse.ArgumentParser(
+    p = Parser(
         prog="python -m experiments.reproduce",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,

@@ -298,7 +298,9 @@ def run(
 def main(argv: list[str] | None = None) -> int:
     import argparse
 
-    p = argparse.ArgumentParser(
+    from experiments.cli import Parser
+
+    p = Parser(
         prog="python -m experiments.reproduce run",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,

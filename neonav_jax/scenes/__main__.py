@@ -112,8 +112,16 @@ def cmd_procedural(args) -> int:
     return 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """A usage error on one line (the usage itself is one ``--help`` away)."""
+
+    def error(self, message):
+        self.exit(2, f"error: {message} (see {self.prog} --help)\n")
+
+
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m neonav_jax.scenes", description=__doc__)
+    """The command's exit status: 0 done, 2 for a bad scene, name or file (one line)."""
+    ap = _Parser(prog="python -m neonav_jax.scenes", description=__doc__)
     ap.add_argument("--agent-radius", type=float, default=0.2, help="metres")
     ap.add_argument("--n-headings", type=int, default=4, choices=(4, 8))
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -140,7 +148,14 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(fn=cmd_procedural)
     args = ap.parse_args(argv)
-    return args.fn(args)
+    try:
+        return args.fn(args)
+    except (SceneError, OSError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except KeyError as e:  # an unknown iTHOR room name: the message says which exist
+        print(f"error: {e.args[0]}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -47,10 +47,15 @@ def load_config(path: str | Path) -> ml_collections.ConfigDict:
             break
     spec = importlib.util.spec_from_file_location(f"_neonav_config_{path.stem}", path)
     module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    if not hasattr(module, "get_config"):
-        raise ConfigError(f"--config: {path} defines no get_config()")
-    config = module.get_config()
+    try:  # a config that does not run is the user's file, not our bug: one line
+        spec.loader.exec_module(module)
+        if not hasattr(module, "get_config"):
+            raise ConfigError(f"--config: {path} defines no get_config()")
+        config = module.get_config()
+    except ConfigError:
+        raise
+    except Exception as e:  # noqa: BLE001 (anything the file raises)
+        raise ConfigError(f"--config: {path} fails to load: {type(e).__name__}: {e}") from e
     if not isinstance(config, ml_collections.ConfigDict):
         raise ConfigError(f"--config: {path}:get_config() must return a ConfigDict")
     return config

@@ -40,3 +40,28 @@ def test_cli_show_export_validate(tmp_path, capsys):
     bad.write_text(json.dumps(d))
     assert main(["validate", str(bad)]) == 1
     assert "objects[3].size[1]" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "text, argv, expect",
+    [
+        ('{"name": "x", "objects": []}', ["show", "{f}", "--out", "{o}"], "floor: missing field"),
+        ("garbage{", ["mjcf", "{f}", "--out", "{o}"], "not valid JSON"),
+        (None, ["show", "NoSuchPlan", "--out", "{o}"], "no iTHOR room 'NoSuchPlan'"),
+        (None, ["show", "FloorPlan1", "--bogus"], "unrecognized arguments: --bogus"),
+    ],
+)
+def test_cli_bad_input_is_one_line(tmp_path, capsys, text, argv, expect):
+    """A malformed scene file, an unknown room or a bad flag: one line naming it, status 2,
+    and nothing written."""
+    f, o = tmp_path / "bad.json", tmp_path / "out.png"
+    if text is not None:
+        f.write_text(text)
+    argv = [a.format(f=f, o=o) for a in argv]
+    try:
+        status = main(argv)
+    except SystemExit as e:  # argparse's usage errors exit
+        status = e.code
+    err = capsys.readouterr().err.strip().splitlines()
+    assert status == 2 and len(err) == 1 and expect in err[0], err
+    assert not o.exists()
