@@ -63,3 +63,52 @@ def test_the_readme_commands_answer_help():
         )
         assert proc.returncode == 0, (mod, proc.stderr[-2000:])
         assert "usage" in proc.stdout.lower(), mod
+
+
+#: A figure as the README prints it: "37.0 ± 1.7" (mean ± sd) or a bare "33.3".
+FIGURE = re.compile(r"\d+\.\d+(?: ± \d+\.\d+)?")
+
+
+def cited_rows(text: str) -> list[tuple[str, Path]]:
+    """``(row, folder)`` for every Markdown table row of ``text`` that links a results or
+    pretrained folder, the figures of the row without its links."""
+    out = []
+    for line in text.splitlines():
+        links = re.findall(r"\]\((experiments/(?:results|pretrained)/[^)#]+)", line)
+        if line.startswith("|") and links:
+            folder = ROOT / links[-1]
+            folder = folder if folder.is_dir() else folder.parent
+            out.append((re.sub(r"\[[^\]]*\]\([^)]*\)", "", line), folder))
+    return out
+
+
+def test_the_figures_checker_can_fail(tmp_path):
+    (tmp_path / "README.md").write_text("SR 37.0 ± 1.7 and 12.5\n")
+    row = "| x | 37.0 ± 1.7 | 12.5 | 99.9 |"
+    assert _missing(row, tmp_path) == ["99.9"]
+
+
+def _missing(row: str, folder: Path) -> list[str]:
+    text = "\n".join(p.read_text() for p in folder.rglob("*.md"))
+    return [f for f in FIGURE.findall(row) if f not in text]
+
+
+def test_every_results_figure_is_in_the_folder_it_cites():
+    """Each figure of a README table row that links a results folder is printed by a
+    Markdown file of that folder (its README, tables.md, claims.md, a summary)."""
+    rows = cited_rows((ROOT / "README.md").read_text())
+    assert len(rows) >= 10, "README's results table links fewer folders than it should"
+    for row, folder in rows:
+        assert folder.is_dir(), f"README cites {folder}: no such folder"
+        missing = _missing(row, folder)
+        assert not missing, f"README: {missing} not in {folder.relative_to(ROOT)}: {row[:80]}"
+
+
+def test_make_trains_table_is_the_shipped_runs():
+    """The table under "make train" is the shipped run's committed tables.md, figure by figure."""
+    text = (ROOT / "README.md").read_text()
+    starts = ("| neonav_resnest |", "| random walk | 1")
+    rows = [r for r in text.splitlines() if r.startswith(starts)]
+    assert len(rows) == 2
+    for row in rows:
+        assert not _missing(row, ROOT / "experiments" / "pretrained" / "default"), row
