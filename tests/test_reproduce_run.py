@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import time
 from pathlib import Path
 
 import pytest
@@ -116,11 +117,17 @@ def test_table4_baselines_are_also_evaluated_within_1000_steps(tmp_path, monkeyp
     assert calls[3:] == [("train", "td_a3c")]
 
 
-def _fake_stage(root: Path, name: str, calls: list, interrupt_once: set) -> Stage:
+def _fake_stage(
+    root: Path, name: str, calls: list, interrupt_once: set, naps: dict | None = None
+) -> Stage:
+    """A stage that notes its start in `calls`, is cut once if in `interrupt_once`, and
+    sleeps the next of ``naps[name]`` seconds in each start (none if not given)."""
     wd = root / name
 
     def start():
         calls.append(name)
+        if naps and naps.get(name):
+            time.sleep(naps[name].pop(0))
         if name in interrupt_once:
             interrupt_once.discard(name)
             return {"interrupted_at": 3}
@@ -137,19 +144,37 @@ def test_stages_run_in_order_skip_when_done_and_resume(tmp_path, monkeypatch):
     monkeypatch.setattr(
         reproduce_stages, "reproduce", lambda w, out: written.append(out) or {"claims": []}
     )
+    # Each start sleeps: b 0.15 s until cut, then 0.05 s when resumed.
+    naps = {"a": [0.05], "b": [0.15, 0.05], "c": [0.05]}
 
     def stages():
-        return [_fake_stage(tmp_path, n, calls, interrupt) for n in ("a", "b", "c")]
+        return [_fake_stage(tmp_path, n, calls, interrupt, naps) for n in ("a", "b", "c")]
 
-    out = reproduce_stages.run(tmp_path, stages=stages())
+    def timed_run():
+        t = time.perf_counter()
+        out = reproduce_stages.run(tmp_path, stages=stages())
+        return out, time.perf_counter() - t
+
+    read_log = lambda: json.loads((tmp_path / "stages.json").read_text())
+    out, wall_1 = timed_run()
     assert calls == ["a", "b"] and out["interrupted"] == "b" and not written
-    out = reproduce_stages.run(tmp_path, stages=stages())  # the rerun: a skipped, b resumed
+    cut = read_log()  # the cut stage's time is kept, for its resume to add to
+    assert set(cut) == {"a", "b"}
+    assert cut["a"]["seconds"] >= 0.05 and cut["b"]["seconds"] >= 0.15, cut
+    assert cut["a"]["seconds"] + cut["b"]["seconds"] <= wall_1
+    out, wall_2 = timed_run()  # the rerun: a skipped, b resumed
     assert calls == ["a", "b", "b", "c"] and "interrupted" not in out
     assert written == [tmp_path / "reproduction"]
-    log = json.loads((tmp_path / "stages.json").read_text())
-    assert set(log) == {"a", "b", "c"} and all(v["seconds"] >= 0 for v in log.values())
+    log = read_log()
+    assert set(log) == {"a", "b", "c"} and out["stages"] == log
+    # Each stage's time is its starts' (b: both), within the commands' own wall time.
+    assert log["a"] == cut["a"]  # skipped: no time added
+    assert log["b"]["seconds"] >= cut["b"]["seconds"] + 0.05, (cut, log)
+    assert log["c"]["seconds"] >= 0.05, log
+    assert log["b"]["seconds"] - cut["b"]["seconds"] + log["c"]["seconds"] <= wall_2
     reproduce_stages.run(tmp_path, stages=stages())  # all done: only the tables again
     assert calls == ["a", "b", "b", "c"] and len(written) == 2
+    assert read_log() == log
     with pytest.raises(ValueError, match="unknown stage"):
         reproduce_stages.run(tmp_path, only=("nope",), stages=stages())
 

@@ -24,7 +24,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import jax
@@ -109,11 +109,14 @@ def _architecture(module) -> str:
     return repr(module.clone(**lists) if lists else module)
 
 
-def encoder_digest(module, variables, dtype: str) -> str:
+def encoder_digest(module, variables, dtype: str, code: Sequence[str | Path] = ()) -> str:
     """SHA-256 of what a feature depends on beyond the views: the encoder's architecture
-    (its repr, sequences as tuples), its variables (bytes), the storage dtype and the models'
-    source."""
+    (its repr, sequences as tuples), its variables (bytes), the storage dtype, the models'
+    source and the files of `code` (what applies the module, e.g. a projection after it:
+    without them a change there would reuse stale cached tables)."""
     h = hashlib.sha256(f"{_architecture(module)}|{dtype}".encode())
+    for f in code:
+        h.update(Path(f).read_bytes())
     for path, leaf in jax.tree_util.tree_flatten_with_path(variables)[0]:
         a = np.asarray(leaf)
         h.update(f"{jax.tree_util.keystr(path)}{a.dtype}{a.shape}".encode())
@@ -251,6 +254,12 @@ class FeatureTableEnv:
 
     def reset(self, key: jax.Array, params):
         state = self.env.reset_state(key, params)
+        return self.observe(state), state
+
+    def reset_to(self, episode, params):
+        """`reset` of a given episode (`NavEnv.episode_state`)."""
+        del params
+        state = self.env.episode_state(episode)
         return self.observe(state), state
 
     def step(self, key: jax.Array, state, action: jax.Array, params):

@@ -77,7 +77,9 @@ class Encoder(NamedTuple):
         return int(self.module.num_features)
 
     def digest(self, dtype: str) -> str:
-        return encoder_digest(self.module, self.variables, dtype)
+        """The feature tables' cache key: `encoder_digest` with this file's source, which
+        holds `encode` (the projection's arithmetic)."""
+        return encoder_digest(self.module, self.variables, dtype, code=(__file__,))
 
 
 def fit_projection(enc: Encoder, env, env_params, k: int, views: int = 16384, seed: int = 0):

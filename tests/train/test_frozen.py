@@ -16,7 +16,7 @@ import pytest
 from neonav_jax.env import EnvParams
 from neonav_jax.env.api import uniform_cell
 from neonav_jax.env.features import FeatureTableEnv, FeatureTableTooLarge, build_feature_table
-from neonav_jax.train import build, encoder, imitation, trainer
+from neonav_jax.train import build, encoder, imitation, loop, trainer
 from neonav_jax.train.config import ConfigError, apply_overrides, load_config, validate
 
 # One worker runs this module (`make test`: --dist loadgroup): its fixtures compile once.
@@ -94,9 +94,7 @@ def test_a_training_step_moves_the_heads_and_never_the_encoder(world):
     model, loss_fn, act_fn, weights = build.build_learner(cfg)
     state = build.create_train_state(model, cfg, jax.random.PRNGKey(0))
     assert "backbone" not in state.params  # no encoder parameter is trained at all
-    before_enc = jax.tree_util.tree_map(np.array, enc.variables)
     before_heads = jax.tree_util.tree_map(np.array, state.params)
-    table_before = np.array(train_env.table.feat)
     carry = imitation.init_carry(train_env, params, state, jax.random.PRNGKey(1), cfg.num_envs)
     step = jax.jit(imitation.make_one_step(train_env, params, loss_fn, act_fn, dagger_prob=0.5))
     for i in range(3):  # past step 0, where every previous action is "none" (zero input)
@@ -106,9 +104,25 @@ def test_a_training_step_moves_the_heads_and_never_the_encoder(world):
         lambda a, b: bool(np.any(a != np.asarray(b))), before_heads, carry.train_state.params
     )
     assert all(jax.tree_util.tree_leaves(moved))  # every head layer got an update
-    same = jax.tree_util.tree_map(np.array_equal, before_enc, enc.variables)
-    assert all(jax.tree_util.tree_leaves(same))
-    np.testing.assert_array_equal(table_before, np.asarray(train_env.table.feat))
+    # The encoder is still the recipe's, drawn afresh from its seed (a random backbone), not
+    # only itself; the table the steps read holds that encoder's features of the views,
+    # encoded here directly (the first free cell of two rooms, two headings).
+    key = jax.random.fold_in(jax.random.PRNGKey(encoder.encoder_seed(cfg)), 0xE0C)
+    drawn = encoder._init(enc.module, key, cfg.env.image_size)
+    differ = jax.tree_util.tree_map(lambda x, y: not np.array_equal(x, y), drawn, enc.variables)
+    moved = [jax.tree_util.keystr(k) for k, v in jax.tree_util.tree_leaves_with_path(differ) if v]
+    assert jax.tree_util.tree_leaves(drawn) and not moved, f"encoder moved: {moved}"
+    env = train_env.env
+    cells = np.argwhere(np.asarray(env.bank.free)[:2])
+    first = [cells[cells[:, 0] == i][0] for i in range(2)]
+    s, h = jnp.asarray([0, 1], jnp.int32), jnp.asarray([0, 3], jnp.int32)
+    pos = jnp.asarray([c[1:] for c in first], jnp.int32)
+    rgb = jax.jit(jax.vmap(lambda a, b, c: env.render_pose(a, b, c, params)[0]))(s, pos, h)
+    direct = jax.jit(encoder.Encoder(enc.module, drawn).encode)(rgb)
+    looked_up = jax.jit(jax.vmap(train_env.table.lookup))(s, pos, h)
+    assert float(jnp.std(direct)) > 1e-3  # real features, not zeros
+    tol = dict(rtol=2**-10, atol=1e-4)  # the table's float16
+    np.testing.assert_allclose(np.asarray(looked_up), np.asarray(direct), **tol)
 
 
 @pytest.fixture(scope="module")
@@ -120,14 +134,27 @@ def tiny_run(tmp_path_factory):
     return cfg, a
 
 
-def test_a_resumed_frozen_run_equals_the_uninterrupted_one(tiny_run, tmp_path):
+def test_a_resumed_frozen_run_equals_the_uninterrupted_one(tiny_run, tmp_path, monkeypatch):
     cfg, a = tiny_run
     b = tmp_path / "b"
     # The uninterrupted run's folder as a run killed after checkpoint 10 (the loop truncates
     # the metrics past the checkpoint it resumes from).
     shutil.copytree(a, b, ignore=shutil.ignore_patterns("*.png"))
     shutil.rmtree(b / "checkpoints" / "20")
+    # Each chunk's start step and the first chunk's parameters (host copies: the chunk
+    # donates its carry), so a run that starts over at 0, and ends the same, fails.
+    chunks, run = [], loop.run
+
+    def noting(algo, *args, **kwargs):
+        def chunk(carry, start):
+            chunks.append((int(start), jax.device_get(carry.train_state.params)))
+            return algo.chunk(carry, start)
+
+        return run(algo._replace(chunk=chunk), *args, **kwargs)
+
+    monkeypatch.setattr(loop, "run", noting)
     trainer.train_and_evaluate(cfg, b)  # resumes at 10: the encoder file and the tables reload
+    assert [s for s, _ in chunks] == list(range(10, cfg.total_steps, cfg.steps_per_chunk))
     assert (a / "metrics.jsonl").read_text() == (b / "metrics.jsonl").read_text()
     from neonav_jax.train.checkpoint import Checkpointer
 
@@ -136,10 +163,17 @@ def test_a_resumed_frozen_run_equals_the_uninterrupted_one(tiny_run, tmp_path):
             build.build_learner(cfg)[0], cfg, jax.random.PRNGKey(0)
         )
     }
+    equal = lambda p, q: all(
+        jax.tree_util.tree_leaves(
+            jax.tree_util.tree_map(lambda x, y: np.array_equal(np.asarray(x), np.asarray(y)), p, q)
+        )
+    )
+    # It went on from checkpoint 10's parameters, and ended at the uninterrupted run's.
+    at_10 = Checkpointer(a / "checkpoints").restore(like, step=10)[1]["train_state"].params
+    assert equal(chunks[0][1], at_10)
     pa = Checkpointer(a / "checkpoints").restore(like)[1]["train_state"].params
     pb = Checkpointer(b / "checkpoints").restore(like)[1]["train_state"].params
-    same = jax.tree_util.tree_map(lambda x, y: np.array_equal(np.asarray(x), np.asarray(y)), pa, pb)
-    assert all(jax.tree_util.tree_leaves(same))
+    assert equal(pa, pb) and not equal(pa, at_10)
 
 
 def test_bad_encoder_files_are_refused_by_name(world, tmp_path):
@@ -380,8 +414,12 @@ def test_a_run_config_read_back_from_json_names_the_same_feature_tables(world):
     cfg, enc, *_ = world
     again = encoder.backbone_of(from_json(to_json(cfg)))
     assert isinstance(again.stage_sizes, list)  # what the JSON gives back
+    from neonav_jax.train import encoder_file
+
     digest = enc.digest("float16")
-    assert encoder_digest(again, enc.variables, "float16") == digest
-    assert encoder_digest(again, enc.variables, "float32") != digest
+    code = (encoder_file.__file__,)  # where `encode` lives: its projection is in the key too
+    assert encoder_digest(again, enc.variables, "float16", code) == digest
+    assert encoder_digest(again, enc.variables, "float32", code) != digest
+    assert encoder_digest(again, enc.variables, "float16") != digest
     other = again.clone(stage_sizes=[*again.stage_sizes[:-1], 2])
-    assert encoder_digest(other, enc.variables, "float16") != digest
+    assert encoder_digest(other, enc.variables, "float16", code) != digest

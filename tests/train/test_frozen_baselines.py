@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import shutil
 from pathlib import Path
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -18,7 +19,7 @@ from neonav_jax.env.features import FeatureTableEnv
 from neonav_jax.models.backbones import get_backbone
 from neonav_jax.models.baselines import ACInputs, build_baseline
 from neonav_jax.models.neonav import IMAGENET_MEAN, IMAGENET_STD, normalize_images
-from neonav_jax.train import baselines, encoder, rl, workdir_eval
+from neonav_jax.train import baselines, encoder, loop, rl, workdir_eval
 from neonav_jax.train.config import ConfigError, apply_overrides, load_config, validate
 
 pytestmark = pytest.mark.xdist_group("frozen_baselines")
@@ -87,12 +88,46 @@ def test_a_baseline_cannot_take_the_imitation_encoder():
         baselines.check(frozen_config("td_a3c", "features.encoder=imitation"))
 
 
+class Recorded(NamedTuple):
+    """What `loop.run` was given: the initial train state's parameters (host copies, before
+    any chunk could donate them) and each chunk's start step, in order."""
+
+    start_params: dict
+    chunk_steps: list
+
+
+def recording(monkeypatch) -> list[Recorded]:
+    """`loop.run` wrapped to note, per run, its initial parameters and chunk start steps."""
+    runs, run = [], loop.run
+
+    def wrapped(algo, *args, **kwargs):
+        rec = Recorded(jax.device_get(algo.carry.train_state.params), [])
+        runs.append(rec)
+        chunk = algo.chunk
+        steps = lambda c, start: rec.chunk_steps.append(int(start)) or chunk(c, start)
+        return run(algo._replace(chunk=steps), *args, **kwargs)
+
+    monkeypatch.setattr(loop, "run", wrapped)
+    return runs
+
+
 @pytest.fixture(scope="module")
 def frozen_run(tmp_path_factory):
-    """TD-A3C (the frame-history carry) on features, 4 updates; ``(config, workdir, result)``."""
+    """TD-A3C (the frame-history carry) on features, 4 updates; ``(config, workdir, result,
+    recorded)``, `recorded` the run's initial parameters and chunk start steps."""
     c = frozen_config("td_a3c")
     a = tmp_path_factory.mktemp("frozen_rl") / "a"
-    return c, a, baselines.train_and_evaluate_rl(c, a)
+    with pytest.MonkeyPatch.context() as mp:
+        runs = recording(mp)
+        result = baselines.train_and_evaluate_rl(c, a)
+    (recorded,) = runs
+    return c, a, result, recorded
+
+
+def _leaves_where(test, a, b) -> list[str]:
+    """The paths of the leaves of trees `a` and `b` (one structure) where ``test(a, b)``."""
+    hits = jax.tree_util.tree_map(lambda x, y: bool(test(np.asarray(x), np.asarray(y))), a, b)
+    return [jax.tree_util.keystr(k) for k, v in jax.tree_util.tree_leaves_with_path(hits) if v]
 
 
 def _train_state(ckpt_dir: Path):
@@ -101,11 +136,22 @@ def _train_state(ckpt_dir: Path):
 
 
 def test_a_frozen_baseline_trains_its_heads_only_and_evaluates(frozen_run):
-    c, a, result = frozen_run
+    c, a, result, recorded = frozen_run
     assert result["frames"] == c.total_steps * c.num_envs * c.rl.rollout_length
     assert {"learner", "random_walk"} <= set(result) and "learner" in result["train"]
+    assert recorded.chunk_steps == list(range(0, c.total_steps, c.steps_per_chunk))
     state = _train_state(a / "checkpoints")
     assert "backbone" not in state["params"]  # no encoder parameter is trained at all
+    # Every head layer moved from the run's initial parameters...
+    unmoved = _leaves_where(np.array_equal, recorded.start_params, state["params"])
+    assert jax.tree_util.tree_leaves(state["params"]) and not unmoved, f"not trained: {unmoved}"
+    # ...while the encoder is still the recipe's: the random backbone drawn from its seed.
+    module = encoder.backbone_of(c)
+    key = jax.random.fold_in(jax.random.PRNGKey(encoder.encoder_seed(c)), 0xE0C)
+    drawn = encoder._init(module, key, c.env.image_size)
+    kept = encoder.load_encoder(a / encoder.ENCODER_FILE, module, c.env.image_size)[0]
+    moved = _leaves_where(lambda x, y: not np.array_equal(x, y), drawn, kept.variables)
+    assert jax.tree_util.tree_leaves(drawn) and not moved, f"encoder moved: {moved}"
     enc_before = (a / encoder.ENCODER_FILE).read_bytes()
     # the trained state restores and acts on the held-out rooms' features
     out = workdir_eval.evaluate_workdir(a, episodes=4, max_steps=10)
@@ -114,7 +160,7 @@ def test_a_frozen_baseline_trains_its_heads_only_and_evaluates(frozen_run):
 
 
 def test_the_feature_env_auto_resets_without_rendering_a_goal(frozen_run):
-    c, a, _ = frozen_run
+    c, a, *_ = frozen_run
     train_env, _, params = baselines.feature_world(c, a)
     assert isinstance(train_env, FeatureTableEnv)
     env = rl.WithRoomType(AutoReset(train_env, keep_final_obs=True))
@@ -131,15 +177,19 @@ def test_the_feature_env_auto_resets_without_rendering_a_goal(frozen_run):
     assert not np.asarray(state.goal_rgb).any()  # never rendered
 
 
-def test_a_resumed_frozen_baseline_equals_the_uninterrupted_one(frozen_run, tmp_path):
+def test_a_resumed_frozen_baseline_equals_the_uninterrupted_one(frozen_run, tmp_path, monkeypatch):
     """TD-A3C's frame-history carry through a checkpoint (the golden LSTM-Nav run of
     tests/train/test_driver.py resumes the LSTM carry on this path)."""
-    c, a, _ = frozen_run
+    c, a, _, straight = frozen_run
     b = tmp_path / "b"
     shutil.copytree(a, b, ignore=shutil.ignore_patterns("eval", "*.png"))
     steps = sorted(int(p.name) for p in (b / "checkpoints").iterdir() if p.name.isdigit())
     shutil.rmtree(b / "checkpoints" / str(steps[-1]))  # as if killed after the one before
+    runs = recording(monkeypatch)
     baselines.train_and_evaluate_rl(c, b)  # the encoder file and the tables reload
+    # It went on from the checkpoint left, not from step 0 (which ends the same way).
+    assert 0 < steps[-2] < c.total_steps
+    assert runs[0].chunk_steps == [s for s in straight.chunk_steps if s >= steps[-2]]
     assert (a / "metrics.jsonl").read_text() == (b / "metrics.jsonl").read_text()
     same = jax.tree_util.tree_map(
         np.array_equal, _train_state(a / "checkpoints"), _train_state(b / "checkpoints")

@@ -144,7 +144,7 @@ def uniform_values(
     params: CorridorParams,
     penalty: float = 0.0,
     progress: float = 0.0,
-    clip: float = 0.0,
+    clip: float | tuple[float, float] = 0.0,
 ) -> np.ndarray:
     """V of the uniform policy on the two-cell corridor, from its Bellman equations by hand.
 
@@ -158,14 +158,17 @@ def uniform_values(
          + p(r + R)                Stop: success
          + 4p(r + g V1)
     i.e. A [V0, V1] = b with the matrix below; with ``clip`` C (rl.reward_clip) every
-    transition's reward above is clipped to [-C, C] first.
+    transition's reward above is clipped to [-C, C] first (``clip=(lo, hi)``: to [lo, hi],
+    for the tests' one-sided clips).
     """
     p, r, c, big = 1 / 7, params.reward_step, params.reward_collision, params.reward_success
     a = np.array([[1 - 5 * p * gamma, -p * gamma], [-p * gamma, 1 - 5 * p * gamma]])
     g = progress
 
+    lo, hi = clip if isinstance(clip, tuple) else (-clip, clip)
+
     def k(x):
-        return float(np.clip(x, -clip, clip)) if clip else x
+        return float(np.clip(x, lo, hi)) if clip else x
 
     b0 = p * (k(r + g) + k(r + c) + k(r - penalty) + 4 * k(r))
     b1 = p * (k(r + c) + k(r - g) + k(r + big) + 4 * k(r))
@@ -458,25 +461,33 @@ def test_a2c_learns_the_hand_computed_value_of_a_two_state_problem(key):
 
 
 @pytest.mark.parametrize(
-    "knob, value, term",
+    "knobs, terms",
     [
-        ("failed_stop_penalty", 5.0, "penalty"),
-        ("progress_reward", 3.0, "progress"),
-        ("reward_clip", 5.0, "clip"),
+        ({"failed_stop_penalty": 5.0}, {"penalty": 5.0}),
+        ({"progress_reward": 3.0}, {"progress": 3.0}),
+        # The clip reaches both bounds: the success bonus 10 -> 5, a failed Stop -8.01 -> -5.
+        ({"reward_clip": 5.0, "failed_stop_penalty": 8.0}, {"clip": 5.0, "penalty": 8.0}),
     ],
+    ids=["penalty", "progress", "clip"],
 )
-def test_reward_knobs_move_the_learned_value_to_their_bellman_solution(key, knob, value, term):
+def test_reward_knobs_move_the_learned_value_to_their_bellman_solution(key, knobs, terms):
     """The learner's reward terms, at the critic's fixed point: rl.failed_stop_penalty P makes
     Stop's reward r - P in cell 0 only (a Stop at the goal is not penalised);
     rl.progress_reward G adds G per action toward the goal and -G per action away, on cut
     steps too (the distance is read where the step landed, before the reset); rl.reward_clip
-    C clips each reward to [-C, C] (the success bonus of 10 to 5). The uniform
-    policy's critic converges to the Bellman solution with that reward, not the plain one."""
-    truth = uniform_values(0.9, CorridorParams(), **{term: value})
-    plain = uniform_values(0.9, CorridorParams())
+    C clips each reward to [-C, C] (with P = 8: the success bonus of 10 to 5 and a failed
+    Stop's -8.01 to -5). The uniform policy's critic converges to the Bellman solution with
+    that reward, not the plain one (nor, for the clip, a clip of one bound only)."""
+    truth = uniform_values(0.9, CorridorParams(), **terms)
     tol = 0.08 * np.abs(truth).max()
-    assert np.abs(truth - plain).max() > 2 * tol  # the check can fail
-    v, _ = _train_uniform_values(key, **{knob: value})
+    others = [uniform_values(0.9, CorridorParams())]  # the check can fail
+    if "clip" in terms:  # ...and so can a clip that misses either bound
+        c, rest = terms["clip"], {k: v for k, v in terms.items() if k != "clip"}
+        for one_sided in ((-c, np.inf), (-np.inf, c)):
+            others.append(uniform_values(0.9, CorridorParams(), clip=one_sided, **rest))
+    for other in others:
+        assert np.abs(truth - other).max() > 2 * tol, (truth, other)
+    v, _ = _train_uniform_values(key, **knobs)
     np.testing.assert_allclose(v, truth, atol=tol)
 
 

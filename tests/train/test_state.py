@@ -101,12 +101,48 @@ def test_no_schedule_is_the_plain_optimizer():
     )
 
 
-@pytest.mark.parametrize("name, decay", [("adam", 0), ("sgd", 40), ("adamw", 20)])
-def test_the_flat_optimizer_is_the_per_leaf_one(name, decay):
+def _by_hand(name, cfg, params, grads, warmup, decay):
+    """The updates of `cfg`'s optimizer written out in float64 NumPy, step by step: the
+    gradients clipped to a global norm of ``grad_clip`` over all leaves, then SGD with
+    momentum (after weight decay added to the gradient), Adam, or AdamW (its decay added to
+    Adam's direction), times the learning rate and the schedule `_intended`."""
+    b1, b2, eps, lr, wd = 0.9, 0.999, 1e-8, cfg.learning_rate, cfg.weight_decay
+    p = [np.asarray(x, np.float64) for x in jax.tree.leaves(params)]
+    m = [np.zeros_like(x) for x in p]  # SGD's trace, Adam's first moment
+    v = [np.zeros_like(x) for x in p]
+    out = []
+    for t, g in enumerate(grads):
+        g = [np.asarray(x, np.float64) for x in jax.tree.leaves(g)]
+        norm = np.sqrt(sum((x**2).sum() for x in g))
+        g = [x * min(1.0, cfg.grad_clip / norm) for x in g]
+        if name == "sgd":
+            g = [x + wd * y for x, y in zip(g, p, strict=True)]
+            m = [x + cfg.momentum * y for x, y in zip(g, m, strict=True)]
+            u = [-lr * x for x in m]
+        else:
+            m = [b1 * y + (1 - b1) * x for x, y in zip(g, m, strict=True)]
+            v = [b2 * y + (1 - b2) * x**2 for x, y in zip(g, v, strict=True)]
+            u = [
+                (a / (1 - b1 ** (t + 1))) / (np.sqrt(b / (1 - b2 ** (t + 1))) + eps)
+                for a, b in zip(m, v, strict=True)
+            ]
+            if name == "adamw":
+                u = [x + wd * y for x, y in zip(u, p, strict=True)]
+            u = [-lr * x for x in u]
+        u = [x * _intended(t, warmup, decay) for x in u]
+        p = [x + y for x, y in zip(p, u, strict=True)]
+        out.append(jax.tree.unflatten(jax.tree.structure(params), u))
+    return out
+
+
+@pytest.mark.parametrize("name, warmup, decay", [("adam", 5, 0), ("sgd", 0, 40), ("adamw", 10, 20)])
+def test_the_flat_optimizer_is_the_per_leaf_one_and_the_hand_written_one(name, warmup, decay):
     """`make_optimizer` runs on the parameters raveled into one vector: over a tree of
     leaves of several shapes, with the clip active (gradient norms over 1), weight decay
-    and a schedule, its updates are the per-leaf chain's, leaf by leaf, for 30 steps."""
-    cfg = _cfg(name=name, decay=decay, clip=1.0)
+    and a schedule, its updates are the per-leaf chain's, leaf by leaf, for 30 steps, and
+    both are the optimizer written out by hand (`_by_hand`), so that a bug in the clip, the
+    optimizer or the schedule, which would show in both chains alike, fails here."""
+    cfg = _cfg(name=name, warmup=warmup, decay=decay, clip=1.0)
     cfg.weight_decay = 0.01
     rng = np.random.default_rng(1)
     params = {
@@ -128,8 +164,11 @@ def test_the_flat_optimizer_is_the_per_leaf_one(name, decay):
         return out
 
     flat, leaf = run(make_optimizer(cfg)), run(per_leaf_optimizer(cfg))
-    for a, b in zip(flat, leaf, strict=True):
+    hand = _by_hand(name, cfg, params, grads, warmup, decay)
+    for t, (a, b, c) in enumerate(zip(flat, leaf, hand, strict=True)):
         jax.tree.map(lambda x, y: np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-9), a, b)
+        tol = dict(rtol=1e-5, atol=1e-8, err_msg=f"step {t}")
+        jax.tree.map(lambda x, y, tol=tol: np.testing.assert_allclose(x, y, **tol), a, c)
     assert jax.tree.structure(flat[-1]) == jax.tree.structure(params)
     # one vector of moments, not one per leaf
     assert {x.shape for x in jax.tree.leaves(make_optimizer(cfg).init(params)) if x.ndim} == {
