@@ -36,6 +36,7 @@ __all__ = [
     "random_policy",
     "run_episodes",
     "episodes_fn",
+    "draw_episodes",
     "summary_tables",
     "comparison_markdown",
     "records_to_json",
@@ -91,13 +92,16 @@ def _rows(tree, rows):
     return jax.tree_util.tree_map(lambda a: a if whole(a) else a[rows], tree, is_leaf=whole)
 
 
-def _episode_parts(env, policy_fn: PolicyFn, max_steps: int):
+def _episode_parts(env, policy_fn: PolicyFn, max_steps: int, episodes=None):
     """The episode loop in three pure pieces over a carry ``(obs, state, prev, pstate, done,
     rec)`` with a leading episode axis: ``start(params, key, pstate, n) -> (carry, first,
     keys)``, ``advance(params, carry, keys, t, t_end) -> (carry, t)`` (steps until `t_end` or
-    until every episode is done; step t draws ``keys[t]``) and ``records(first, carry)``."""
+    until every episode is done; step t draws ``keys[t]``) and ``records(first, carry)``.
+    With `episodes` (`core.Episodes` of n) ``start`` begins those (``env.reset_to``) instead
+    of drawing n from the key; the steps' keys are the same either way."""
     optimal_fn = getattr(env, "optimal_actions", None)
     geodesic_fn = getattr(env, "geodesic_distance", None)
+    metres_fn = getattr(env, "geodesic_metres", None)  # moves only, turns are no distance
     unreachable = getattr(env, "unreachable", None)
     stop_counts = not getattr(getattr(env, "config", None), "success_on_arrival", False)
 
@@ -108,12 +112,17 @@ def _episode_parts(env, policy_fn: PolicyFn, max_steps: int):
         return d
 
     def start(params, key, policy_state, n: int):
-        k_reset, k_run = jax.random.split(key)
-        obs, state = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(k_reset, n), params)
+        k_reset, k_run = _reset_and_run_keys(key, n)
+        if episodes is None:
+            obs, state = jax.vmap(env.reset, in_axes=(0, None))(k_reset, params)
+        else:
+            obs, state = jax.vmap(env.reset_to, in_axes=(0, None))(episodes, params)
         zeros = jnp.zeros(n, jnp.int32)
         rec = {"steps": zeros, "collisions": zeros, "optimal": zeros, "success": zeros > 0}
         if geodesic_fn is not None:  # the distance where the episode stands (at its end: d_T)
             rec["final_geodesic"] = distance(state)
+        if metres_fn is not None:
+            rec["final_geodesic_m"] = jax.vmap(metres_fn)(state)
         prev = jnp.full(n, -1, jnp.int32)
         carry = (obs, state, prev, policy_state, zeros > 0, rec)
         return carry, state, jax.random.split(k_run, max_steps)
@@ -140,6 +149,9 @@ def _episode_parts(env, policy_fn: PolicyFn, max_steps: int):
         }
         if geodesic_fn is not None:
             new_rec["final_geodesic"] = jnp.where(live, distance(state2), rec["final_geodesic"])
+        if metres_fn is not None:
+            m = jax.vmap(metres_fn)(state2)
+            new_rec["final_geodesic_m"] = jnp.where(live, m, rec["final_geodesic_m"])
         rec = new_rec
 
         def keep(new, old):
@@ -165,6 +177,8 @@ def _episode_parts(env, policy_fn: PolicyFn, max_steps: int):
         *_, done, rec = carry
         bank = env.bank
         goal = bank.goal_pose[first.scene, first.target, first.goal]
+        if metres_fn is not None:
+            rec = {"geodesic_m": jax.vmap(metres_fn)(first), **rec}
         return {
             "scene": first.scene,
             "target": first.target,
@@ -181,11 +195,36 @@ def _episode_parts(env, policy_fn: PolicyFn, max_steps: int):
     return start, advance, records
 
 
-def episodes_fn(env, policy_fn: PolicyFn, num_episodes: int, max_steps: int):
+def _reset_and_run_keys(key: jax.Array, n: int):
+    """``([n] reset keys, the key of the steps)`` of an episode loop's `key`: the reset keys
+    draw the episodes (`draw_episodes` draws the same), the other the steps' actions."""
+    k_reset, k_run = jax.random.split(key)
+    return jax.random.split(k_reset, n), k_run
+
+
+def draw_episodes(env, params, key: jax.Array, num_episodes: int) -> core.Episodes:
+    """The episodes `run_episodes(env, params, policy, key, num_episodes)` runs, for any
+    policy: the same reset keys through ``env.reset_state`` (what every env's ``reset``
+    draws by; nothing rendered)."""
+    keys, _ = _reset_and_run_keys(key, int(num_episodes))
+    state = jax.jit(jax.vmap(env.reset_state, in_axes=(0, None)))(keys, params)
+    return core.Episodes.of(state.scene, state.target, state.goal, state.start)
+
+
+def _check_episodes(episodes, num_episodes: int) -> None:
+    if episodes is not None and episodes.size != num_episodes:
+        raise ValueError(
+            f"num_episodes is {num_episodes} but the given episodes are {episodes.size}"
+        )
+
+
+def episodes_fn(env, policy_fn: PolicyFn, num_episodes: int, max_steps: int, episodes=None):
     """``run(params, key, policy_state) -> records`` (jitted): `num_episodes` episodes in one
     loop of at most `max_steps` steps that ends once every episode has (the records of
-    `run_episodes`, as jax arrays). One program, so it can be vmapped (a sweep's learners)."""
-    start, advance, records = _episode_parts(env, policy_fn, max_steps)
+    `run_episodes`, as jax arrays). One program, so it can be vmapped (a sweep's learners).
+    `episodes`: the `core.Episodes` to run (`run_episodes`)."""
+    _check_episodes(episodes, num_episodes)
+    start, advance, records = _episode_parts(env, policy_fn, max_steps, episodes)
 
     def run(params, key, policy_state):
         carry, first, keys = start(params, key, policy_state, num_episodes)
@@ -195,7 +234,9 @@ def episodes_fn(env, policy_fn: PolicyFn, num_episodes: int, max_steps: int):
     return jax.jit(run)
 
 
-def _compacted_run(env, policy_fn, params, key, policy_state, num_episodes, max_steps):
+def _compacted_run(
+    env, policy_fn, params, key, policy_state, num_episodes, max_steps, episodes=None
+):
     """`episodes_fn`'s records, run on the host in chunks of `COMPACT_EVERY` steps; after a
     chunk the live episodes move into a batch of the next power of two (padding rows are
     done copies) whenever that at least halves it. The policy state's leaves must have the
@@ -203,7 +244,7 @@ def _compacted_run(env, policy_fn, params, key, policy_state, num_episodes, max_
     policy's records equal the one-program run's; a sampling policy draws its actions with
     the same key per step but over a smaller batch, so its draws differ after a compaction.
     Returns (records, seconds of compiled calls)."""
-    start, advance, records = _episode_parts(env, policy_fn, max_steps)
+    start, advance, records = _episode_parts(env, policy_fn, max_steps, episodes)
     start = jax.jit(functools.partial(start, n=num_episodes))
     advance = jax.jit(advance)
     take = jax.jit(_rows)
@@ -252,6 +293,7 @@ def run_episodes(
     num_episodes: int,
     max_steps: int | None = None,
     policy_state: Any = None,
+    episodes: core.Episodes | None = None,
 ) -> dict[str, Any]:
     """Run `num_episodes` episodes of `policy_fn` in `env` (a `NavEnv` or a wrapper with its
     reset/step), one per environment, in a jitted loop of at most `max_steps` steps (default:
@@ -259,6 +301,11 @@ def run_episodes(
     every episode has. A limit over `COMPACT_EVERY` runs in chunks that drop the finished
     episodes from the batch (`policy_state` leaves then need the episode axis first, or sit
     in a `Whole`; a sampling policy's draws differ from the one-program run's after a drop).
+
+    `key` draws the episodes (`draw_episodes`) and the steps' keys. With `episodes` (a
+    `core.Episodes` of `num_episodes`, e.g. `neonav_jax.env.episodes.load`) those are run
+    instead (``env.reset_to``), with the steps' keys of `key`: episodes drawn from `key`
+    give the records of the run that draws them.
 
     Returns:
       Per-episode records (numpy, ``[E]`` unless noted): ``scene``, ``target`` (slot),
@@ -270,7 +317,9 @@ def run_episodes(
       expert's optimal ones), ``finished`` bool, ``final_geodesic`` (d_T: the geodesic
       distance in moves and turns from the episode's last state, where it stopped or ran out
       of steps, into the success region: 0 inside it, `metrics.UNREACHABLE` where no path is
-      left; only if `env` has ``geodesic_distance``); and the scalars ``max_steps`` and
+      left; only if `env` has ``geodesic_distance``), ``geodesic_m`` and ``final_geodesic_m``
+      (the same two distances in metres, moves only: turns are no distance; float, -1 where no
+      path is left; only if `env` has ``geodesic_metres``); and the scalars ``max_steps`` and
       ``wall_time_s`` (seconds of the compiled run for all episodes, compilation excluded).
     """
     if num_episodes <= 0:
@@ -278,12 +327,13 @@ def run_episodes(
     max_steps = int(params.max_steps if max_steps is None else max_steps)
     if max_steps <= 0:
         raise ValueError(f"max_steps must be positive; got {max_steps}")
+    _check_episodes(episodes, int(num_episodes))
     if max_steps > COMPACT_EVERY:
         records, wall = _compacted_run(
-            env, policy_fn, params, key, policy_state, int(num_episodes), max_steps
+            env, policy_fn, params, key, policy_state, int(num_episodes), max_steps, episodes
         )
     else:
-        fn = episodes_fn(env, policy_fn, int(num_episodes), max_steps)
+        fn = episodes_fn(env, policy_fn, int(num_episodes), max_steps, episodes)
         compiled = fn.lower(params, key, policy_state).compile()
         t0 = time.perf_counter()
         out = jax.block_until_ready(compiled(params, key, policy_state))
@@ -318,7 +368,7 @@ def _get(m: dict, k: str) -> float:
 def _markdown_table(title: str, rows: dict[str, dict[str, float]]) -> str:
     head = (
         f"| {title} | episodes | SR % | SPL % | SoftSPL % | to goal (actions) | to goal (m) | "
-        "collision % | path length |"
+        "collision % | path length (actions) |"
     )
     lines = [head, "|---|" + "---:|" * 8]
     for name, m in rows.items():
@@ -337,10 +387,11 @@ def summary_tables(records: dict, bank: SceneBank) -> dict[str, Any]:
     Returns:
       ``{"overall": {metric: float}, "by_room_type": {name: {...}}, "by_target": {name:
       {...}}, "markdown": str}``; metrics: episodes, sr, spl, soft_spl, dist_to_goal
-      (actions), dist_to_goal_m (metres), collision_rate, path_length, path_length_success,
-      action_accuracy, auc (success over budgets 1..max_steps), wall_time_per_episode
-      (`metrics.summarize`; soft_spl and dist_to_goal* only where ``final_geodesic`` is
-      recorded).
+      (actions, moves and turns), dist_to_goal_m (metres, moves only), collision_rate,
+      path_length, path_length_success, action_accuracy, auc (success over budgets
+      1..max_steps), wall_time_per_episode (`metrics.summarize`; soft_spl and dist_to_goal
+      only where ``final_geodesic`` is recorded, dist_to_goal_m where ``final_geodesic_m``
+      is).
     """
     budget = int(records.get("max_steps", int(np.max(records["steps"]))))
     overall = metrics.summarize(records, max_budget=budget)
@@ -375,7 +426,7 @@ def summary_tables(records: dict, bank: SceneBank) -> dict[str, Any]:
             f"{_fmt(_get(overall, 'dist_to_goal'), False)} actions "
             f"({_fmt(_get(overall, 'dist_to_goal_m'), False)} m), "
             f"collisions {_fmt(overall['collision_rate'], True)} %, path length "
-            f"{_fmt(overall['path_length'], False)}, action accuracy "
+            f"{_fmt(overall['path_length'], False)} actions, action accuracy "
             f"{_fmt(overall['action_accuracy'], True)} %, AUC {_fmt(overall['auc'], True)} % "
             f"(budget {budget}), {overall['episodes']} episodes.",
         ]
@@ -385,15 +436,15 @@ def summary_tables(records: dict, bank: SceneBank) -> dict[str, Any]:
 
 def comparison_markdown(tables: dict[str, dict]) -> str:
     """One row per method (``{name: summary_tables(...)}``): SR / SPL per room type and the
-    average, SoftSPL, distance to goal at the end (actions), collision rate and path length
-    overall."""
+    average, SoftSPL, distance to goal at the end (metres, moves only), collision rate and path
+    length (actions) overall."""
     rooms = [
         r for r in (*ROOM_TYPES, "average") if any(r in t["by_room_type"] for t in tables.values())
     ]
     head = (
         "| method | "
         + " | ".join(f"{r} SR / SPL" for r in rooms)
-        + " | SoftSPL % | to goal | collision % | path |"
+        + " | SoftSPL % | to goal (m) | collision % | path (actions) |"
     )
     lines = [head, "|---|" + "---:|" * (len(rooms) + 4)]
     for name, t in tables.items():
@@ -405,7 +456,7 @@ def comparison_markdown(tables: dict[str, dict]) -> str:
         lines.append(
             f"| {name} | "
             + " | ".join(cells)
-            + f" | {_fmt(_get(o, 'soft_spl'), True)} | {_fmt(_get(o, 'dist_to_goal'), False)}"
+            + f" | {_fmt(_get(o, 'soft_spl'), True)} | {_fmt(_get(o, 'dist_to_goal_m'), False)}"
             + f" | {_fmt(o['collision_rate'], True)} | {_fmt(o['path_length'], False)} |"
         )
     return "\n".join(lines)
@@ -413,9 +464,11 @@ def comparison_markdown(tables: dict[str, dict]) -> str:
 
 def records_to_json(records: dict, bank: SceneBank) -> list[dict]:
     """One JSON-ready dict per episode (scene and target named; ``geodesic`` and
-    ``final_geodesic``, d_0 and d_T in actions, where recorded)."""
+    ``final_geodesic``, d_0 and d_T in actions, and ``geodesic_m`` and ``final_geodesic_m``,
+    the same in metres (moves only, to 1e-4 m), where recorded)."""
     names = _target_names(records, bank)
     extra = [k for k in ("geodesic", "final_geodesic") if k in records]
+    extra_m = [k for k in ("geodesic_m", "final_geodesic_m") if k in records]
     out = []
     for i in range(int(np.size(records["success"]))):
         s = int(records["scene"][i])
@@ -432,6 +485,7 @@ def records_to_json(records: dict, bank: SceneBank) -> list[dict]:
                 "collisions": int(records["collisions"][i]),
                 "optimal": int(records["optimal"][i]),
                 **{k: int(records[k][i]) for k in extra},
+                **{k: round(float(records[k][i]), 4) for k in extra_m},
             }
         )
     return out

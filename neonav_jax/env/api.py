@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from neonav_jax.env import core, expert, render, render_cache
-from neonav_jax.env.core import EnvConfig, EnvParams, EnvState
+from neonav_jax.env.core import EnvConfig, EnvParams, EnvState, Episodes
 from neonav_jax.scenes.bank import CELL_SIZE, SceneBank
 
 __all__ = [
@@ -26,6 +26,7 @@ __all__ = [
     "EnvConfig",
     "EnvParams",
     "EnvState",
+    "Episodes",
     "start_line_counts",
     "uniform_cell",
     "uniform_cell_of",
@@ -119,6 +120,8 @@ class NavEnv:
       goal_ok: ``[N, T, G] bool`` goal poses that reset may draw (valid, and at least one
         state outside their success region reaches it; in object mode: outside the target's).
       target_ok: ``[N, T] bool`` target slots that reset may draw (any goal pose ok).
+      metres: None with 4 headings (`geodesic_metres` reads `dist`), else ``[N, T, G', H, W]
+        float32`` geodesic metres (`expert.metre_fields`).
       scene_pool: ``[P] int32`` the scenes reset draws from.
     """
 
@@ -147,6 +150,18 @@ class NavEnv:
             config.goal_mode,
         )
         self.unreachable = expert.sentinel(config.distance_dtype)
+        # Metres read off `dist` with 4 headings; with 8 (diagonal moves) fields of their own.
+        self.metres = (
+            None
+            if config.n_headings == 4
+            else expert.metre_fields(
+                bank,
+                config.n_headings,
+                float(config.success_distance),
+                float(config.heading_tolerance_deg),
+                config.goal_mode,
+            )
+        )
         d = np.asarray(self.dist)
         finite = d != self.unreachable
         if int(d[finite].max(initial=0)) >= self.unreachable - 1:
@@ -249,6 +264,11 @@ class NavEnv:
         """int32 actions (Stop excluded) into the success region; `self.unreachable` if none."""
         return expert.geodesic_distance(self.dist, state)
 
+    def geodesic_metres(self, state: EnvState) -> jax.Array:
+        """float32 geodesic distance in metres into the success region, moves only (turns are
+        no distance; `expert.geodesic_metres`); `expert.UNREACHABLE_METRES` (-1) if none."""
+        return expert.geodesic_metres(self.dist, state, self.metres)
+
     # ------------------------------------------------------------------------------ reset
     def reset_state(
         self, key: jax.Array, params: EnvParams, goal_rgb: jax.Array | None = None
@@ -287,8 +307,12 @@ class NavEnv:
         s = uniform_cell_of(k_start, counts, line_mask)
         heading, rc = jnp.divmod(s, h_cells * w_cells)
         row, col = jnp.divmod(rc, w_cells)
-        pos = jnp.stack([row, col]).astype(jnp.int32)
-        shortest = field(heading, row, col).astype(jnp.int32)
+        return self._fresh(scene, target, goal, row, col, heading, goal_rgb)
+
+    def _fresh(self, scene, target, goal, row, col, heading, goal_rgb=None) -> EnvState:
+        """A new episode's state at the start (row, col, heading)."""
+        index = goal if self.dist.shape[2] > 1 else 0
+        shortest = self.dist[scene, target, index, heading, row, col].astype(jnp.int32)
         size = self.image_size
         if goal_rgb is None:
             goal_rgb = jnp.zeros((size, size, 3), jnp.uint8)
@@ -297,7 +321,7 @@ class NavEnv:
             scene=i32(scene),
             target=i32(target),
             goal=i32(goal),
-            pos=pos,
+            pos=jnp.stack([row, col]).astype(jnp.int32),
             heading=i32(heading),
             time=i32(0),
             prev_action=i32(-1),
@@ -307,6 +331,15 @@ class NavEnv:
             start=jnp.stack([row, col, heading]).astype(jnp.int32),
             goal_rgb=goal_rgb,
             done=jnp.array(False),
+        )
+
+    def episode_state(self, episode: Episodes, goal_rgb: jax.Array | None = None) -> EnvState:
+        """The state `reset_state` returns when it draws `episode` (one `Episodes`, no
+        episode axis; vmap for a batch): the same fields, `goal_rgb` zeros unless given.
+        Nothing is checked here (`neonav_jax.env.episodes` checks a file's episodes)."""
+        start = jnp.asarray(episode.start, jnp.int32)
+        return self._fresh(
+            episode.scene, episode.target, episode.goal, start[0], start[1], start[2], goal_rgb
         )
 
     def goal_view(self, state: EnvState, params: EnvParams) -> jax.Array:
@@ -347,7 +380,13 @@ class NavEnv:
         start state drawn from `key` (start: reaches the goal's success region, not yet in
         it, geodesic distance within params' bounds when possible), goal view rendered into
         the state."""
-        state = self.reset_state(key, params)
+        return self._begin(self.reset_state(key, params), params)
+
+    def reset_to(self, episode: Episodes, params: EnvParams):
+        """`reset` of a given episode (`episode_state`) instead of a drawn one."""
+        return self._begin(self.episode_state(episode), params)
+
+    def _begin(self, state: EnvState, params: EnvParams):
         state = state.replace(goal_rgb=self.goal_view(state, params))
         return self.observe(state, params), state
 

@@ -33,6 +33,7 @@ __all__ = [
     "EnvConfig",
     "EnvParams",
     "EnvState",
+    "Episodes",
     "move_offsets",
     "transition",
     "pose_xy_yaw",
@@ -167,6 +168,32 @@ class EnvState:
     start: jax.Array
     goal_rgb: jax.Array
     done: jax.Array
+
+
+@struct.dataclass
+class Episodes:
+    """Given episodes, leading axis E (one episode without it): what a reset draws, fixed
+    (`NavEnv.episode_state`, ``reset_to``; `neonav_jax.env.episodes` reads them from a file).
+
+    Attributes:
+      scene, target, goal: ``[E] int32`` scene id, target slot and goal slot (the goal pose
+        whose view is shown: with goal_mode "pose" the episode's goal).
+      start: ``[E, 3] int32`` the start (row, col, heading), heading in the env's headings.
+    """
+
+    scene: jax.Array
+    target: jax.Array
+    goal: jax.Array
+    start: jax.Array
+
+    @property
+    def size(self) -> int:
+        return int(self.scene.shape[0])
+
+    @classmethod
+    def of(cls, scene, target, goal, start) -> Episodes:
+        i32 = lambda v: jnp.asarray(v, jnp.int32)
+        return cls(scene=i32(scene), target=i32(target), goal=i32(goal), start=i32(start))
 
 
 def move_offsets(n_headings: int) -> np.ndarray:

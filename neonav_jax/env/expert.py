@@ -36,6 +36,9 @@ __all__ = [
     "optimal_actions",
     "optimal_actions_at",
     "geodesic_distance",
+    "metre_fields",
+    "geodesic_metres",
+    "UNREACHABLE_METRES",
 ]
 
 _INF = np.int32(2**30)
@@ -222,3 +225,91 @@ def geodesic_distance(dist: jax.Array, state: core.EnvState) -> jax.Array:
     index = state.goal if dist.shape[2] > 1 else 0
     d = dist[state.scene, state.target, index, state.heading, state.pos[0], state.pos[1]]
     return d.astype(jnp.int32)
+
+
+#: `geodesic_metres` where the success region cannot be reached (`metrics.UNREACHABLE`).
+UNREACHABLE_METRES = -1.0
+
+
+def _metre_field(free: jax.Array, cells: jax.Array, n_headings: int) -> jax.Array:
+    """One ``[H, W] float32`` field of metres (inf: unreachable): the shortest path of the
+    env's moves (each `core.can_move` offset of any heading, `CELL_SIZE` times its length) from
+    each cell into `cells` ``[H, W] bool``, by synchronous relaxation."""
+    offsets = {tuple(int(v) for v in o) for o in core.move_offsets(n_headings).reshape(-1, 2)}
+    rr = jnp.arange(free.shape[0])[:, None]
+    cc = jnp.arange(free.shape[1])[None, :]
+    steps = [
+        (dr, dc, core.can_move(free, rr, cc, dr, dc), np.float32(CELL_SIZE * np.hypot(dr, dc)))
+        for dr, dc in sorted(offsets)
+    ]
+    inf = jnp.float32(jnp.inf)
+
+    def relax(d):
+        best = d
+        for dr, dc, allowed, length in steps:
+            best = jnp.minimum(best, jnp.where(allowed, _shift(d, dr, dc, inf) + length, inf))
+        return jnp.where(free, best, inf)
+
+    d0 = jnp.where(cells & free, 0.0, inf).astype(jnp.float32)
+
+    def body(carry):
+        d, _ = carry
+        new = relax(d)
+        return new, jnp.any(new != d)
+
+    d, _ = jax.lax.while_loop(lambda c: c[1], body, (d0, jnp.array(True)))
+    return d
+
+
+@partial(
+    jax.jit,
+    static_argnames=_STATIC[:3] + ("goal_mode",),
+    compiler_options={"xla_backend_optimization_level": 3},
+)
+def metre_fields(
+    bank: SceneBank,
+    n_headings: int = 4,
+    success_distance: float = 0.5,
+    heading_tolerance_deg: float = 90.0,
+    goal_mode: str = "pose",
+) -> jax.Array:
+    """``[N, T, G', H, W] float32`` geodesic distances in metres (module docstring) into the
+    cells of the success regions of `distance_fields` (the same slots), `UNREACHABLE_METRES`
+    where none is reached (invalid goal slots, padding targets, blocked cells). `NavEnv` keeps
+    them with 8 headings only: with 4, `geodesic_metres` reads the same values off the action
+    fields."""
+    if goal_mode not in core.GOAL_MODES:
+        raise ValueError(f"goal_mode must be one of {core.GOAL_MODES}; got {goal_mode!r}")
+    region = success_regions(
+        bank, n_headings, success_distance, heading_tolerance_deg, per_pose=True
+    )  # [N, T, G, nh, H, W]
+    cells = jnp.any(region, axis=3)  # any heading: turning costs no distance
+    if goal_mode == "object":
+        cells = jnp.any(cells, axis=2, keepdims=True)
+    n, t, g = cells.shape[:3]
+    cells = cells.reshape(n, t * g, *cells.shape[3:])
+    per_scene = jax.vmap(lambda f, c: _metre_field(f, c, n_headings), in_axes=(None, 0))
+    d = jax.lax.map(lambda a: per_scene(*a), (bank.free, cells))
+    d = d.reshape(n, t, g, *cells.shape[2:])
+    return jnp.where(jnp.isfinite(d), d, UNREACHABLE_METRES).astype(jnp.float32)
+
+
+def geodesic_metres(dist: jax.Array, state: core.EnvState, metres: jax.Array | None = None):
+    """float32 geodesic distance in metres (moves only, module docstring) from `state`'s cell
+    into its success region (`goal_field`'s slot rule), `UNREACHABLE_METRES` where none.
+
+    `metres`: the episode fields of `metre_fields` (8 headings); None (4 headings) reads them
+    off the action fields `dist`: `CELL_SIZE` times the least distance over the cell's
+    headings (a raise for another heading count)."""
+    index = state.goal if dist.shape[2] > 1 else 0
+    r, c = state.pos[0], state.pos[1]
+    if metres is not None:
+        return metres[state.scene, state.target, index, r, c].astype(jnp.float32)
+    if dist.shape[3] != 4:
+        raise ValueError(
+            f"geodesic_metres needs metre_fields with {dist.shape[3]} headings (only with 4 "
+            "is every move one cell from any heading)"
+        )
+    d = jnp.min(dist[state.scene, state.target, index, :, r, c].astype(jnp.int32))
+    far = d == sentinel(dist.dtype)
+    return jnp.where(far, UNREACHABLE_METRES, d.astype(jnp.float32) * CELL_SIZE)

@@ -6,14 +6,15 @@ the start: geodesic distance plus one for the Stop, or without it in the no-stop
 ``collisions`` int, and optionally ``optimal`` int (actions that were among the expert's optimal
 ones), ``geodesic`` int (the start's geodesic distance into the success region, Stop excluded:
 the env state's ``shortest``) and ``final_geodesic`` int (the same at the episode's end;
-`UNREACHABLE` where no path is left). Lengths are counted in actions, as NeoNav counts them.
+`UNREACHABLE` where no path is left), and ``geodesic_m`` / ``final_geodesic_m`` float (the
+geodesic distance in metres at the start and at the end: moves only, turns are no distance;
+`UNREACHABLE` where no path is left). Lengths are counted in actions, as NeoNav counts them,
+distances in actions or in metres as their names say.
 """
 
 from __future__ import annotations
 
 import numpy as np
-
-from neonav_jax.scenes.bank import CELL_SIZE
 
 __all__ = [
     "UNREACHABLE",
@@ -72,16 +73,17 @@ def soft_spl(geodesic, final_geodesic, shortest, steps) -> float:
     return float(np.mean(progress * l_ / np.maximum(np.maximum(l_, p), 1e-12)))
 
 
-def distance_to_goal(final_geodesic, metres: bool = False) -> float:
-    """Mean geodesic distance into the success region at the episodes' end, in actions (moves
-    and turns, Stop excluded; 0 where the episode ended inside the region), or with `metres`
-    in metres at `CELL_SIZE` (0.25 m) per action. Episodes that ended unreachable
-    (`UNREACHABLE`) are left out; nan if none is left."""
-    d = _f(final_geodesic)
+def distance_to_goal(final_distance) -> float:
+    """Mean distance into the success region at the episodes' end, in the unit of
+    `final_distance`: ``final_geodesic`` (actions, moves and turns, Stop excluded) or
+    ``final_geodesic_m`` (metres, moves only; an action count times `CELL_SIZE` would count
+    turns as 0.25 m). 0 where the episode ended inside the region. Episodes that ended
+    unreachable (`UNREACHABLE`) are left out; nan if none is left."""
+    d = _f(final_distance)
     d = d[d >= 0]
     if not d.size:
         return float("nan")
-    return float(np.mean(d) * (CELL_SIZE if metres else 1.0))
+    return float(np.mean(d))
 
 
 def collision_rate(collisions, steps) -> float:
@@ -136,9 +138,9 @@ def summarize(records: dict, max_budget: int | None = None) -> dict[str, float]:
     """The standard metrics of one set of episodes: SR, SPL, collision rate, collisions per
     episode, path length
     (all episodes and successful ones), action accuracy (if ``optimal`` is recorded), SoftSPL
-    and the distance to goal at the end in actions and metres (``soft_spl``, ``dist_to_goal``,
-    ``dist_to_goal_m``; if ``geodesic`` and ``final_geodesic`` are recorded), AUC (if
-    `max_budget` is given) and the episode count."""
+    and the distance to goal at the end in actions (``soft_spl``, ``dist_to_goal``; if
+    ``geodesic`` and ``final_geodesic`` are recorded) and in metres (``dist_to_goal_m``, if
+    ``final_geodesic_m`` is recorded), AUC (if `max_budget` is given) and the episode count."""
     out = {
         "episodes": int(np.size(records["success"])),
         "sr": success_rate(records["success"]),
@@ -154,7 +156,8 @@ def summarize(records: dict, max_budget: int | None = None) -> dict[str, float]:
         g, g_t = records["geodesic"], records["final_geodesic"]
         out["soft_spl"] = soft_spl(g, g_t, records["shortest"], records["steps"])
         out["dist_to_goal"] = distance_to_goal(g_t)
-        out["dist_to_goal_m"] = distance_to_goal(g_t, metres=True)
+    if "final_geodesic_m" in records:
+        out["dist_to_goal_m"] = distance_to_goal(records["final_geodesic_m"])
     if max_budget is not None:
         out["auc"] = success_auc(records["success"], records["steps"], max_budget)
     return out

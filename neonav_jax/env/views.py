@@ -169,7 +169,13 @@ class ViewTableEnv:
         return {"rgb": rgb, "goal_rgb": state.goal_rgb}
 
     def reset(self, key: jax.Array, params):
-        state = self.env.reset_state(key, params)
+        return self._begin(self.env.reset_state(key, params), params)
+
+    def reset_to(self, episode, params):
+        """`reset` of a given episode (`NavEnv.episode_state`)."""
+        return self._begin(self.env.episode_state(episode), params)
+
+    def _begin(self, state, params):
         state = state.replace(goal_rgb=self.env.goal_view(state, params))
         return self.observe(state, params), state
 

@@ -112,23 +112,27 @@ def final_evaluation(
     max_steps: int | None = None,
     name: str | None = None,
     where: str = "held-out",
+    episode_set=None,
+    source: dict | None = None,
 ) -> dict:
     """The baseline and the random walk on the same episodes (key ``config.eval.seed``, params
-    `evaluation.eval_params`, as the main job's `evaluation.final_evaluation`); tables printed
-    and written to ``out/{tables.md, tables.json, episodes.json, episodes_random_walk.json}``."""
-    episodes = int(episodes or config.eval.episodes)
+    `evaluation.eval_params`, as the main job's `evaluation.final_evaluation`; or the given
+    `episode_set`, from `source`); tables printed and written to ``out/{tables.md,
+    tables.json, episodes.json, episodes_random_walk.json}``."""
+    episodes = (
+        episode_set.size if episode_set is not None else int(episodes or config.eval.episodes)
+    )
     params = eval_params(config, env_params, max_steps)
     key = jax.random.PRNGKey(config.eval.seed)
     name = name or config.model.variant
-    t0 = time.perf_counter()
-    learner = rl.run_policy(env, params, policy, key, episodes, params.max_steps)
-    learner_s = time.perf_counter() - t0
-    rw = (
-        None
-        if config.trainer == "none"  # the run is a random walk
-        else rl.run_policy(env, params, rollouts.random_policy, key, episodes, params.max_steps)
+    run = lambda policy: rl.run_policy(  # noqa: E731
+        env, params, policy, key, episodes, params.max_steps, episode_set
     )
-    return write_tables(out, name, learner, rw, env, params, learner_s, where=where)
+    t0 = time.perf_counter()
+    learner = run(policy)
+    learner_s = time.perf_counter() - t0
+    rw = None if config.trainer == "none" else run(rollouts.random_policy)  # none: a walk
+    return write_tables(out, name, learner, rw, env, params, learner_s, where=where, source=source)
 
 
 # ----------------------------------------------------------------------------- the run

@@ -1,9 +1,11 @@
 """A learner's closed-loop evaluation: its policy, tables on held-out scenes beside the random
 walk, probes of what it uses, and episode strips. Depends on the env and the episode runner
-(`neonav_jax.evaluate`) only; `workdir_eval` restores a run folder's learner and calls it.
+(`neonav_jax.rollouts`) only; `workdir_eval` restores a run folder's learner and calls it.
 
 The learner and the random walk run on the same episodes (same key, same env params), so
-their rows compare like with like.
+their rows compare like with like: drawn from ``PRNGKey(config.eval.seed)`` (`eval_key`,
+`evaluation_episodes` draws them without running them), or given (``episode_set``, e.g. an
+episode file's: `neonav_jax.env.episodes`), run with the steps' keys of the same key.
 """
 
 from __future__ import annotations
@@ -24,6 +26,8 @@ __all__ = [
     "make_policy",
     "probe_evaluation",
     "eval_params",
+    "eval_key",
+    "evaluation_episodes",
     "evaluate_policy",
     "final_evaluation",
     "rollout_trace",
@@ -62,6 +66,19 @@ def eval_params(config, env_params, max_steps: int | None = None):
     return env_params.replace(max_steps=steps)
 
 
+def eval_key(config) -> jax.Array:
+    """The key of every evaluation's episodes and steps: ``PRNGKey(config.eval.seed)``."""
+    return jax.random.PRNGKey(config.eval.seed)
+
+
+def evaluation_episodes(config, env, env_params, episodes: int | None = None):
+    """The `core.Episodes` the final evaluation (`final_evaluation`, the baselines' too) runs
+    in `env`: ``config.eval.episodes`` (or `episodes`) drawn from `eval_key` with the
+    evaluation's env params (`rollouts.draw_episodes`; the episode limit draws nothing)."""
+    n = int(episodes or config.eval.episodes)
+    return rollouts.draw_episodes(env, eval_params(config, env_params), eval_key(config), n)
+
+
 def evaluate_policy(config, env, env_params, train_state, act_fn, episodes: int) -> dict:
 
     params = eval_params(config, env_params)
@@ -69,7 +86,7 @@ def evaluate_policy(config, env, env_params, train_state, act_fn, episodes: int)
         env,
         params,
         make_policy(act_fn, train_state, config.eval.get("greedy", True)),
-        jax.random.PRNGKey(config.eval.seed),
+        eval_key(config),
         episodes,
         params.max_steps,
     )
@@ -89,22 +106,39 @@ def final_evaluation(
     name: str | None = None,
     verbose: bool = True,
     train_env=None,
+    episode_set=None,
+    source: dict | None = None,
 ) -> dict:
     """The learner and the random walk on the same episodes; tables printed and written to
     `out/{tables.md, tables.json, episodes.json}`. With `train_env` and
     ``config.eval.train_episodes > 0`` the learner also runs on the training rooms
-    (``tables["train_rooms"]``: SR, SPL, action accuracy), printed beside."""
+    (``tables["train_rooms"]``: SR, SPL, action accuracy), printed beside. `episode_set`
+    (`core.Episodes`) replaces the drawn episodes (`source`, what they are, goes into the
+    tables' ``meta["episodes_file"]``)."""
 
-    episodes = int(episodes or config.eval.episodes)
+    episodes = (
+        episode_set.size if episode_set is not None else int(episodes or config.eval.episodes)
+    )
     params = eval_params(config, env_params, max_steps)
-    key = jax.random.PRNGKey(config.eval.seed)
+    key = eval_key(config)
+    run = lambda policy: rollouts.run_episodes(  # noqa: E731
+        env, params, policy, key, episodes, params.max_steps, episodes=episode_set
+    )
     t0 = time.perf_counter()
     policy = make_policy(act_fn, train_state, config.eval.get("greedy", True))
-    learner = rollouts.run_episodes(env, params, policy, key, episodes, params.max_steps)
+    learner = run(policy)
     learner_s = time.perf_counter() - t0
-    rw = rollouts.run_episodes(env, params, rollouts.random_policy, key, episodes, params.max_steps)
+    rw = run(rollouts.random_policy)
     tables = write_tables(
-        out, name or config.model.variant, learner, rw, env, params, learner_s, verbose=verbose
+        out,
+        name or config.model.variant,
+        learner,
+        rw,
+        env,
+        params,
+        learner_s,
+        verbose=verbose,
+        source=source,
     )
     n_train = int(config.eval.get("train_episodes", 0))
     if train_env is not None and n_train:
@@ -123,20 +157,32 @@ def final_evaluation(
 
 
 def probe_evaluation(
-    config, env, env_params, train_state, act_fn, out: Path, episodes: int, probes=PROBES
+    config,
+    env,
+    env_params,
+    train_state,
+    act_fn,
+    out: Path,
+    episodes: int,
+    probes=PROBES,
+    episode_set=None,
 ) -> dict:
     """The learner on the same episodes as it is and under each probe (`PROBES`): SR, SPL and
     action accuracy per row, written to ``out/probes.{json,md}`` and returned. A policy that
     uses its goal loses SR and accuracy when the goal is shuffled; one that lives on the
-    previous action loses them when it is hidden."""
+    previous action loses them when it is hidden. `episode_set`: given episodes instead."""
 
     params = eval_params(config, env_params)
-    key = jax.random.PRNGKey(config.eval.seed)
+    key = eval_key(config)
     greedy = config.eval.get("greedy", True)
+    if episode_set is not None:
+        episodes = episode_set.size
     rows = {}
     for probe in (None, *probes):
         policy = make_policy(act_fn, train_state, greedy, probe)
-        rec = rollouts.run_episodes(env, params, policy, key, episodes, params.max_steps)
+        rec = rollouts.run_episodes(
+            env, params, policy, key, episodes, params.max_steps, episodes=episode_set
+        )
         o = rollouts.summary_tables(rec, env.bank)["overall"]
         rows[probe or "as trained"] = {
             k: float(o[k]) for k in ("sr", "spl", "action_accuracy", "collision_rate")
@@ -165,10 +211,12 @@ def write_tables(
     *,
     where: str = "held-out",
     verbose: bool = True,
+    source: dict | None = None,
 ) -> dict:
     """Tables of a policy's episode records beside the random walk's (`rw`; None when the
     policy is the random walk), printed and written to ``out/{tables.md, tables.json,
-    episodes.json, episodes_random_walk.json}``. Shared by the main job and the baselines."""
+    episodes.json, episodes_random_walk.json}``. Shared by the main job and the baselines.
+    `source`: the episode file the episodes came from (``meta["episodes_file"]``)."""
 
     episodes = int(np.asarray(learner["success"]).shape[0])
     device = jax.devices()[0].device_kind
@@ -183,6 +231,8 @@ def write_tables(
             "scenes": list(env.bank.scene_names),
         },
     }
+    if source is not None:
+        tables["meta"]["episodes_file"] = source
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "episodes.json").write_text(json.dumps(rollouts.records_to_json(learner, env.bank)))

@@ -75,6 +75,11 @@ class WithRoomType(Wrapper):
         obs, state = self.env.reset(key, params)
         return dict(obs, room_type=self._room(state)), state
 
+    def reset_to(self, episode, params):
+        """`reset` of a given episode (the wrapped env's ``reset_to``)."""
+        obs, state = self.env.reset_to(episode, params)
+        return dict(obs, room_type=self._room(state)), state
+
     def step(self, key, state, action, params):
         obs, new, reward, terminated, truncated, info = self.env.step(key, state, action, params)
         if "final_obs" in info:
@@ -367,11 +372,14 @@ def make_policy(model, variables: dict, greedy: bool = False) -> BaselinePolicy:
     return BaselinePolicy(model, variables, greedy)
 
 
-def run_policy(env, params, policy, key, episodes: int, max_steps: int):
-    """`rollouts.run_episodes` with the policy's initial state (None for a stateless one)."""
+def run_policy(env, params, policy, key, episodes: int, max_steps: int, episode_set=None):
+    """`rollouts.run_episodes` with the policy's initial state (None for a stateless one);
+    `episode_set`: the given episodes to run (`rollouts.run_episodes`' ``episodes``)."""
     init = getattr(policy, "initial_state", None)
     state = None if init is None else init(episodes)
-    return rollouts.run_episodes(env, params, policy, key, episodes, max_steps, state)
+    return rollouts.run_episodes(
+        env, params, policy, key, episodes, max_steps, state, episodes=episode_set
+    )
 
 
 def sample_obs(config, n: int = 2) -> dict:

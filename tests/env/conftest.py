@@ -133,6 +133,12 @@ def toy_bank() -> SceneBank:
     return make_bank([SCENE0, SCENE1, SCENE2])
 
 
+@pytest.fixture(scope="package")
+def bank_of():
+    """`make_bank` (and `room_boxes`), for tests that draw rooms of their own."""
+    return types.SimpleNamespace(make_bank=make_bank, room_boxes=room_boxes)
+
+
 # ------------------------------------------------------------------ an independent expert
 _MOVE_4 = {  # heading -> (d_row, d_col) of MoveAhead, written out by hand (interfaces.md)
     0: (0, 1),

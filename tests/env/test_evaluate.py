@@ -135,7 +135,11 @@ def test_final_geodesic_of_stops_at_the_start(env, key):
     o = rollouts.summary_tables(rec, env.bank)["overall"]
     assert o["sr"] == 0.0 and o["soft_spl"] == 0.0
     assert o["dist_to_goal"] == pytest.approx(rec["geodesic"].mean())
-    assert o["dist_to_goal_m"] == pytest.approx(0.25 * rec["geodesic"].mean())
+    np.testing.assert_array_equal(rec["final_geodesic_m"], rec["geodesic_m"])
+    assert o["dist_to_goal_m"] == pytest.approx(rec["geodesic_m"].mean())
+    # metres count moves only: at most 0.25 m per action, less where the start needs turns
+    assert (rec["geodesic_m"] <= 0.25 * rec["geodesic"]).all()
+    assert (rec["geodesic_m"] < 0.25 * rec["geodesic"]).any()
 
 
 def test_final_geodesic_of_expert_steps_then_stop(env, key):
@@ -189,8 +193,10 @@ def test_env_without_geodesic_distance(env, key):
     """A wrapper without ``geodesic_distance``: no d_T recorded, the tables print "-"."""
     bare = types.SimpleNamespace(reset=env.reset, step=env.step, bank=env.bank)
     rec = rollouts.run_episodes(bare, env.default_params, rollouts.random_policy, key, 8, 5)
-    assert "final_geodesic" not in rec
+    assert "final_geodesic" not in rec and "final_geodesic_m" not in rec
     t = rollouts.summary_tables(rec, env.bank)
-    assert "soft_spl" not in t["overall"]
+    assert "soft_spl" not in t["overall"] and "dist_to_goal_m" not in t["overall"]
     assert "| - | - | - |" in t["markdown"]
-    assert "final_geodesic" not in rollouts.records_to_json(rec, env.bank)[0]
+    assert not {"final_geodesic", "final_geodesic_m"} & set(
+        rollouts.records_to_json(rec, env.bank)[0]
+    )

@@ -74,6 +74,9 @@ SOFT = {
     "collisions": np.zeros(6, int),
 }
 SOFT_PER_EPISODE = [0.0, 0.75, 0.375, 5 / 8, 0.0, 0.0]
+# The same ends in metres (moves only, 0.25 m each; a turn is no distance): d_T of 4 actions
+# as 3 moves and a turn, 1 as a move, 1 as a turn, 0, 6 as 4 moves and 2 turns, unreachable.
+FINAL_M = np.array([0.75, 0.25, 0.0, 0.0, 1.0, float(metrics.UNREACHABLE)])
 
 
 @pytest.mark.parametrize("i", range(6))
@@ -110,8 +113,12 @@ def test_soft_spl_success_on_arrival():
 def test_distance_to_goal():
     d = SOFT["final_geodesic"]  # 4, 1, 1, 0, 6 and one unreachable (left out)
     assert metrics.distance_to_goal(d) == pytest.approx(12 / 5)
-    assert metrics.distance_to_goal(d, metres=True) == pytest.approx(12 / 5 * 0.25)
+    # metres: (0.75 + 0.25 + 0 + 0 + 1.0) / 5, not 0.25 m per action (12 / 5 * 0.25 = 0.6)
+    assert metrics.distance_to_goal(FINAL_M) == pytest.approx(0.4)
+    with pytest.raises(TypeError):  # no action count turned into metres any more
+        metrics.distance_to_goal(d, metres=True)
     assert np.isnan(metrics.distance_to_goal([metrics.UNREACHABLE]))
+    assert np.isnan(metrics.distance_to_goal([float(metrics.UNREACHABLE)]))
     assert np.isnan(metrics.soft_spl([], [], [], []))
     assert np.isnan(metrics.distance_to_goal([]))
 
@@ -120,7 +127,9 @@ def test_summarize_soft_spl_and_distance():
     s = metrics.summarize(SOFT)
     assert s["soft_spl"] == pytest.approx(sum(SOFT_PER_EPISODE) / 6)
     assert s["dist_to_goal"] == pytest.approx(2.4)
-    assert s["dist_to_goal_m"] == pytest.approx(0.6)
+    assert "dist_to_goal_m" not in s  # no metres recorded: none made up from the actions
+    s = metrics.summarize({**SOFT, "final_geodesic_m": FINAL_M})
+    assert s["dist_to_goal"] == pytest.approx(2.4) and s["dist_to_goal_m"] == pytest.approx(0.4)
     # records without the final distance (an env without `geodesic_distance`): left out
     assert not {"soft_spl", "dist_to_goal", "dist_to_goal_m"} & set(metrics.summarize(REC))
 
@@ -133,6 +142,8 @@ def test_tables_carry_soft_spl_and_distance(toy_bank):
     n = 6
     rec = dict(SOFT)
     rec.update(
+        final_geodesic_m=FINAL_M,
+        geodesic_m=np.full(n, 0.75),
         scene=np.zeros(n, int),
         target=np.zeros(n, int),
         room_type=np.array([0, 0, 0, 1, 1, 1]),
@@ -148,14 +159,17 @@ def test_tables_carry_soft_spl_and_distance(toy_bank):
     assert kitchen["dist_to_goal"] == pytest.approx(2.0)  # (4 + 1 + 1) / 3
     assert living["soft_spl"] == pytest.approx(5 / 8 / 3)
     assert living["dist_to_goal"] == pytest.approx(3.0)  # (0 + 6) / 2, unreachable left out
-    assert t["by_room_type"]["average"]["dist_to_goal_m"] == pytest.approx(2.5 * 0.25)
+    assert kitchen["dist_to_goal_m"] == pytest.approx(1 / 3)  # (0.75 + 0.25 + 0) / 3
+    assert living["dist_to_goal_m"] == pytest.approx(0.5)  # (0 + 1.0) / 2
+    assert t["by_room_type"]["average"]["dist_to_goal_m"] == pytest.approx((1 / 3 + 0.5) / 2)
     assert t["overall"]["soft_spl"] == pytest.approx(sum(SOFT_PER_EPISODE) / 6)
     md = t["markdown"]
-    assert "SoftSPL %" in md and "to goal (m)" in md
-    assert "| kitchen | 3 | 0.0 | 0.0 | 37.5 | 2.00 | 0.50 |" in md
-    assert "SoftSPL 29.2 %, distance to goal at the end 2.40 actions (0.60 m)" in md
-    cmp = rollouts.comparison_markdown({"hand": t})
-    assert "| SoftSPL % | to goal |" in cmp and " | 29.2 | 2.40 | " in cmp
+    assert "SoftSPL %" in md and "| to goal (actions) | to goal (m) |" in md
+    assert "| kitchen | 3 | 0.0 | 0.0 | 37.5 | 2.00 | 0.33 |" in md
+    assert "SoftSPL 29.2 %, distance to goal at the end 2.40 actions (0.40 m)" in md
+    cmp = rollouts.comparison_markdown({"hand": t})  # the headline: metres, labelled
+    assert "| SoftSPL % | to goal (m) |" in cmp and " | 29.2 | 0.40 | " in cmp
     rows = rollouts.records_to_json(rec, toy_bank)
     assert [r["final_geodesic"] for r in rows] == [4, 1, 1, 0, 6, -1]
-    assert all(r["geodesic"] == 4 for r in rows)
+    assert [r["final_geodesic_m"] for r in rows] == [0.75, 0.25, 0.0, 0.0, 1.0, -1.0]
+    assert all(r["geodesic"] == 4 and r["geodesic_m"] == 0.75 for r in rows)
