@@ -13,14 +13,8 @@ import sys
 from collections.abc import Callable
 
 from experiments import multihost
+from neonav_jax.cli import Parser
 from neonav_jax.train.config import ConfigError, apply_overrides, load_config, split_overrides
-
-
-class Parser(argparse.ArgumentParser):
-    """argparse with a usage error on one line (the usage itself is one ``--help`` away)."""
-
-    def error(self, message):
-        self.exit(2, f"error: {message} (see {self.prog} --help)\n")
 
 
 def parse(prog: str, doc: str, argv: list[str] | None, what: str = "run", add_args=None):

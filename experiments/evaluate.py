@@ -27,9 +27,11 @@ import json
 import sys
 from pathlib import Path
 
+from neonav_jax.cli import Parser
+
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(
+    p = Parser(
         prog="python -m experiments.evaluate",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,

@@ -18,9 +18,11 @@ import argparse
 import shlex
 import sys
 
+from neonav_jax.cli import Parser
+
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(
+    p = Parser(
         prog="python -m experiments.make_episodes",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,

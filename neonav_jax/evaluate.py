@@ -22,6 +22,7 @@ import sys
 
 import jax
 
+from neonav_jax.cli import Parser
 from neonav_jax.env import EnvConfig, EnvParams, NavEnv
 from neonav_jax.rollouts import make_random_policy, records_to_json, run_episodes, summary_tables
 from neonav_jax.scenes.compile import compile_bank
@@ -75,7 +76,7 @@ def random_walk_world(
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(
+    p = Parser(
         prog="python -m neonav_jax.evaluate",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,

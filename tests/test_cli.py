@@ -49,11 +49,27 @@ def _status(fn, argv):
 
 
 def _mains():
-    from experiments import benchmark, export, summarise_frozen, sweep, train
+    from experiments import (
+        benchmark,
+        evaluate,
+        export,
+        make_encoder,
+        make_episodes,
+        summarise_frozen,
+        sweep,
+        train,
+    )
     from experiments.reproduce import report, stages
+    from neonav_jax import evaluate as random_walk
+    from neonav_jax.scenes import __main__ as scenes
 
     return {
         "train": train.main,
+        "evaluate": evaluate.main,
+        "make_encoder": make_encoder.main,
+        "make_episodes": make_episodes.main,
+        "neonav_jax.evaluate": random_walk.main,
+        "neonav_jax.scenes": scenes.main,
         "sweep": sweep.main,
         "export": export.main,
         "summarise_frozen": summarise_frozen.main,

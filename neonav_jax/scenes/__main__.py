@@ -10,7 +10,6 @@ python -m neonav_jax.scenes mjcf FloorPlan201 --out room.xml
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from pathlib import Path
@@ -18,6 +17,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from neonav_jax.cli import Parser
 from neonav_jax.scenes.bank import ROOM_TYPES
 from neonav_jax.scenes.compile import compile_bank
 from neonav_jax.scenes.draw import draw_scene
@@ -112,16 +112,9 @@ def cmd_procedural(args) -> int:
     return 0
 
 
-class _Parser(argparse.ArgumentParser):
-    """A usage error on one line (the usage itself is one ``--help`` away)."""
-
-    def error(self, message):
-        self.exit(2, f"error: {message} (see {self.prog} --help)\n")
-
-
 def main(argv=None) -> int:
     """The command's exit status: 0 done, 2 for a bad scene, name or file (one line)."""
-    ap = _Parser(prog="python -m neonav_jax.scenes", description=__doc__)
+    ap = Parser(prog="python -m neonav_jax.scenes", description=__doc__)
     ap.add_argument("--agent-radius", type=float, default=0.2, help="metres")
     ap.add_argument("--n-headings", type=int, default=4, choices=(4, 8))
     sub = ap.add_subparsers(dest="cmd", required=True)

@@ -247,16 +247,21 @@ def test_the_committed_files_are_the_default_evaluations_draw(name):
     assert len({e["scene"] for e in d["episodes"]}) == len(m["rooms"])  # every room drawn
 
 
-def test_the_committed_test_file_is_what_the_shipped_tables_ran():
-    """experiments/pretrained/default's held-out table (make train's policy, 1000 episodes of
-    eval.seed) ran exactly test.json's episodes: the file changes no committed table."""
-    shipped = ROOT / "experiments" / "pretrained" / "default" / "eval" / "test-step10000-max100"
-    ran = json.loads((shipped / "episodes.json").read_text())
-    walk = json.loads((shipped / "episodes_random_walk.json").read_text())
-    rows = _committed("test.json")["episodes"]
-    episode = lambda r: (r["scene"], r["target"], r["start"], r["goal"])  # noqa: E731
-    assert [episode(r) for r in rows] == [episode(r) for r in ran] == [episode(r) for r in walk]
-    assert [r["geodesic_actions"] for r in rows] == [r["geodesic"] for r in ran]
+@pytest.mark.parametrize("name", ["test.json", "val.json"])
+def test_the_committed_files_are_what_the_evaluation_draws(name):
+    """Each committed file holds exactly the episodes `default.py`'s final evaluation draws in
+    its rooms (`evaluation.evaluation_episodes`, the draw that wrote the shipped policy's
+    held-out table: its episodes.json, not committed, matched it when test.json was made)."""
+    from neonav_jax.env import EnvParams
+    from neonav_jax.train import build, evaluation
+    from neonav_jax.train.config import load_config
+
+    c = load_config(ROOT / "experiments" / "configs" / "default.py")
+    split = name.removesuffix(".json")
+    env = NavEnv(build.build_bank(c.data, split, c.seed), EnvConfig(**c.env.to_dict()))
+    drawn = evaluation.evaluation_episodes(c, env, EnvParams(**c.env_params.to_dict()))
+    want = episodes.document(env, drawn, {})["episodes"]
+    assert _committed(name)["episodes"] == want
 
 
 def _expert_walk(env, episode_set):

@@ -13,6 +13,25 @@ def over_seeds(base: ml_collections.ConfigDict, seeds=(0, 1, 2)) -> ml_collectio
     return c
 
 
+def on_validation(c: ml_collections.ConfigDict) -> ml_collections.ConfigDict:
+    """Run config `c` trained on the "fit" rooms and scored on the "val" rooms (the test
+    rooms untouched), evaluated at its end only, a checkpoint half-way."""
+    c.data.train_split = "fit"
+    c.data.test_split = "val"
+    c.eval_every = 0
+    c.checkpoint_every = c.total_steps // 2
+    return c
+
+
+def frozen_seeds(base: ml_collections.ConfigDict) -> ml_collections.ConfigDict:
+    """`over_seeds` of a frozen-feature run: the three runs vmapped in one scan (no
+    convolution in the step) and each also scored on 200 episodes in its training rooms."""
+    c = over_seeds(base)
+    c.run_by_run = False
+    c.train_rooms_episodes = 200
+    return c
+
+
 def variant_groups(*variants: str) -> ml_collections.ConfigDict:
     """One group per model variant, named after it: ``name -> ("model.variant=name",)``."""
     return ml_collections.ConfigDict({v: (f"model.variant={v}",) for v in variants})

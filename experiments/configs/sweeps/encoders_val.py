@@ -20,7 +20,7 @@ made once (seed 0), from the fit rooms only.
 import ml_collections
 
 from experiments.configs import default
-from experiments.configs.sweeps.common import over_seeds
+from experiments.configs.sweeps.common import frozen_seeds, on_validation
 
 BIG = (  # the width-32 encoder made from every view
     "model.backbone_kwargs.width=32",
@@ -41,18 +41,11 @@ def _with(overrides: tuple[str, ...], *more: str) -> tuple[str, ...]:
 def base() -> ml_collections.ConfigDict:
     """`default.py`'s heads and budget on the encoder it had before the shipped one (the
     ``w8`` row): a dense encoder made in the run, from the fit rooms."""
-    c = default.in_run_encoder(default.get_config())
-    c.data.train_split = "fit"
-    c.data.test_split = "val"
-    c.eval_every = 0
-    c.checkpoint_every = c.total_steps // 2
-    return c
+    return on_validation(default.in_run_encoder(default.get_config()))
 
 
 def get_config() -> ml_collections.ConfigDict:
-    c = over_seeds(base())
-    c.run_by_run = False  # no convolution in the step: the three runs vmapped, one scan
-    c.train_rooms_episodes = 200  # each run in its training (fit) rooms too
+    c = frozen_seeds(base())
     w16 = _with(BIG, "model.backbone_kwargs.width=16")
     c.groups = ml_collections.ConfigDict(
         dict(

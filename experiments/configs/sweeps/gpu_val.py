@@ -23,7 +23,7 @@ no navigation), the val rooms' among them: the groups share that, so it shifts e
 import ml_collections
 
 from experiments.configs import default
-from experiments.configs.sweeps.common import over_seeds
+from experiments.configs.sweeps.common import frozen_seeds, on_validation
 
 LONG_STEPS = 40_000
 LONG = (
@@ -40,19 +40,7 @@ GROUPS = dict(
 )
 
 
-def base() -> ml_collections.ConfigDict:
-    """`default.py` trained on the fit rooms and scored on the val rooms."""
-    c = default.get_config()
-    c.data.train_split = "fit"
-    c.data.test_split = "val"
-    c.eval_every = 0
-    c.checkpoint_every = c.total_steps // 2
-    return c
-
-
 def get_config() -> ml_collections.ConfigDict:
-    c = over_seeds(base())
-    c.run_by_run = False  # no convolution in the step: the three runs vmapped, one scan
-    c.train_rooms_episodes = 200  # each run in its training (fit) rooms too
+    c = frozen_seeds(on_validation(default.get_config()))
     c.groups = ml_collections.ConfigDict(GROUPS)
     return c

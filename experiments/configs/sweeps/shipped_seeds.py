@@ -11,16 +11,14 @@ projection dropped).
 import ml_collections
 
 from experiments.configs import default
-from experiments.configs.sweeps.common import over_seeds
+from experiments.configs.sweeps.common import frozen_seeds
 
 
 def get_config() -> ml_collections.ConfigDict:
     c = default.get_config()
     c.eval_every = 0
     c.checkpoint_every = c.total_steps // 2
-    s = over_seeds(c)
-    s.run_by_run = False  # no convolution in the step: the three runs vmapped, one scan
-    s.train_rooms_episodes = 200
+    s = frozen_seeds(c)
     # pca256: default.py as it is; full: the same file's backbone alone, 1024-D features
     s.groups = ml_collections.ConfigDict(dict(pca256=(), full=("features.project_dim=0",)))
     return s

@@ -1,7 +1,7 @@
 """The package tree is the pipeline: each part of neonav_jax/ imports only the parts below it
 (docs/interfaces.md, "Module layers"). The layers, lowest first:
 
-    scenes  <  env  <  models, losses  <  rollouts  <  train  <  evaluate, video
+    cli  <  scenes  <  env  <  models, losses  <  rollouts  <  train  <  evaluate, video
 
 Parts of one layer import none of each other. Read with `ast` (test_import_graph's graph:
 every import statement, lazy ones too), so nothing is imported."""
@@ -11,6 +11,7 @@ from __future__ import annotations
 from test_import_graph import graph
 
 LAYERS = (
+    ("cli",),  # the command lines' shared parser
     ("scenes",),
     ("env",),
     ("models", "losses"),
