@@ -3,7 +3,8 @@ flags (``--config``, ``--workdir``, ``--force``, ``--config.<key>=<value>`` over
 multi-host group) and answer bad input the same way (exit status 2 and one line naming the
 problem; 3 when training stopped on a non-finite loss).
 
-The library is imported only after the flags parse, so ``--help`` starts no jax.
+The trainers are imported only after the flags parse, so ``--help`` compiles nothing (it
+does import jax: the config decoding lives in the library, and its package configures jax).
 """
 
 from __future__ import annotations
