@@ -4,11 +4,13 @@ and the cheap ones answer ``--help``. (What they print is tested where they are 
 
 from __future__ import annotations
 
+import importlib
 import importlib.util
 import re
-import subprocess
 import sys
 from pathlib import Path
+
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -53,16 +55,21 @@ def test_every_readme_command_names_what_exists():
         assert importlib.util.find_spec(mod) is not None, f"README: python -m {mod}: no module"
 
 
-def test_the_readme_commands_answer_help():
-    """Each project command's ``--help`` (argparse: no jax import before parsing)."""
+def test_the_readme_commands_answer_help(capsys):
+    """Each project command's ``--help``, in this process (its ``main``, as ``python -m`` runs
+    it; a subprocess each cost a second of imports)."""
     cmds = commands((ROOT / "README.md").read_text())
     mods = sorted({w.split()[2] for w in cmds if w.startswith("python -m experiments.")})
+    assert len(mods) >= 6
     for mod in mods:
-        proc = subprocess.run(
-            [sys.executable, "-m", mod, "--help"], cwd=ROOT, capture_output=True, text=True
+        spec = importlib.util.find_spec(mod)
+        module = importlib.import_module(
+            f"{mod}.__main__" if spec.submodule_search_locations else mod
         )
-        assert proc.returncode == 0, (mod, proc.stderr[-2000:])
-        assert "usage" in proc.stdout.lower(), mod
+        with pytest.raises(SystemExit) as e:
+            module.main(["--help"])
+        assert e.value.code in (0, None), mod
+        assert "usage" in capsys.readouterr().out.lower(), mod
 
 
 #: A figure as the README prints it: "37.0 ± 1.7" (mean ± sd) or a bare "33.3".
