@@ -45,8 +45,11 @@ from tqdm.auto import tqdm
 from neonav_jax.env import EnvConfig, EnvParams, NavEnv, render_cache
 from neonav_jax.models.neonav import IMAGENET_MEAN, IMAGENET_STD, normalize_images
 from neonav_jax.scenes.categories import CATEGORIES
-from neonav_jax.train import build, imitation, loop
-from neonav_jax.train.encoder_file import (
+from neonav_jax.train import build, encoder_file, imitation, loop
+
+# The file's API is re-exported (callers write `encoder.load_encoder`): its __all__ is ours.
+from neonav_jax.train.encoder_file import *  # noqa: F403
+from neonav_jax.train.encoder_file import (  # what the recipes below use
     ENCODER_FILE,
     Encoder,
     EncoderError,
@@ -55,38 +58,20 @@ from neonav_jax.train.encoder_file import (
     backbone_of,
     check_architecture,
     dense_poses,
-    file_sha256,
-    fit_projection,
     load_encoder,
-    meta_architecture,
     project_dim,
-    read_exported,
     read_shipped,
     save_encoder,
 )
 
 __all__ = [
-    "ENCODER_FILE",
     "RECIPES",
-    "Encoder",
-    "EncoderError",
-    "backbone_of",
     "dense_targets",
-    "architecture_of",
-    "check_architecture",
-    "dense_poses",
     "encoder_seed",
-    "file_sha256",
-    "fit_projection",
-    "load_encoder",
-    "meta_architecture",
-    "project_dim",
-    "read_exported",
-    "read_shipped",
-    "pretrain_env",
     "make_encoder",
     "pretrain_dense",
-    "save_encoder",
+    "pretrain_env",
+    *encoder_file.__all__,
 ]
 
 RECIPES = ("random", "imitation", "dense", "file")
