@@ -6,8 +6,9 @@ Chosen on the validation rooms (`sweeps/gpu_val.py`: the highest mean val SR of 
 three seeds each), then scored once on the test rooms (`sweeps/gpu_test.py`, its
 ``proc100_long`` group is this config at seeds 0, 1, 2); the tables are in
 experiments/results/gpu_recipe. More frames on the iTHOR rooms alone lowered held-out SR; the
-procedural rooms are what the extra frames need. On a 2-core CPU it takes hours (the
-procedural rooms' views and features, then 20M frames): use a GPU.
+procedural rooms are what the extra frames need. Not timed on a CPU: `make train`'s 5M
+frames take its heads 6.3 minutes there, and this is four times the frames plus the 400 rooms'
+views and features; on one H200 a group of three seeds trained at 1.9M frames/s.
 """
 
 from experiments.configs import default
