@@ -132,6 +132,19 @@ def _field(free: jax.Array, region: jax.Array, n_headings: int) -> jax.Array:
     return d
 
 
+def _goal_regions(bank, n_headings, success_distance, heading_tolerance_deg, goal_mode):
+    """``[N, T, G', nh, H, W]`` bool: the success region of each goal slot, with goal_mode
+    "pose" one per goal pose (G' = G), with "object" their union per target (G' = 1)."""
+    if goal_mode not in core.GOAL_MODES:
+        raise ValueError(f"goal_mode must be one of {core.GOAL_MODES}; got {goal_mode!r}")
+    region = success_regions(
+        bank, n_headings, success_distance, heading_tolerance_deg, per_pose=True
+    )  # [N, T, G, nh, H, W]
+    if goal_mode == "object":
+        region = jnp.any(region, axis=2, keepdims=True)
+    return region
+
+
 _STATIC = ("n_headings", "success_distance", "heading_tolerance_deg", "dtype", "goal_mode")
 
 
@@ -154,13 +167,7 @@ def distance_fields(
     Unreachable states (and invalid goal slots, padding targets, blocked cells) hold
     `sentinel(dtype)`.
     """
-    if goal_mode not in core.GOAL_MODES:
-        raise ValueError(f"goal_mode must be one of {core.GOAL_MODES}; got {goal_mode!r}")
-    region = success_regions(
-        bank, n_headings, success_distance, heading_tolerance_deg, per_pose=True
-    )  # [N, T, G, nh, H, W]
-    if goal_mode == "object":
-        region = jnp.any(region, axis=2, keepdims=True)
+    region = _goal_regions(bank, n_headings, success_distance, heading_tolerance_deg, goal_mode)
     n, t, g = region.shape[:3]
     region = region.reshape(n, t * g, *region.shape[3:])
     per_scene = jax.vmap(lambda f, rg: _field(f, rg, n_headings), in_axes=(None, 0))
@@ -278,14 +285,8 @@ def metre_fields(
     where none is reached (invalid goal slots, padding targets, blocked cells). `NavEnv` keeps
     them with 8 headings only: with 4, `geodesic_metres` reads the same values off the action
     fields."""
-    if goal_mode not in core.GOAL_MODES:
-        raise ValueError(f"goal_mode must be one of {core.GOAL_MODES}; got {goal_mode!r}")
-    region = success_regions(
-        bank, n_headings, success_distance, heading_tolerance_deg, per_pose=True
-    )  # [N, T, G, nh, H, W]
+    region = _goal_regions(bank, n_headings, success_distance, heading_tolerance_deg, goal_mode)
     cells = jnp.any(region, axis=3)  # any heading: turning costs no distance
-    if goal_mode == "object":
-        cells = jnp.any(cells, axis=2, keepdims=True)
     n, t, g = cells.shape[:3]
     cells = cells.reshape(n, t * g, *cells.shape[3:])
     per_scene = jax.vmap(lambda f, c: _metre_field(f, c, n_headings), in_axes=(None, 0))
