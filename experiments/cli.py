@@ -15,7 +15,7 @@ from collections.abc import Callable
 
 from experiments import multihost
 from neonav_jax.cli import Parser
-from neonav_jax.train.config import ConfigError, apply_overrides, load_config, split_overrides
+from neonav_jax.config import ConfigError, apply_overrides, load_config, split_overrides
 
 
 def parse(prog: str, doc: str, argv: list[str] | None, what: str = "run", add_args=None):
@@ -55,9 +55,9 @@ def run(args, job: Callable[[], object]) -> int:
     """Multi-host set-up, the compilation cache, then `job()`; the exit status."""
     if multihost.initialize(args):
         return 2
+    from neonav_jax.tables.encoder import EncoderError
     from neonav_jax.train.cache import enable_compilation_cache, hoist_large_constants
     from neonav_jax.train.checkpoint import CheckpointError
-    from neonav_jax.train.encoder import EncoderError
     from neonav_jax.train.loop import NonFiniteError, WorkdirError
 
     hoist_large_constants()

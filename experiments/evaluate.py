@@ -10,7 +10,8 @@ runs the learner with the goal view shuffled across episodes and with the previo
 hidden, on the same episodes (`probes.md`: does the policy use its goal?). `--video N` also
 writes N episodes as videos in `videos/` there (`episode-00.mp4`, ..., and `index.json`):
 first-person view, goal view and the top-down map with the path, side by side, with the step
-and the action in the frame (`neonav_jax.video`; MP4 needs imageio-ffmpeg, GIF only Pillow).
+and the action in the frame (`neonav_jax.evaluation.video`; MP4 needs imageio-ffmpeg, GIF
+only Pillow).
 
 `--episodes-file FILE` scores the run on exactly the episodes of an episode file
 (`neonav_jax.env.episodes`; experiments/episodes/ holds the default evaluation's, and its
@@ -78,12 +79,12 @@ def main(argv: list[str] | None = None) -> int:
             print(f"error: {e}", file=sys.stderr)
             return 2
 
+    from neonav_jax.config import ConfigError
+    from neonav_jax.tables.encoder import EncoderError
     from neonav_jax.train.cache import enable_compilation_cache
     from neonav_jax.train.checkpoint import CheckpointError
-    from neonav_jax.train.config import ConfigError
-    from neonav_jax.train.encoder import EncoderError
     from neonav_jax.train.export import PolicyError
-    from neonav_jax.train.workdir_eval import evaluate_workdir
+    from neonav_jax.trainers import evaluate_workdir
 
     enable_compilation_cache()
     try:
@@ -100,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
         )
         videos = []
         if args.video:
-            from neonav_jax.video import workdir_videos
+            from neonav_jax.trainers import workdir_videos
 
             videos = workdir_videos(
                 Path(args.workdir),

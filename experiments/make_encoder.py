@@ -39,7 +39,7 @@ def main(argv: list[str] | None = None) -> int:
     args, overrides = cli.parse(
         "python -m experiments.make_encoder", __doc__, argv, "encoder", add_args=_args
     )
-    from neonav_jax.train.config import ConfigError, to_json, validate
+    from neonav_jax.config import ConfigError, to_json, validate
 
     config = cli.load(args, overrides, validate)
     if config is None:
@@ -58,7 +58,8 @@ def main(argv: list[str] | None = None) -> int:
 
     def job():
         from neonav_jax.env import EnvParams
-        from neonav_jax.train import build, encoder
+        from neonav_jax.tables import encoder
+        from neonav_jax.train import build
 
         path = out / encoder.ENCODER_FILE
         if path.exists() and not args.force:

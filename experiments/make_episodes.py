@@ -31,7 +31,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--split", default=None, help="default: the config's data.test_split")
     p.add_argument("--episodes", type=int, default=None, help="default: config.eval.episodes")
     p.add_argument("--out", required=True, help="the episode file to write (JSON)")
-    from neonav_jax.train.config import ConfigError, apply_overrides, load_config, split_overrides
+    from neonav_jax.config import ConfigError, apply_overrides, load_config, split_overrides
 
     args, rest = p.parse_known_args(argv)
     overrides = split_overrides(p, rest)
@@ -43,9 +43,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
 
+    from neonav_jax import evaluation
     from neonav_jax.env import EnvConfig, EnvParams, NavEnv, episodes
     from neonav_jax.scenes.ithor import SPLITS
-    from neonav_jax.train import build, evaluation
+    from neonav_jax.train import build
 
     split = args.split or config.data.test_split
     if split not in SPLITS:

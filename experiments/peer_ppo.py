@@ -33,8 +33,8 @@ import ml_collections
 
 from experiments import gymnax_ppo
 from neonav_jax import rollouts
-from neonav_jax.train import baselines, rl
-from neonav_jax.train.config import apply_overrides, load_config
+from neonav_jax.config import apply_overrides, load_config
+from neonav_jax.train.actor_critic import baselines, rl
 
 __all__ = ["our_config", "run", "main"]
 

@@ -5,7 +5,7 @@
         [--groups neonav,improved]
 
 The numeric axes of the config (seeds, loss weights, learning rate) train together in one
-compiled program per structural group (`neonav_jax.train.sweep`). Rerunning on an existing
+compiled program per structural group (`neonav_jax.train.sweeps.sweep`). Rerunning on an existing
 workdir resumes every group from its latest checkpoint. Writes `W/summary.{md,json,csv}` and a
 single-run workdir per run under `W/<group>/<run>/`. A bad key or value exits with status 2.
 `--groups` trains only the named groups: processes of one group each, each with its own
@@ -27,7 +27,7 @@ def _add_args(parser) -> None:
 
 def _checked(groups: str):
     def check(config):
-        from neonav_jax.train.sweep_config import expand_runs, group_names, select_groups
+        from neonav_jax.train.sweeps.config import expand_runs, group_names, select_groups
 
         if groups:
             config = select_groups(config, [g for g in groups.split(",") if g])
@@ -45,7 +45,7 @@ def main(argv: list[str] | None = None) -> int:
     config = cli.load(args, overrides, _checked(args.groups))
     if config is None:
         return 2
-    from neonav_jax.train import sweep
+    from neonav_jax.train.sweeps import sweep
 
     return cli.run(args, lambda: sweep.run_sweep(config, args.workdir, force=args.force))
 

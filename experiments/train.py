@@ -16,15 +16,15 @@ from experiments import cli
 
 def main(argv: list[str] | None = None) -> int:
     args, overrides = cli.parse("python -m experiments.train", __doc__, argv)
-    from neonav_jax.train.config import validate
+    from neonav_jax.config import validate
 
     config = cli.load(args, overrides, validate)
     if config is None:
         return 2
     if config.trainer in ("rl", "none"):  # the paper's baselines (actor-critic, random walk)
-        from neonav_jax.train.baselines import train_and_evaluate_rl as job
+        from neonav_jax.train.actor_critic.baselines import train_and_evaluate_rl as job
     else:
-        from neonav_jax.train.trainer import train_and_evaluate as job
+        from neonav_jax.train.imitation.trainer import train_and_evaluate as job
     return cli.run(args, lambda: job(config, args.workdir, force=args.force))
 
 

@@ -23,13 +23,13 @@ import sys
 import jax
 
 from neonav_jax.cli import Parser
+from neonav_jax.config import ConfigError, load_config
 from neonav_jax.env import EnvConfig, EnvParams, NavEnv
+from neonav_jax.evaluation import eval_params
 from neonav_jax.rollouts import make_random_policy, records_to_json, run_episodes, summary_tables
 from neonav_jax.scenes.compile import compile_bank
 from neonav_jax.scenes.ithor import SPLITS, load_ithor
 from neonav_jax.train import build
-from neonav_jax.train.config import ConfigError, load_config
-from neonav_jax.train.evaluation import eval_params
 
 __all__ = ["EVAL_SEED", "main", "random_walk_world"]
 

@@ -11,9 +11,10 @@ import pytest
 
 from experiments import evaluate, make_episodes
 from experiments.configs.baselines import common
+from neonav_jax import evaluation
+from neonav_jax.config import apply_overrides, load_config, to_json, validate
 from neonav_jax.env import EnvConfig, EnvParams, NavEnv, episodes
-from neonav_jax.train import build, evaluation
-from neonav_jax.train.config import apply_overrides, load_config, to_json, validate
+from neonav_jax.train import build
 
 CONFIGS = Path(__file__).resolve().parents[1] / "experiments" / "configs"
 RANDOM_WALK = CONFIGS / "baselines" / "random_walk.py"

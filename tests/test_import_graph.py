@@ -146,13 +146,15 @@ def _message(found: list[list[str]]) -> str:
 
 def test_the_graph_sees_the_known_edges():
     edges, _ = graph()
-    assert "neonav_jax.train.loop" in edges["neonav_jax.train.imitation"]
-    assert "neonav_jax.train.evaluation" in edges["neonav_jax.train.workdir_eval"]
+    assert "neonav_jax.train.loop" in edges["neonav_jax.train.imitation.learner"]
+    assert "neonav_jax.evaluation.workdir" in edges["neonav_jax.trainers"]
     # a lazy import, and a package's __init__ run by the import of its module
     assert "experiments.reproduce.stages" in edges["experiments.reproduce.__main__"]
     assert "neonav_jax.train" in edges["experiments.reproduce.stages"]
     assert "neonav_jax" in edges["experiments.reproduce.stages"]
-    assert "neonav_jax.train" not in edges["neonav_jax.train.rl"]  # its own package
+    rl = edges["neonav_jax.train.actor_critic.rl"]
+    assert "neonav_jax.tables" in rl  # another package's __init__, run by its module's import
+    assert "neonav_jax.train" not in rl  # an ancestor of its own package
 
 
 def test_no_import_cycle():
@@ -164,12 +166,12 @@ def test_no_import_cycle():
 def test_a_planted_cycle_is_named():
     edges, _ = graph()
     edges = {k: set(v) for k, v in edges.items()}
-    edges["neonav_jax.train.evaluation"].add("experiments.reproduce.stages")
+    edges["neonav_jax.evaluation"].add("experiments.reproduce.stages")
     found = cycles(edges)
     assert len(found) == 1, found
     cycle = found[0]
     assert cycle[0] == cycle[-1] and "experiments.reproduce.stages" in cycle
-    assert "neonav_jax.train.evaluation" in cycle
+    assert "neonav_jax.evaluation" in cycle
     assert all(b in edges[a] for a, b in zip(cycle, cycle[1:], strict=False))
 
 
@@ -223,4 +225,4 @@ def test_no_render_module_reaches_a_module_the_render_key_leaves_out():
             todo.extend(edges[m])
     assert not seen & left_out, sorted(seen & left_out)
     # the check sees such an import: features.py itself reaches views.py
-    assert "neonav_jax.env.views" in edges["neonav_jax.env.features"]
+    assert "neonav_jax.tables.views" in edges["neonav_jax.tables.features"]

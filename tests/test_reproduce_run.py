@@ -15,8 +15,9 @@ import pytest
 from experiments.reproduce import stages as reproduce_stages
 from experiments.reproduce.__main__ import main as reproduce_main
 from experiments.reproduce.stages import Stage
-from neonav_jax.train import build, encoder
-from neonav_jax.train.config import load_config
+from neonav_jax.config import load_config
+from neonav_jax.tables import encoder
+from neonav_jax.train import build
 
 
 def test_plan_loads_every_stage_at_cpu_size(tmp_path):
@@ -101,7 +102,7 @@ def test_table4_baselines_are_also_evaluated_within_1000_steps(tmp_path, monkeyp
         calls.append(("evaluate", max_steps))
 
     monkeypatch.setattr(reproduce_stages.baselines, "train_and_evaluate_rl", train)
-    monkeypatch.setattr(reproduce_stages.workdir_eval, "evaluate_workdir_rl", evaluate)
+    monkeypatch.setattr(reproduce_stages.trainers, "evaluate_run", evaluate)
     stages = {s.name: s for s in reproduce_stages.plan(tmp_path, cpu=True)}
     assert set(reproduce_stages.TABLE4) == {"gla3c", "hausr"}
     td, gla = stages["td_a3c:0"], stages["gla3c:1"]

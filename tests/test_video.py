@@ -8,8 +8,9 @@ import jax
 import numpy as np
 import pytest
 
-from neonav_jax import rollouts, video
+from neonav_jax import rollouts, trainers
 from neonav_jax.env import EnvConfig, NavEnv
+from neonav_jax.evaluation import video
 from neonav_jax.scenes import compile_bank, get_room
 
 S = 16
@@ -91,7 +92,7 @@ def test_write_and_read_back(tmp_path, env, episodes, fmt):
 def _random_walk_workdir(path):
     """A random-walk baseline workdir (config.json only: nothing to restore), tiny world."""
     from experiments.configs.baselines import common
-    from neonav_jax.train.config import apply_overrides, load_config, to_json, validate
+    from neonav_jax.config import apply_overrides, load_config, to_json, validate
 
     c = load_config(CONFIGS / "baselines" / "random_walk.py")
     c = validate(apply_overrides(c, common.tiny(c)))
@@ -120,9 +121,9 @@ def test_evaluate_cli_writes_videos(tmp_path, capsys):
 def test_workdir_videos_of_a_learner(tmp_path):
     """A tiny NeoNav learner's checkpoint (random weights): the learner path of
     `workdir_videos` (restore, greedy policy, episodes, GIF)."""
+    from neonav_jax.config import load_config, to_json, validate
     from neonav_jax.train import build
     from neonav_jax.train.checkpoint import Checkpointer
-    from neonav_jax.train.config import load_config, to_json, validate
 
     config = validate(load_config(CONFIGS / "tiny.py"))
     w = tmp_path / "tiny"
@@ -143,7 +144,7 @@ def test_workdir_videos_of_a_learner(tmp_path):
     ckpt = Checkpointer(w / "checkpoints")
     ckpt.save(0, {"train_state": state})
     ckpt.close()
-    (path,) = video.workdir_videos(w, 1, max_steps=6, fmt="gif")
+    (path,) = trainers.workdir_videos(w, 1, max_steps=6, fmt="gif")
     assert path == w / "eval" / "test-step0-max6" / "videos" / "episode-00.gif"
     (e,) = json.loads((path.parent / "index.json").read_text())
     frames = video.read_video(path)

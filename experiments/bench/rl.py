@@ -36,9 +36,11 @@ def add_args(parser: argparse.ArgumentParser) -> None:
 
 def measure(name: str, repeats: int) -> dict[str, Any]:
     from experiments.configs.baselines import common
+    from neonav_jax.config import apply_overrides, load_config
     from neonav_jax.env import AutoReset
-    from neonav_jax.train import build, rl, rl_rollout
-    from neonav_jax.train.config import apply_overrides, load_config
+    from neonav_jax.train import build
+    from neonav_jax.train.actor_critic import rl
+    from neonav_jax.train.actor_critic import rollout as rl_rollout
 
     cfg = load_config(ROOT / "experiments" / "configs" / "baselines" / f"{name}.py")
     cfg = apply_overrides(cfg, common.cpu(cfg))

@@ -14,7 +14,7 @@ knob at a time, all in this one process, so each ratio is against a row of the s
   as it trained before the view table of 6712256: a host loop over one jitted step, every
   observation ray cast (``view_table=False``). ``speedup_same_model`` is against this row.
 - ``view_table``: the same, every observation looked up in the view table
-  (`neonav_jax.env.views`; built once before the timed calls, its size in ``view_table_mb``).
+  (`neonav_jax.tables.views`; built once before the timed calls, its size in ``view_table_mb``).
 - ``view_table, num_envs=N``: plus the batch size N (``--num-envs``).
 - ``<config>.py as it is``: the config's own settings.
 
@@ -133,9 +133,9 @@ PREVIOUS_MODEL = ("model.backbone_kwargs.width=16", "model.backbone_kwargs.stem_
 
 
 def rows(args, cfg, world, ceil, saved=lambda done: None) -> list[dict[str, Any]]:
-    from neonav_jax.env.views import table_bytes
+    from neonav_jax.config import apply_overrides
+    from neonav_jax.tables.views import table_bytes
     from neonav_jax.train import build
-    from neonav_jax.train.config import apply_overrides
 
     # --quick (tests): the tiny config throughout, no earlier model.
     previous = (
@@ -299,8 +299,9 @@ def frozen_rows(args, ceil, saved=lambda done: None) -> list[dict[str, Any]]:
     import tempfile
     from pathlib import Path
 
-    from neonav_jax.train import build, trainer
-    from neonav_jax.train.config import apply_overrides
+    from neonav_jax.config import apply_overrides
+    from neonav_jax.train import build
+    from neonav_jax.train.imitation import trainer
 
     name = args.frozen_config
     cfg = _config(name, False)

@@ -4,7 +4,7 @@
     python -m experiments.benchmark sweep --quick      # CPU: the tiny model, 2 runs, 2 chunks
 
 For each model size the N runs (seeds 0..N-1, the sweep's own initialisation,
-`neonav_jax.train.sweep.init_group`) train `--chunks` chunks of `steps_per_chunk` steps:
+`neonav_jax.train.sweeps.sweep.init_group`) train `--chunks` chunks of `steps_per_chunk` steps:
 once as one vmapped program (`sweep.make_group_chunk`), once as N single-run programs called one
 after another (the program `trainer.train_and_evaluate` runs). Reported per size: compile
 seconds of each, wall seconds of the timed chunks (compilation excluded) and
@@ -48,7 +48,7 @@ def add_args(parser: argparse.ArgumentParser) -> None:
 
 
 def _config(model: str, args):
-    from neonav_jax.train.config import load_config
+    from neonav_jax.config import load_config
 
     name = {"tiny": "tiny.py", "default": "end_to_end.py", "full": "neonav.py"}[model]
     cfg = load_config(ROOT / "experiments" / "configs" / name)
@@ -73,8 +73,9 @@ def _compiled(fn, *args):
 
 
 def measure(model: str, args) -> dict[str, Any]:
-    from neonav_jax.train import build, parallel, sweep
-    from neonav_jax.train.sweep_config import expand_runs
+    from neonav_jax.train import build, parallel
+    from neonav_jax.train.sweeps import sweep
+    from neonav_jax.train.sweeps.config import expand_runs
 
     cfg = _config(model, args)
     n = args.runs
@@ -145,8 +146,9 @@ def _time_eval(cfg, runs, carry, test_env, env_params, act_fn, args) -> dict:
     """The final evaluation of the trained group (`sweep_eval.evaluate_group`, the held-out bank):
     the vmapped program against each run through `rollouts.run_episodes` in turn (one
     program, the learner an argument). Seconds exclude compilation."""
-    from neonav_jax import rollouts
-    from neonav_jax.train import evaluation, parallel, sweep_eval
+    from neonav_jax import evaluation, rollouts
+    from neonav_jax.train import parallel
+    from neonav_jax.train.sweeps import evaluation as sweep_eval
 
     params = evaluation.eval_params(cfg, env_params)
     key = jax.random.PRNGKey(0)
@@ -181,7 +183,8 @@ def _time_eval(cfg, runs, carry, test_env, env_params, act_fn, args) -> dict:
 def _time_sharded(runs, cfg, train_env, env_params, model, loss_fn, act_fn, args) -> dict:
     """The vmapped program again with its runs split over the local devices (the sweep's
     `parallel.runs_mesh` and `over_runs`); {} on one device."""
-    from neonav_jax.train import parallel, sweep
+    from neonav_jax.train import parallel
+    from neonav_jax.train.sweeps import sweep
 
     mesh = parallel.runs_mesh(len(runs))
     if mesh.devices.size == 1:

@@ -46,10 +46,11 @@ import jax
 
 from experiments.configs.baselines import common
 from experiments.reproduce.report import reproduce
-from neonav_jax.train import baselines, workdir_eval
-from neonav_jax.train.config import apply_overrides, load_config
-from neonav_jax.train.sweep import run_sweep
-from neonav_jax.train.sweep_config import expand_runs, group_names
+from neonav_jax import trainers
+from neonav_jax.config import apply_overrides, load_config
+from neonav_jax.train.actor_critic import baselines
+from neonav_jax.train.sweeps.config import expand_runs, group_names
+from neonav_jax.train.sweeps.sweep import run_sweep
 
 __all__ = [
     "BASELINES",
@@ -145,7 +146,7 @@ def _baseline_stage(workdir: Path, name: str, seed: int, cpu: bool, shaped: bool
             res = baselines.train_and_evaluate_rl(cfg, out)
             if isinstance(res, dict) and "interrupted_at" in res:
                 return res
-        workdir_eval.evaluate_workdir_rl(cfg, out, max_steps=TABLE4_STEPS)
+        trainers.evaluate_run(cfg, out, max_steps=TABLE4_STEPS)
         return {}
 
     return Stage(f"{name}:{seed}", out, extra, start)

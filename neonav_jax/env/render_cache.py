@@ -32,10 +32,10 @@ __all__ = ["MAX_CACHE_BYTES", "cache_dir", "cached_render", "render_key"]
 #: The folder's size bound: the 80 training rooms' 32x32 table is 224 MiB, 64x64 is 1.2 GB.
 MAX_CACHE_BYTES = 8 * 2**30
 _FORMAT = 1  # bump when the file layout changes
-_CODE = ("env", "scenes")  # the packages whose source a render depends on
+_CODE = ("env", "scenes", "tables/views.py")  # the source a render depends on
 # ... less the modules no render reads: editing them must not throw away a 224 MiB table that
 # took minutes to render. The feature tables add features.py to their own key (its `extra`).
-_NOT_RENDERING = ("env/features.py", "env/gymnax_env.py", "env/metrics.py")
+_NOT_RENDERING = ("tables/features.py", "env/gymnax_env.py", "env/metrics.py")
 _WARNED: set[str] = set()
 
 
@@ -59,7 +59,9 @@ def cache_dir() -> Path | None:
 def code_files() -> list[Path]:
     """The source files a render depends on, in the order they are hashed."""
     root = Path(__file__).resolve().parents[1]
-    files = [f for pkg in _CODE for f in sorted((root / pkg).rglob("*.py"))]
+    files = []
+    for part in _CODE:  # a package, or one module of another
+        files += [root / part] if part.endswith(".py") else sorted((root / part).rglob("*.py"))
     return [f for f in files if f.relative_to(root).as_posix() not in _NOT_RENDERING]
 
 

@@ -126,7 +126,7 @@ def build_variant(
     """``(model, loss_kwargs)`` of a named variant; ``loss_kwargs`` go to `make_loss_fn`.
 
     ``features=True``: the variant's heads without a backbone, over precomputed features
-    (the frozen-encoder path; the encoder is built apart, `train/encoder.py`).
+    (the frozen-encoder path; the encoder is built apart, `tables/encoder.py`).
     ``backbone`` (a module) overrides the variant's named backbone (tests); ``kwargs`` go to
     the model (a `PlainNav` ignores the generative options: generator, latent_dim,
     deconv_channels, min_sigma).

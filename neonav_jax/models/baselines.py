@@ -7,7 +7,7 @@ rollout step (T = 1) and a whole trajectory in the update (the PureJaxRL recurre
 
 - ``inputs``: `ACInputs` of ``rgb, goal [T, B, S, S, 3] uint8`` (or, for a network built
   with ``backbone=None``, a frozen encoder's features ``[T, B, D] float32``, looked up in a
-  feature table: `neonav_jax.env.features`), ``prev_action [T, B] int32``
+  feature table: `neonav_jax.tables.features`), ``prev_action [T, B] int32``
   (-1 = none, at an episode's start), ``reset [T, B] bool`` (this step is an episode's first:
   the recurrent state is zeroed before it is used), ``head [T, B] int32`` (which scene-specific
   head; only TD-A3C uses it; `head_index` makes it from a scene's room type).

@@ -22,9 +22,10 @@ from pathlib import Path
 
 import jax
 
-from neonav_jax.train import build, encoder, params_file
+from neonav_jax.config import read_config
+from neonav_jax.tables import encoder, params_file
+from neonav_jax.train import build
 from neonav_jax.train.checkpoint import Checkpointer
-from neonav_jax.train.config import read_config
 
 __all__ = ["POLICY_FILE", "PolicyError", "export_policy", "restore_train_state"]
 

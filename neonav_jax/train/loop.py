@@ -29,8 +29,8 @@ import jax
 import jax.numpy as jnp
 from tqdm.auto import tqdm
 
+from neonav_jax.config import ConfigError, to_json
 from neonav_jax.train.checkpoint import Checkpointer
-from neonav_jax.train.config import ConfigError, to_json
 from neonav_jax.train.writer import (
     MetricWriter,
     NonFiniteError,

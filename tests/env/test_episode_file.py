@@ -14,9 +14,9 @@ import pytest
 
 from neonav_jax import rollouts
 from neonav_jax.env import EnvConfig, NavEnv, core, episodes
-from neonav_jax.env.features import FeatureTableEnv, build_feature_table
-from neonav_jax.env.views import ViewTableEnv
 from neonav_jax.scenes.bank import CELL_SIZE
+from neonav_jax.tables.features import FeatureTableEnv, build_feature_table
+from neonav_jax.tables.views import ViewTableEnv
 
 ROOT = Path(__file__).resolve().parents[2]
 COMMITTED = ROOT / "experiments" / "episodes"
@@ -228,7 +228,7 @@ def _committed(name: str) -> dict:
 @pytest.mark.parametrize("name", ["test.json", "val.json"])
 def test_the_committed_files_are_the_default_evaluations_draw(name):
     """Their meta: default.py's evaluation (eval.seed 1234, 1000 episodes, its env), small."""
-    from neonav_jax.train.config import load_config
+    from neonav_jax.config import load_config
 
     c = load_config(ROOT / "experiments" / "configs" / "default.py")
     d = _committed(name)
@@ -252,9 +252,10 @@ def test_the_committed_files_are_what_the_evaluation_draws(name):
     """Each committed file holds exactly the episodes `default.py`'s final evaluation draws in
     its rooms (`evaluation.evaluation_episodes`, the draw that wrote the shipped policy's
     held-out table: its episodes.json, not committed, matched it when test.json was made)."""
+    from neonav_jax import evaluation
+    from neonav_jax.config import load_config
     from neonav_jax.env import EnvParams
-    from neonav_jax.train import build, evaluation
-    from neonav_jax.train.config import load_config
+    from neonav_jax.train import build
 
     c = load_config(ROOT / "experiments" / "configs" / "default.py")
     split = name.removesuffix(".json")

@@ -10,10 +10,10 @@ from pathlib import Path
 import jax.numpy as jnp
 import pytest
 
-from neonav_jax import evaluate
+from neonav_jax import evaluate, evaluation
+from neonav_jax.config import load_config
 from neonav_jax.env import EnvConfig, EnvParams, NavEnv
-from neonav_jax.train import build, evaluation
-from neonav_jax.train.config import load_config
+from neonav_jax.train import build
 
 CONFIGS = Path(__file__).resolve().parents[2] / "experiments" / "configs"
 # EnvConfig fields that change which episodes are drawn (the renderer and image size do not).

@@ -1,4 +1,4 @@
-"""The view table (`neonav_jax.env.views`): looked-up views equal fresh renders bit for bit in
+"""The view table (`neonav_jax.tables.views`): looked-up views equal fresh renders bit for bit in
 real iTHOR rooms, a table over its memory limit is refused with the size it needs, and the
 render cache (`neonav_jax.env.render_cache`) renders a table once, then loads it."""
 
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from neonav_jax.env import EnvConfig, NavEnv
-from neonav_jax.env.views import ViewTableTooLarge, build_view_table, table_bytes
+from neonav_jax.tables.views import ViewTableTooLarge, build_view_table, table_bytes
 
 # One worker runs this module (`make test`: --dist loadgroup): its module fixtures and their
 # compiled programs are built once, not once per xdist worker.
@@ -61,8 +61,8 @@ def test_table_over_its_limit_names_the_size(rooms_env):
 
 def test_training_step_turns_an_oversized_table_into_a_config_error(rooms_env):
     """The run refuses before training, naming the size and the two config keys."""
+    from neonav_jax.config import ConfigError
     from neonav_jax.train import imitation
-    from neonav_jax.train.config import ConfigError
 
     with pytest.raises(ConfigError, match=r"config.view_table: .*would need .*view_table_max_mb"):
         imitation.make_one_step(
@@ -77,7 +77,7 @@ def test_wrapped_env_runs_the_same_episodes_and_auto_resets(rooms_env):
     from neonav_jax import rollouts
     from neonav_jax.env.api import AutoReset
     from neonav_jax.env.core import STOP
-    from neonav_jax.env.views import ViewTableEnv
+    from neonav_jax.tables.views import ViewTableEnv
 
     def sighted(pstate, obs, prev, key):  # the action is a hash of the pixels
         h = jnp.sum(obs["rgb"].astype(jnp.int32) * jnp.arange(3), axis=(1, 2, 3))
@@ -165,7 +165,8 @@ def test_the_render_key_reads_the_rendering_code_and_the_feature_key_features_py
 ):
     """Editing a module no render reads (features.py, metrics, the gymnax adapter) keeps the
     view tables; editing the renderer, or features.py for a feature table, is another key."""
-    from neonav_jax.env import features, render_cache
+    from neonav_jax.env import render_cache
+    from neonav_jax.tables import features
 
     names = {f.name for f in render_cache.code_files()}
     assert {"render.py", "views.py", "api.py", "core.py", "expert.py"} <= names
@@ -185,7 +186,7 @@ def test_the_render_key_reads_the_rendering_code_and_the_feature_key_features_py
 
     monkeypatch.setattr(render_cache, "render_key", key)
     enc = lambda x: x.reshape(x.shape[0], -1)[:, :4].astype(jnp.float32)  # noqa: E731
-    for path in ("env/features.py", "env/render.py", None):
+    for path in ("tables/features.py", "env/render.py", None):
         monkeypatch.setattr(render_cache, "source_digest", edited(path) if path else real_digest)
         features.build_feature_table(env, params, enc, "enc", dim=4, verbose=False)
     view, feat = keys["view_table"], keys["feature_table"]

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from neonav_jax.train.config import ConfigError, apply_overrides, load_config, validate
+from neonav_jax.config import ConfigError, apply_overrides, load_config, validate
 
 ROOT = Path(__file__).resolve().parents[2]
 BASE = ROOT / "experiments" / "configs" / "base.py"

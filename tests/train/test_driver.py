@@ -16,8 +16,9 @@ import numpy as np
 import orbax.checkpoint as ocp
 import pytest
 
-from neonav_jax.train import baselines, rl, trainer
-from neonav_jax.train.config import apply_overrides, load_config, validate
+from neonav_jax.config import apply_overrides, load_config, validate
+from neonav_jax.train.actor_critic import baselines, rl
+from neonav_jax.train.imitation import trainer
 from neonav_jax.train.loop import WorkdirError
 
 ROOT = Path(__file__).resolve().parents[2]

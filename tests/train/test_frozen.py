@@ -13,11 +13,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from neonav_jax.config import ConfigError, apply_overrides, load_config, validate
 from neonav_jax.env import EnvParams
 from neonav_jax.env.api import uniform_cell
-from neonav_jax.env.features import FeatureTableEnv, FeatureTableTooLarge, build_feature_table
-from neonav_jax.train import build, encoder, imitation, loop, trainer
-from neonav_jax.train.config import ConfigError, apply_overrides, load_config, validate
+from neonav_jax.tables import encoder
+from neonav_jax.tables.features import FeatureTableEnv, FeatureTableTooLarge, build_feature_table
+from neonav_jax.train import build, imitation, loop
+from neonav_jax.train.imitation import trainer
 
 # One worker runs this module (`make test`: --dist loadgroup): its fixtures compile once.
 pytestmark = pytest.mark.xdist_group("frozen")
@@ -195,8 +197,9 @@ def test_bad_encoder_files_are_refused_by_name(world, tmp_path):
 
 def test_an_exported_policy_evaluates_as_its_run_and_refuses_other_formats(tiny_run, tmp_path):
     from experiments import evaluate as evaluate_cli
-    from neonav_jax.train import export, params_file
-    from neonav_jax.train.workdir_eval import evaluate_workdir
+    from neonav_jax.tables import params_file
+    from neonav_jax.train import export
+    from neonav_jax.trainers import evaluate_workdir
 
     _, run = tiny_run
     out = export.export_policy(run, tmp_path / "shipped")
@@ -379,7 +382,7 @@ def test_dense_encoder_key_covers_every_module_the_backbones_import():
     import ast
     from pathlib import Path
 
-    from neonav_jax.train import encoder
+    from neonav_jax.tables import encoder
 
     files = {f.resolve() for f in encoder.encoder_code_files()}
     root = Path(encoder.__file__).resolve().parents[1]
@@ -408,13 +411,13 @@ def test_a_run_config_read_back_from_json_names_the_same_feature_tables(world):
     """`experiments.evaluate` rebuilds the encoder from the run's config.json, where tuples
     come back as lists (``stage_sizes``): the same network, so the same table key, while
     another architecture or dtype is another key."""
-    from neonav_jax.env.features import encoder_digest
-    from neonav_jax.train.config import from_json, to_json
+    from neonav_jax.config import from_json, to_json
+    from neonav_jax.tables.features import encoder_digest
 
     cfg, enc, *_ = world
     again = encoder.backbone_of(from_json(to_json(cfg)))
     assert isinstance(again.stage_sizes, list)  # what the JSON gives back
-    from neonav_jax.train import encoder_file
+    from neonav_jax.tables import encoder_file
 
     digest = enc.digest("float16")
     code = (encoder_file.__file__,)  # where `encode` lives: its projection is in the key too

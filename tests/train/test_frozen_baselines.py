@@ -14,13 +14,16 @@ import numpy as np
 import orbax.checkpoint as ocp
 import pytest
 
+from neonav_jax import trainers
+from neonav_jax.config import ConfigError, apply_overrides, load_config, validate
 from neonav_jax.env import AutoReset
-from neonav_jax.env.features import FeatureTableEnv
 from neonav_jax.models.backbones import get_backbone
 from neonav_jax.models.baselines import ACInputs, build_baseline
 from neonav_jax.models.neonav import IMAGENET_MEAN, IMAGENET_STD, normalize_images
-from neonav_jax.train import baselines, encoder, loop, rl, workdir_eval
-from neonav_jax.train.config import ConfigError, apply_overrides, load_config, validate
+from neonav_jax.tables import encoder
+from neonav_jax.tables.features import FeatureTableEnv
+from neonav_jax.train import loop
+from neonav_jax.train.actor_critic import baselines, rl
 
 pytestmark = pytest.mark.xdist_group("frozen_baselines")
 
@@ -154,7 +157,7 @@ def test_a_frozen_baseline_trains_its_heads_only_and_evaluates(frozen_run):
     assert jax.tree_util.tree_leaves(drawn) and not moved, f"encoder moved: {moved}"
     enc_before = (a / encoder.ENCODER_FILE).read_bytes()
     # the trained state restores and acts on the held-out rooms' features
-    out = workdir_eval.evaluate_workdir(a, episodes=4, max_steps=10)
+    out = trainers.evaluate_workdir(a, episodes=4, max_steps=10)
     assert (out / "tables.json").exists()
     assert (a / encoder.ENCODER_FILE).read_bytes() == enc_before
 

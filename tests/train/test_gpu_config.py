@@ -2,7 +2,7 @@
 
 from experiments.configs import gpu
 from experiments.configs.sweeps import gpu_test
-from neonav_jax.train.sweep_config import expand_runs
+from neonav_jax.train.sweeps.config import expand_runs
 
 # Keys that schedule a run's side work, not what it learns.
 SCHEDULE = ("eval_every", "checkpoint_every", "seed")

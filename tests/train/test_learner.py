@@ -6,9 +6,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from neonav_jax.config import apply_overrides, load_config
 from neonav_jax.models import dummy_batch
 from neonav_jax.train import build, imitation
-from neonav_jax.train.config import apply_overrides, load_config
 
 TINY = Path(__file__).resolve().parents[2] / "experiments" / "configs" / "tiny.py"
 

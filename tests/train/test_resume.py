@@ -214,7 +214,7 @@ def test_data_parallel_on_four_host_devices_matches_one_device(reference, tmp_pa
     # also divides a near-zero gradient by its own noise, so a few weights of ~180k drift by
     # up to ~0.3 of the budget (seen: 20 above 0.2); the bulk is the test: 99.9 % of the
     # weights within 0.2 of the budget (seen: 0.13), none beyond half of it.
-    from neonav_jax.train.config import apply_overrides, load_config
+    from neonav_jax.config import apply_overrides, load_config
 
     cfg = apply_overrides(load_config(TINY), [a[len("--config.") :] for a in ARGS])
     budget = cfg.total_steps * cfg.optimizer.learning_rate

@@ -18,12 +18,14 @@ import numpy as np
 import pytest
 from flax import struct
 
+from neonav_jax.config import ConfigError, apply_overrides, load_config, validate
 from neonav_jax.env import AutoReset
 from neonav_jax.env.api import Wrapper
 from neonav_jax.models.baselines import ACOutput, build_baseline
-from neonav_jax.train import actor_critic, baselines, rl, rl_rollout
+from neonav_jax.train import actor_critic
+from neonav_jax.train.actor_critic import baselines, rl
+from neonav_jax.train.actor_critic import rollout as rl_rollout
 from neonav_jax.train.checkpoint import Checkpointer
-from neonav_jax.train.config import ConfigError, apply_overrides, load_config, validate
 
 ROOT = Path(__file__).resolve().parents[2]
 

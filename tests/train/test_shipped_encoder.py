@@ -12,10 +12,11 @@ import numpy as np
 import pytest
 
 from experiments import make_encoder, train
+from neonav_jax.config import apply_overrides, load_config, validate
 from neonav_jax.env import EnvConfig, EnvParams, NavEnv
 from neonav_jax.scenes import ithor_names
-from neonav_jax.train import build, encoder, params_file
-from neonav_jax.train.config import apply_overrides, load_config, validate
+from neonav_jax.tables import encoder, params_file
+from neonav_jax.train import build
 
 pytestmark = pytest.mark.xdist_group("frozen")
 

@@ -13,9 +13,12 @@ import numpy as np
 import orbax.checkpoint as ocp
 import pytest
 
-from neonav_jax.train import parallel, sweep, sweep_summary, trainer
-from neonav_jax.train.config import ConfigError, apply_overrides, load_config
-from neonav_jax.train.sweep_config import expand_runs
+from neonav_jax.config import ConfigError, apply_overrides, load_config
+from neonav_jax.train import parallel
+from neonav_jax.train.imitation import trainer
+from neonav_jax.train.sweeps import summary as sweep_summary
+from neonav_jax.train.sweeps import sweep
+from neonav_jax.train.sweeps.config import expand_runs
 
 # One worker runs this module (`make test`: --dist loadgroup), so its module fixtures are
 # built once, not once per xdist worker.
@@ -170,14 +173,15 @@ def _record(group, seed, alpha, sr, diverged=None):
 def test_a_frozen_sweep_run_folder_evaluates_alone(swept, tmp_path):
     """Each run folder holds its group's encoder, so `experiments.evaluate --workdir` reads it
     as a single run's: its learner on the held-out rooms' features."""
-    from neonav_jax.train import encoder, workdir_eval
+    from neonav_jax import trainers
+    from neonav_jax.tables import encoder
 
     workdir, result = swept
     run = workdir / "neonav" / result["runs"][-1]["run"]
     (enc_dir,) = (workdir / "encoders").iterdir()
     enc = (enc_dir / encoder.ENCODER_FILE).read_bytes()
     assert (run / encoder.ENCODER_FILE).read_bytes() == enc
-    out = workdir_eval.evaluate_workdir(run, episodes=4, max_steps=10, strip=0)
+    out = trainers.evaluate_workdir(run, episodes=4, max_steps=10, strip=0)
     tables = json.loads((out / "tables.json").read_text())
     assert tables["learner"]["overall"]["episodes"] == 4
 
@@ -259,7 +263,7 @@ def test_groups_run_by_separate_calls_share_a_workdir_and_the_last_one_writes_th
     the finished sweep, so nothing trains here.)"""
     import shutil
 
-    from neonav_jax.train.config import ConfigError
+    from neonav_jax.config import ConfigError
 
     workdir, result = swept
     two = ml_collections.ConfigDict(sweep_cfg.to_dict())

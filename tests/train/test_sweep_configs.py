@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from neonav_jax.train.config import load_config
-from neonav_jax.train.sweep_config import expand_runs, group_names
+from neonav_jax.config import load_config
+from neonav_jax.train.sweeps.config import expand_runs, group_names
 
 SWEEPS = Path(__file__).resolve().parents[2] / "experiments" / "configs" / "sweeps"
 CONFIGS = sorted(p for p in SWEEPS.glob("*.py") if p.name not in ("__init__.py", "common.py"))
@@ -35,8 +35,8 @@ def test_selected_groups_are_the_sweeps_own_runs_and_unknown_ones_are_named(caps
     (one process per group on a GPU trains what the whole sweep would); the config itself is
     not changed; a name that is not a group exits with status 2, listing the groups."""
     from experiments import sweep as sweep_cli
-    from neonav_jax.train.config import ConfigError
-    from neonav_jax.train.sweep_config import select_groups
+    from neonav_jax.config import ConfigError
+    from neonav_jax.train.sweeps.config import select_groups
 
     whole = load_config(SWEEPS / "frozen_claims.py")
     some = select_groups(whole, ["neonav", "ablation_a"])

@@ -15,7 +15,7 @@ def get_config() -> ml_collections.ConfigDict:
     c.base.checkpoint_every = 5
     c.base.eval.episodes = 8
     c.base.eval.max_steps = 10
-    # Vmapped axes (neonav_jax.train.sweep_config.NUMERIC_AXES): seed, alpha, beta, gamma, epsilon,
+    # Vmapped axes (neonav_jax.train.sweeps.config.NUMERIC_AXES): seed, alpha, beta, gamma, epsilon,
     # learning_rate. "product": every combination; "zip": the i-th values together.
     c.axes = ml_collections.ConfigDict(
         dict(seed=[0, 1], alpha=[0.01, 0.1], learning_rate=[3e-4, 1e-3])
