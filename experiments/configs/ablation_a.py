@@ -1,13 +1,7 @@
-"""Fig. 8 A: plain navigation network, no generative part.
-
-Full size (GPU): 64x64 views, 2048-D features, 400-D latent; 256 envs x 20k steps =
-5.12M frames, the paper's convergence budget.
-"""
+"""Fig. 8 A: plain navigation network, no generative part, at the paper's full size (`base.py`: 64x64 views, GPU)."""
 
 from experiments.configs import base
 
 
 def get_config():
-    c = base.get_config()
-    c.model.variant = "ablation_a"
-    return c
+    return base.get_config(variant="ablation_a")

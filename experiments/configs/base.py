@@ -1,13 +1,16 @@
 """The full spec of an imitation run; every other config calls this and overrides a few keys.
 
-GPU-sized by default (the paper's 64x64 inputs, 400-D latent, full backbones); `default.py`
-and `tiny.py` shrink it for CPUs.
+GPU-sized by default (the paper's 64x64 inputs, 2048-D features, 400-D latent, full
+backbones; 256 envs x 20k steps = 5.12M frames, the paper's convergence budget). The paper's
+models are this spec with their variant (`neonav.py`, `improved.py`, ...); `default.py` and
+`tiny.py` shrink it for CPUs.
 """
 
 import ml_collections
 
 
-def get_config() -> ml_collections.ConfigDict:
+def get_config(variant: str = "neonav") -> ml_collections.ConfigDict:
+    """The spec of `variant` (a key of `neonav_jax.models.VARIANTS`)."""
     c = ml_collections.ConfigDict()
     c.trainer = "imitation"  # imitation (NeoNav models) | rl (baselines) | none (random walk)
     c.seed = 0
@@ -37,7 +40,7 @@ def get_config() -> ml_collections.ConfigDict:
 
     # Model (neonav_jax.models.build_model(variant, **kwargs)).
     c.model = ml_collections.ConfigDict()
-    c.model.variant = "neonav"  # a key of neonav_jax.models.VARIANTS
+    c.model.variant = variant
     c.model.backbone_kwargs = ml_collections.ConfigDict()  # e.g. width, stage_sizes (tiny nets)
     c.model.kwargs = ml_collections.ConfigDict(
         dict(generator="pixel", latent_dim=400, hidden_dim=1024)
@@ -140,8 +143,7 @@ def cpu_improved() -> ml_collections.ConfigDict:
     action dropped half the time, a start-distance curriculum from 5 to 30 actions and the
     evaluation on 400 held-out and 200 training-room episodes within 100 steps. Each sets its
     heads (`model.kwargs`) and its budget."""
-    c = get_config()
-    c.model.variant = "improved"
+    c = get_config("improved")
     c.env.image_size = 32
     c.model.backbone_kwargs = dict(width=8, stage_sizes=(1, 1, 1, 1), stem_width=8)
     c.loss.kwargs.num_samples = 8

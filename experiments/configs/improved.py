@@ -1,13 +1,7 @@
-"""The improved model: CSP-ResNeSt-50 + Sinkhorn.
-
-Full size (GPU): 64x64 views, 2048-D features, 400-D latent; 256 envs x 20k steps =
-5.12M frames, the paper's convergence budget.
-"""
+"""The improved model: CSP-ResNeSt-50 + Sinkhorn, at the paper's full size (`base.py`: 64x64 views, GPU)."""
 
 from experiments.configs import base
 
 
 def get_config():
-    c = base.get_config()
-    c.model.variant = "improved"
-    return c
+    return base.get_config(variant="improved")

@@ -105,39 +105,18 @@ def check(config) -> None:
 
 
 # ----------------------------------------------------------------------------- evaluation
-def final_evaluation(
-    config,
-    env,
-    env_params,
-    policy,
-    out: Path,
-    *,
-    episodes: int | None = None,
-    max_steps: int | None = None,
-    name: str | None = None,
-    where: str = "held-out",
-    episode_set=None,
-    source: dict | None = None,
-) -> dict:
-    """The baseline and the random walk on the same episodes (`evaluation.policy_tables`,
-    as the main job's; or the given `episode_set`, from `source`); tables printed and
-    written to ``out/{tables.md, tables.json, episodes.json, episodes_random_walk.json}``.
-    A random-walk config (``trainer = "none"``) is the walk: no second one beside it."""
+def final_evaluation(config, env, env_params, policy, out: Path, **kwargs) -> dict:
+    """The baseline and the random walk on the same episodes: `evaluation.policy_tables`
+    (its keywords: episodes, max_steps, name, where, episode_set, source) with the policy's
+    initial state, as the main job's; tables printed and written to ``out/{tables.md,
+    tables.json, episodes.json, episodes_random_walk.json}``. A random-walk config
+    (``trainer = "none"``) is the walk: no second one beside it."""
+    policy_state = getattr(policy, "initial_state", None)
+    random_walk = config.trainer != "none"
     return policy_tables(
-        config,
-        env,
-        env_params,
-        policy,
-        out,
-        policy_state=getattr(policy, "initial_state", None),
-        random_walk=config.trainer != "none",
-        episodes=episodes,
-        max_steps=max_steps,
-        name=name,
-        where=where,
-        episode_set=episode_set,
-        source=source,
-    )
+        config, env, env_params, policy, out, policy_state=policy_state, random_walk=random_walk,
+        **kwargs,
+    )  # fmt: skip
 
 
 def restore(config, workdir: Path, split: str, env_params, checkpoint: int | None = None):
