@@ -9,7 +9,6 @@ does import jax: the config decoding lives in the library, and its package confi
 
 from __future__ import annotations
 
-import argparse
 import sys
 from collections.abc import Callable
 
@@ -21,9 +20,7 @@ from neonav_jax.config import ConfigError, apply_overrides, load_config, split_o
 def parse(prog: str, doc: str, argv: list[str] | None, what: str = "run", add_args=None):
     """``(args, overrides)`` of a run command's command line; `add_args(parser)` adds the
     command's own flags."""
-    parser = Parser(
-        prog=prog, description=doc, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
+    parser = Parser(prog=prog, description=doc)
     if add_args is not None:
         add_args(parser)
     parser.add_argument("--config", required=True, help=f"{what} config file with get_config()")

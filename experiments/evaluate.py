@@ -23,7 +23,6 @@ with status 2 and one line.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
@@ -32,11 +31,7 @@ from neonav_jax.cli import Parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = Parser(
-        prog="python -m experiments.evaluate",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    p = Parser(prog="python -m experiments.evaluate", description=__doc__)
     p.add_argument("--workdir", required=True)
     p.add_argument("--checkpoint", type=int, default=None, help="step (default: latest)")
     p.add_argument(
@@ -88,16 +83,10 @@ def main(argv: list[str] | None = None) -> int:
 
     enable_compilation_cache()
     try:
+        given = ("checkpoint", "split", "episodes", "max_steps", "strip", "probes", "episodes_file")
+        greedy = True if args.greedy else None  # the flag only forces greedy; else the run's
         out = evaluate_workdir(
-            Path(args.workdir),
-            checkpoint=args.checkpoint,
-            split=args.split,
-            episodes=args.episodes,
-            max_steps=args.max_steps,
-            strip=args.strip,
-            probes=args.probes,
-            greedy=True if args.greedy else None,
-            episodes_file=args.episodes_file,
+            Path(args.workdir), greedy=greedy, **{k: getattr(args, k) for k in given}
         )
         videos = []
         if args.video:

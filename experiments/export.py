@@ -7,7 +7,6 @@ versioned file, the frozen encoder, the final tables; no optimizer state):
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
@@ -15,11 +14,7 @@ from experiments.cli import Parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = Parser(
-        prog="python -m experiments.export",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    p = Parser(prog="python -m experiments.export", description=__doc__)
     p.add_argument(
         "--workdir", required=True, help="a training workdir (make train's: runs/default)"
     )

@@ -155,11 +155,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def parser() -> argparse.ArgumentParser:
-    p = Parser(
-        prog="python -m experiments.gymnax_ppo",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    p = Parser(prog="python -m experiments.gymnax_ppo", description=__doc__)
     p.add_argument("--split", default="train", choices=("train", "test", "all", "fit", "val"))
     p.add_argument("--room-types", default="bathroom", help="comma-separated ('': all four)")
     p.add_argument("--scenes-per-type", type=int, default=1, help="first N rooms per type")

@@ -29,6 +29,7 @@ import time
 from pathlib import Path
 
 from experiments import cli
+from neonav_jax.options import decode
 
 
 def _args(parser) -> None:
@@ -64,7 +65,7 @@ def main(argv: list[str] | None = None) -> int:
         path = out / encoder.ENCODER_FILE
         if path.exists() and not args.force:
             raise ConfigError(f"{path} exists; pass --force to make it again")
-        k = encoder.project_dim(config)
+        k = encoder.project_dim(decode(config))
         plain = config.copy_and_resolve_references()  # the backbone alone, no projection
         with plain.unlocked():
             plain.features.project_dim = 0
@@ -74,21 +75,23 @@ def main(argv: list[str] | None = None) -> int:
             src = Path(args.source)
             if not src.exists():
                 raise ConfigError(f"--from {src}: no such file")
-            enc, meta = encoder.load_encoder(src, encoder.backbone_of(plain), plain.env.image_size)
-            encoder.check_architecture(src, meta, plain)
+            enc, meta = encoder.load_encoder(
+                src, encoder.backbone_of(decode(plain)), plain.env.image_size
+            )
+            encoder.check_architecture(src, meta, decode(plain))
             if (src.parent / "command.txt").exists():
                 commands.append((src.parent / "command.txt").read_text().strip())
         else:
-            enc = encoder.make_encoder(plain, None)
-            meta = encoder.encoder_meta(plain, time.perf_counter() - t0)
+            enc = encoder.make_encoder(decode(plain), None)
+            meta = encoder.encoder_meta(decode(plain), time.perf_counter() - t0)
         if k:
-            env = build.build_env(plain, plain.data.train_split)
+            env = build.build_env(decode(plain), plain.data.train_split)
             params = EnvParams(**plain.env_params.to_dict())
             n = int(config.features.get("project_views", 16384))
             enc, kept = encoder.fit_projection(enc, env, params, k, views=n)
             meta["projection"] = {"dim": k, "views": n, "variance_kept": round(kept, 4)}
             print(f"encoder: PCA to {k} of {enc.module.num_features} dims keeps {kept:.1%}")
-        meta["architecture"] = encoder.architecture_of(config)
+        meta["architecture"] = encoder.architecture_of(decode(config))
         out.mkdir(parents=True, exist_ok=True)
         path.unlink(missing_ok=True)
         encoder.save_encoder(path, enc, meta)

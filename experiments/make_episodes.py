@@ -14,19 +14,15 @@ actions and in metres; ``meta`` holds the draw's settings and this command line.
 
 from __future__ import annotations
 
-import argparse
 import shlex
 import sys
 
 from neonav_jax.cli import Parser
+from neonav_jax.options import decode
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = Parser(
-        prog="python -m experiments.make_episodes",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    p = Parser(prog="python -m experiments.make_episodes", description=__doc__)
     p.add_argument("--config", required=True, help="the config whose evaluation draws them")
     p.add_argument("--split", default=None, help="default: the config's data.test_split")
     p.add_argument("--episodes", type=int, default=None, help="default: config.eval.episodes")
@@ -53,11 +49,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: --split {split!r}: one of {', '.join(SPLITS)}", file=sys.stderr)
         return 2
     env = NavEnv(
-        build.build_bank(config.data, split, config.seed), EnvConfig(**config.env.to_dict())
+        build.build_bank(decode(config).data, split, config.seed), EnvConfig(**config.env.to_dict())
     )
     env_params = EnvParams(**config.env_params.to_dict())
-    drawn = evaluation.evaluation_episodes(config, env, env_params, args.episodes)
-    params = evaluation.eval_params(config, env_params)
+    drawn = evaluation.evaluation_episodes(decode(config), env, env_params, args.episodes)
+    params = evaluation.eval_params(decode(config), env_params)
     command = shlex.join(["python", "-m", "experiments.make_episodes", *(argv or sys.argv[1:])])
     meta = {
         "split": split,

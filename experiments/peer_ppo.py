@@ -34,6 +34,7 @@ import ml_collections
 from experiments import gymnax_ppo
 from neonav_jax import rollouts
 from neonav_jax.config import apply_overrides, load_config
+from neonav_jax.options import decode
 from neonav_jax.train.actor_critic import baselines, rl
 
 __all__ = ["our_config", "run", "main"]
@@ -99,7 +100,7 @@ def _ours(args, frames: int, workdir: Path, net: str):
     t0 = time.perf_counter()
     baselines.train_and_evaluate_rl(cfg, workdir)
     seconds = time.perf_counter() - t0
-    policy, _ = rl.restore_policy(cfg, workdir)
+    policy, _ = rl.restore_policy(decode(cfg), workdir)
     return policy, cfg.total_steps * cfg.num_envs * cfg.rl.rollout_length, seconds
 
 

@@ -17,8 +17,12 @@ from experiments import cli
 def main(argv: list[str] | None = None) -> int:
     args, overrides = cli.parse("python -m experiments.train", __doc__, argv)
     from neonav_jax.config import validate
+    from neonav_jax.options import decode
 
-    config = cli.load(args, overrides, validate)
+    def check(config):  # an unknown key or a wrong type: one line, before anything is built
+        decode(validate(config))
+
+    config = cli.load(args, overrides, check)
     if config is None:
         return 2
     if config.trainer in ("rl", "none"):  # the paper's baselines (actor-critic, random walk)

@@ -16,7 +16,7 @@ by `python -m experiments.evaluate --workdir W`.
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import json
 import sys
 
@@ -26,6 +26,7 @@ from neonav_jax.cli import Parser
 from neonav_jax.config import ConfigError, load_config
 from neonav_jax.env import EnvConfig, EnvParams, NavEnv
 from neonav_jax.evaluation import eval_params
+from neonav_jax.options import decode
 from neonav_jax.rollouts import make_random_policy, records_to_json, run_episodes, summary_tables
 from neonav_jax.scenes.compile import compile_bank
 from neonav_jax.scenes.ithor import SPLITS, load_ithor
@@ -55,13 +56,13 @@ def random_walk_world(
     the configs' defaults (module docstring); each argument given overrides (`renderer` and
     `image_size` change no episode)."""
     if config_file is not None:
-        config = load_config(config_file)
-        split = split or config.data.test_split
-        env_cfg = config.env.to_dict()
-        bank = build.build_bank(config.data, split, config.seed)
-        params = eval_params(config, EnvParams(**config.env_params.to_dict()), max_steps)
-        episodes = int(episodes or config.eval.episodes)
-        seed = config.eval.seed if seed is None else seed
+        opts = decode(load_config(config_file))
+        split = split or opts.data.test_split
+        env_cfg = dataclasses.asdict(opts.env)
+        bank = build.build_bank(opts.data, split, opts.seed)
+        params = eval_params(opts, opts.env_params, max_steps)
+        episodes = int(episodes or opts.eval.episodes)
+        seed = opts.eval.seed if seed is None else seed
     else:
         split = split or "test"
         env_cfg = {}
@@ -76,11 +77,7 @@ def random_walk_world(
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = Parser(
-        prog="python -m neonav_jax.evaluate",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    p = Parser(prog="python -m neonav_jax.evaluate", description=__doc__)
     p.add_argument("--policy", choices=["random", "random_no_stop"], default="random")
     p.add_argument("--config", default=None, help="the episodes of this config's evaluation")
     p.add_argument("--split", choices=SPLITS, default=None, help="default: test")

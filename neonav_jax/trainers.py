@@ -12,6 +12,7 @@ from pathlib import Path
 
 from neonav_jax.evaluation import video
 from neonav_jax.evaluation import workdir as workdir_eval
+from neonav_jax.options import Options, decode
 from neonav_jax.tables.frozen import learner_env
 from neonav_jax.train.actor_critic import baselines
 from neonav_jax.train.imitation import restore as imitation
@@ -29,12 +30,12 @@ __all__ = [
 RESTORE = {"imitation": imitation.restore, "rl": baselines.restore, "none": baselines.restore}
 
 
-def restore(config, workdir: Path, split: str, env_params, checkpoint: int | None = None):
+def restore(opts: Options, workdir: Path, split: str, env_params, checkpoint: int | None = None):
     """The run's policy, restored by the trainer ``config.trainer`` names."""
-    name = config.get("trainer", "imitation")
+    name = opts.trainer
     if name not in RESTORE:
         raise ValueError(f"config.trainer={name!r}: not one of {sorted(RESTORE)}")
-    return RESTORE[name](config, workdir, split, env_params, checkpoint)
+    return RESTORE[name](opts, workdir, split, env_params, checkpoint)
 
 
 def evaluate_workdir(workdir: str | Path, **kwargs) -> Path:
@@ -43,8 +44,9 @@ def evaluate_workdir(workdir: str | Path, **kwargs) -> Path:
 
 
 def evaluate_run(config, run_dir: str | Path, **kwargs) -> Path:
-    """`evaluation.workdir.evaluate_run` (a config already read) with its trainer's restore."""
-    return workdir_eval.evaluate_run(config, Path(run_dir), restore=restore, **kwargs)
+    """`evaluation.workdir.evaluate_run` (a config already read: a ConfigDict or `Options`)
+    with its trainer's restore."""
+    return workdir_eval.evaluate_run(decode(config), Path(run_dir), restore=restore, **kwargs)
 
 
 def workdir_videos(run_dir: str | Path, num_episodes: int, **kwargs) -> list[Path]:

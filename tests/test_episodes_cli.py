@@ -14,6 +14,7 @@ from experiments.configs.baselines import common
 from neonav_jax import evaluation
 from neonav_jax.config import apply_overrides, load_config, to_json, validate
 from neonav_jax.env import EnvConfig, EnvParams, NavEnv, episodes
+from neonav_jax.options import decode
 from neonav_jax.train import build
 
 CONFIGS = Path(__file__).resolve().parents[1] / "experiments" / "configs"
@@ -71,16 +72,16 @@ def test_the_learners_final_table_on_the_drawn_episodes_is_the_seeded_one(tmp_pa
     """The imitation path (`final_evaluation`, a sampling stand-in learner): given the drawn
     episodes (`evaluation_episodes`), the same records and tables as the seeded draw."""
     c = load_config(CONFIGS / "tiny.py")
-    env = NavEnv(build.build_bank(c.data, c.data.test_split), EnvConfig(**c.env.to_dict()))
+    env = NavEnv(build.build_bank(decode(c).data, c.data.test_split), EnvConfig(**c.env.to_dict()))
     env_params = EnvParams(**c.env_params.to_dict())
     state = types.SimpleNamespace(params=None, batch_stats=None)
 
     def act_fn(params, batch_stats, obs, prev_action):
         return jnp.zeros((prev_action.shape[0], 7), jnp.float32)
 
-    fixed = evaluation.evaluation_episodes(c, env, env_params)
+    fixed = evaluation.evaluation_episodes(decode(c), env, env_params)
     run = lambda out, **kw: evaluation.final_evaluation(  # noqa: E731
-        c, env, env_params, state, act_fn, tmp_path / out, verbose=False, **kw
+        decode(c), env, env_params, state, act_fn, tmp_path / out, verbose=False, **kw
     )
     a, b = run("seeded"), run("fixed", episode_set=fixed)
     for f in ("episodes.json", "episodes_random_walk.json", "tables.md"):

@@ -1,7 +1,7 @@
 """The package tree is the pipeline: each part of neonav_jax/ imports only the parts below it
 (docs/interfaces.md, "Module layers"). The layers, lowest first:
 
-    cli, config  <  scenes  <  env  <  models, losses  <  tables, rollouts
+    cli, config  <  scenes  <  env  <  models, losses, options  <  tables, rollouts
       <  train (the trainers' core), evaluation  <  train.imitation
       <  train.actor_critic, train.sweeps  <  trainers, evaluate
 
@@ -17,7 +17,7 @@ LAYERS = (
     ("cli", "config"),  # the command lines' shared parser; config files, overrides, checks
     ("scenes",),
     ("env",),
-    ("models", "losses"),
+    ("models", "losses", "options"),  # options: the run config decoded (typed structs)
     ("tables", "rollouts"),  # views, encoder, features, worlds; episodes of a policy
     ("train", "evaluation"),  # the trainers' shared core; tables of a policy, run folders
     ("train.imitation",),

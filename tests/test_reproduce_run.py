@@ -16,6 +16,7 @@ from experiments.reproduce import stages as reproduce_stages
 from experiments.reproduce.__main__ import main as reproduce_main
 from experiments.reproduce.stages import Stage
 from neonav_jax.config import load_config
+from neonav_jax.options import decode
 from neonav_jax.tables import encoder
 from neonav_jax.train import build
 
@@ -50,11 +51,11 @@ def test_the_cpu_plan_is_the_frozen_recipe_with_one_set_of_episodes(tmp_path):
         assert cfg.data.to_dict() == sweep.base.data.to_dict()
         assert cfg.env.to_dict() == sweep.base.env.to_dict()
         if name != "random_walk":
-            assert build.frozen_features(cfg)
+            assert build.frozen_features(decode(cfg))
             assert cfg.features.pretrain_steps == sweep.base.features.pretrain_steps
-            assert encoder.encoder_seed(cfg) == sweep.base.seed  # one table for every seed
+            assert encoder.encoder_seed(decode(cfg)) == sweep.base.seed  # one table for every seed
     gpu = reproduce_stages.baseline_config("td_a3c", 0, cpu=False)
-    assert not build.frozen_features(gpu) and gpu.eval.episodes == 1000
+    assert not build.frozen_features(decode(gpu)) and gpu.eval.episodes == 1000
 
 
 def test_the_shaped_plan_changes_the_learners_reward_and_frames_only(tmp_path):

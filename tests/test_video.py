@@ -11,6 +11,7 @@ import pytest
 from neonav_jax import rollouts, trainers
 from neonav_jax.env import EnvConfig, NavEnv
 from neonav_jax.evaluation import video
+from neonav_jax.options import decode
 from neonav_jax.scenes import compile_bank, get_room
 
 S = 16
@@ -129,9 +130,11 @@ def test_workdir_videos_of_a_learner(tmp_path):
     w = tmp_path / "tiny"
     w.mkdir()
     (w / "config.json").write_text(to_json(config))
-    model, *_ = build.build_learner(config)
+    model, *_ = build.build_learner(decode(config))
     # Small random weights of the learner's shapes (initialising it op by op takes ~30 s).
-    like = jax.eval_shape(lambda: build.create_train_state(model, config, jax.random.key(0)))
+    like = jax.eval_shape(
+        lambda: build.create_train_state(model, decode(config), jax.random.key(0))
+    )
     rng = np.random.default_rng(1)
     state = jax.tree.map(
         lambda x: (

@@ -24,6 +24,7 @@ from typing import Any
 import jax
 
 from experiments.bench.common import time_fn
+from neonav_jax.options import decode
 
 ROOT = Path(__file__).resolve().parents[2]
 BASELINES = ("td_a3c", "gla3c", "lstm_nav", "hausr")
@@ -43,7 +44,7 @@ def measure(name: str, repeats: int) -> dict[str, Any]:
     from neonav_jax.train.actor_critic import rollout as rl_rollout
 
     cfg = load_config(ROOT / "experiments" / "configs" / "baselines" / f"{name}.py")
-    cfg = apply_overrides(cfg, common.cpu(cfg))
+    cfg = decode(apply_overrides(cfg, common.cpu(cfg)))  # the typed options from here on
     train_env, _, env_params = build.build_world(cfg)
     model = rl.build_model(cfg)
     views = train_env.goal_view_table(env_params)

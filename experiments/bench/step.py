@@ -50,6 +50,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from experiments.bench import common, roofline
+from neonav_jax.options import decode
 
 
 def add_args(parser: argparse.ArgumentParser) -> None:
@@ -84,11 +85,11 @@ def _time_chunk(cfg, world, learner, steps: int, repeats: int, reference: bool, 
     env, params = world
     model, loss_fn, act_fn, weights = learner
     cfg.steps_per_chunk = steps
-    state = build.create_train_state(model, cfg, jax.random.PRNGKey(0))
+    state = build.create_train_state(model, decode(cfg), jax.random.PRNGKey(0))
     carry = imitation.init_carry(env, params, state, jax.random.PRNGKey(1), cfg.num_envs)
     key = jax.random.PRNGKey(2)
     with layers.reference_ops(reference):
-        chunk = imitation.make_chunk(cfg, env, params, loss_fn, act_fn)
+        chunk = imitation.make_chunk(decode(cfg), env, params, loss_fn, act_fn)
         # XLA's cost analysis of what one call compiles: the step (host loop) or the chunk
         one = getattr(chunk, "step_fn", None)
         start = jnp.asarray(0, jnp.int32)
@@ -161,7 +162,7 @@ def rows(args, cfg, world, ceil, saved=lambda done: None) -> list[dict[str, Any]
         c = base.copy_and_resolve_references()
         c.chunk_loop, c.num_envs, c.view_table = loop, b, table
         if id(base) not in learners:
-            learners[id(base)] = build.build_learner(c)
+            learners[id(base)] = build.build_learner(decode(c))
         same = (id(base), loop, ref, b, table)
         if same in timed:  # the config as it is may be an earlier row: its numbers, not a rerun
             out.append(dict(timed[same], name=name, same_as=timed[same]["name"]))
@@ -191,8 +192,8 @@ def backbone_roofline(cfg, ceil) -> dict[str, Any]:
     under this device's roofline."""
     from neonav_jax.train import build
 
-    model = build.build_learner(cfg)[0]
-    state = build.create_train_state(model, cfg, jax.random.PRNGKey(0))
+    model = build.build_learner(decode(cfg))[0]
+    state = build.create_train_state(model, decode(cfg), jax.random.PRNGKey(0))
     b, s = cfg.num_envs, cfg.env.image_size
     images = jnp.asarray(np.random.default_rng(0).random((2 * b, s, s, 3)), jnp.float32)
     stats = state.batch_stats["backbone"]
@@ -224,8 +225,8 @@ def components(cfg, world) -> dict[str, float]:
     from neonav_jax.train import build, imitation
 
     env, params = world
-    model, loss_fn, act_fn, weights = build.build_learner(cfg)
-    state = build.create_train_state(model, cfg, jax.random.PRNGKey(0))
+    model, loss_fn, act_fn, weights = build.build_learner(decode(cfg))
+    state = build.create_train_state(model, decode(cfg), jax.random.PRNGKey(0))
     b, s = cfg.num_envs, cfg.env.image_size
     rng = np.random.default_rng(0)
     batch = dummy_batch(b, s)
@@ -312,7 +313,7 @@ def frozen_rows(args, ceil, saved=lambda done: None) -> list[dict[str, Any]]:
         )
     cfg = apply_overrides(cfg, ["features.encoder=random"])
     with tempfile.TemporaryDirectory() as tmp:
-        train_env, _, params = trainer.feature_world(cfg, Path(tmp))
+        train_env, _, params = trainer.feature_world(decode(cfg), Path(tmp))
     sizes = [int(b) for b in args.frozen_num_envs.split(",") if b and not args.quick]
     plan = [(f"frozen: {name}.py as it is", ())]
     plan += [(f"frozen: num_envs={b}", (f"num_envs={b}",)) for b in sizes if b != cfg.num_envs]
@@ -320,7 +321,7 @@ def frozen_rows(args, ceil, saved=lambda done: None) -> list[dict[str, Any]]:
     out = []
     for row_name, overrides in plan:
         c = apply_overrides(cfg, list(overrides))
-        learner = build.build_learner(c)
+        learner = build.build_learner(decode(c))
         row = _time_chunk(c, (train_env, params), learner, args.steps, args.repeats, False, ceil)
         row = {"name": row_name, "variant": c.model.variant, **row}
         row["feature_table_mb"] = train_env.table.nbytes / 2**20
@@ -336,7 +337,7 @@ def run(args) -> dict[str, Any]:
     cfg = _config(args.config, args.quick)
     if args.quick:
         args.steps, args.repeats, args.num_envs = 2, 1, ""  # no extra batch-size row
-    env, _, params = build.build_world(cfg)
+    env, _, params = build.build_world(decode(cfg))
     world = (env, params)
     ceil = roofline.ceilings(args.quick)
     print(

@@ -27,6 +27,8 @@ import jax.numpy as jnp
 import ml_collections
 import numpy as np
 
+from neonav_jax.options import decode
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -83,18 +85,19 @@ def measure(model: str, args) -> dict[str, Any]:
         dict(base=cfg, axes=dict(seed=list(range(n))), combine="product", groups=dict(main=()))
     )
     runs = expand_runs(sweep_cfg, "main")
-    train_env, test_env, env_params = build.build_world(cfg)
-    model_, loss_fn, act_fn, _ = build.build_learner(cfg)
+    opts = decode(cfg)
+    train_env, test_env, env_params = build.build_world(opts)
+    model_, loss_fn, act_fn, _ = build.build_learner(opts)
     carry, keys, weights = sweep.init_group(runs, train_env, env_params, model_)
     singles = [parallel.unstack(carry, i) for i in range(n)]
     single_w = [parallel.unstack(weights, i) for i in range(n)]
     step0 = jnp.asarray(0, jnp.int32)
 
-    vm = sweep.make_group_chunk(train_env, env_params, loss_fn, act_fn, cfg, vmapped=True)
+    vm = sweep.make_group_chunk(train_env, env_params, loss_fn, act_fn, opts, vmapped=True)
     t0 = time.perf_counter()
     vm_c = _compiled(vm, carry, keys, step0, weights)
     vm_compile = time.perf_counter() - t0
-    one = sweep.make_group_chunk(train_env, env_params, loss_fn, act_fn, cfg, vmapped=False)
+    one = sweep.make_group_chunk(train_env, env_params, loss_fn, act_fn, opts, vmapped=False)
     t0 = time.perf_counter()
     one_c = _compiled(one, singles[0], keys[0], step0, single_w[0])
     one_compile = time.perf_counter() - t0
@@ -115,7 +118,7 @@ def measure(model: str, args) -> dict[str, Any]:
             c, _ = _block(one_c(c, keys[i], s, single_w[i]))
     seq_s = time.perf_counter() - t0
     frames = n * args.chunks * cfg.steps_per_chunk * cfg.num_envs
-    sharded = _time_sharded(runs, cfg, train_env, env_params, model_, loss_fn, act_fn, args)
+    sharded = _time_sharded(runs, opts, train_env, env_params, model_, loss_fn, act_fn, args)
     evals = {}
     if args.eval_episodes:
         evals = _time_eval(cfg, runs, carry, test_env, env_params, act_fn, args)
@@ -150,7 +153,7 @@ def _time_eval(cfg, runs, carry, test_env, env_params, act_fn, args) -> dict:
     from neonav_jax.train import parallel
     from neonav_jax.train.sweeps import evaluation as sweep_eval
 
-    params = evaluation.eval_params(cfg, env_params)
+    params = evaluation.eval_params(decode(cfg), env_params)
     key = jax.random.PRNGKey(0)
     e, steps = args.eval_episodes, int(cfg.eval.max_steps)
     vm = sweep_eval.evaluate_group(test_env, params, act_fn, carry.train_state, key, e, steps)
@@ -180,7 +183,7 @@ def _time_eval(cfg, runs, carry, test_env, env_params, act_fn, args) -> dict:
     }
 
 
-def _time_sharded(runs, cfg, train_env, env_params, model, loss_fn, act_fn, args) -> dict:
+def _time_sharded(runs, opts, train_env, env_params, model, loss_fn, act_fn, args) -> dict:
     """The vmapped program again with its runs split over the local devices (the sweep's
     `parallel.runs_mesh` and `over_runs`); {} on one device."""
     from neonav_jax.train import parallel
@@ -192,14 +195,14 @@ def _time_sharded(runs, cfg, train_env, env_params, model, loss_fn, act_fn, args
     carry, keys, weights = sweep.init_group(runs, train_env, env_params, model)
     carry, keys, weights = parallel.shard_batch_axis((carry, keys, weights), mesh)
     step0 = jnp.asarray(0, jnp.int32)
-    fn = sweep.make_group_chunk(train_env, env_params, loss_fn, act_fn, cfg, mesh=mesh)
+    fn = sweep.make_group_chunk(train_env, env_params, loss_fn, act_fn, opts, mesh=mesh)
     t0 = time.perf_counter()
     compiled = _compiled(fn, carry, keys, step0, weights)
     compile_s = time.perf_counter() - t0
     carry, _ = _block(compiled(carry, keys, step0, weights))
     t0 = time.perf_counter()
     for k in range(args.chunks):
-        s = jnp.asarray((k + 1) * cfg.steps_per_chunk, jnp.int32)
+        s = jnp.asarray((k + 1) * opts.steps_per_chunk, jnp.int32)
         carry, _ = _block(compiled(carry, keys, s, weights))
     return {
         "devices": int(mesh.devices.size),

@@ -1,4 +1,7 @@
-"""Fig. 8 A: plain navigation network, no generative part, at the paper's full size (`base.py`: 64x64 views, GPU)."""
+"""Fig. 8 A: plain navigation network, no generative part.
+
+The paper's full size (`base.py`: 64x64 views, GPU).
+"""
 
 from experiments.configs import base
 

@@ -1,4 +1,7 @@
-"""The improved model: CSP-ResNeSt-50 + Sinkhorn, at the paper's full size (`base.py`: 64x64 views, GPU)."""
+"""The improved model: CSP-ResNeSt-50 + Sinkhorn.
+
+The paper's full size (`base.py`: 64x64 views, GPU).
+"""
 
 from experiments.configs import base
 

@@ -1,4 +1,7 @@
-"""NeoNav with CSP-ResNeSt-50 + KL, at the paper's full size (`base.py`: 64x64 views, GPU)."""
+"""NeoNav with CSP-ResNeSt-50 + KL.
+
+The paper's full size (`base.py`: 64x64 views, GPU).
+"""
 
 from experiments.configs import base
 

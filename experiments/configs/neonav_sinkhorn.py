@@ -1,4 +1,7 @@
-"""NeoNav: ResNet-50 + Sinkhorn (equation 11), at the paper's full size (`base.py`: 64x64 views, GPU)."""
+"""NeoNav: ResNet-50 + Sinkhorn (equation 11).
+
+The paper's full size (`base.py`: 64x64 views, GPU).
+"""
 
 from experiments.configs import base
 

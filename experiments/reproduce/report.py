@@ -26,7 +26,6 @@ evaluation, not comparable in seconds with the paper's robot.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
@@ -84,11 +83,7 @@ def reproduce(
 def main(argv: list[str] | None = None) -> int:
     """``python -m experiments.reproduce --results ...`` (the ``run`` subcommand is
     `stages.main`; `experiments.reproduce.__main__` picks between them)."""
-    p = Parser(
-        prog="python -m experiments.reproduce",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    p = Parser(prog="python -m experiments.reproduce", description=__doc__)
     p.add_argument("--results", required=True, help="folder holding run workdirs")
     p.add_argument("--out", default=None, help="default: RESULTS/reproduction")
     p.add_argument(

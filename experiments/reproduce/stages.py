@@ -297,15 +297,10 @@ def run(
 
 
 def main(argv: list[str] | None = None) -> int:
-    import argparse
 
     from experiments.cli import Parser
 
-    p = Parser(
-        prog="python -m experiments.reproduce run",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    p = Parser(prog="python -m experiments.reproduce run", description=__doc__)
     p.add_argument("--workdir", required=True, help="where the runs and the tables go")
     p.add_argument("--cpu", action="store_true", help="the CPU sizes (see above)")
     p.add_argument(

@@ -61,33 +61,33 @@ def make_policy(act_fn, train_state, greedy: bool = True, probe: str | None = No
     return policy
 
 
-def eval_params(config, env_params, max_steps: int | None = None):
+def eval_params(opts, env_params, max_steps: int | None = None):
     """Training env params with the evaluation episode limit."""
-    steps = int(max_steps or config.eval.max_steps)
+    steps = int(max_steps or opts.eval.max_steps)
     return env_params.replace(max_steps=steps)
 
 
-def eval_key(config) -> jax.Array:
+def eval_key(opts) -> jax.Array:
     """The key of every evaluation's episodes and steps: ``PRNGKey(config.eval.seed)``."""
-    return jax.random.PRNGKey(config.eval.seed)
+    return jax.random.PRNGKey(opts.eval.seed)
 
 
-def evaluation_episodes(config, env, env_params, episodes: int | None = None):
+def evaluation_episodes(opts, env, env_params, episodes: int | None = None):
     """The `core.Episodes` the final evaluation (`final_evaluation`, the baselines' too) runs
     in `env`: ``config.eval.episodes`` (or `episodes`) drawn from `eval_key` with the
     evaluation's env params (`rollouts.draw_episodes`; the episode limit draws nothing)."""
-    n = int(episodes or config.eval.episodes)
-    return rollouts.draw_episodes(env, eval_params(config, env_params), eval_key(config), n)
+    n = int(episodes or opts.eval.episodes)
+    return rollouts.draw_episodes(env, eval_params(opts, env_params), eval_key(opts), n)
 
 
-def evaluate_policy(config, env, env_params, train_state, act_fn, episodes: int) -> dict:
+def evaluate_policy(opts, env, env_params, train_state, act_fn, episodes: int) -> dict:
 
-    params = eval_params(config, env_params)
+    params = eval_params(opts, env_params)
     records = rollouts.run_episodes(
         env,
         params,
-        make_policy(act_fn, train_state, config.eval.get("greedy", True)),
-        eval_key(config),
+        make_policy(act_fn, train_state, opts.eval.greedy),
+        eval_key(opts),
         episodes,
         params.max_steps,
     )
@@ -95,7 +95,7 @@ def evaluate_policy(config, env, env_params, train_state, act_fn, episodes: int)
 
 
 def policy_tables(
-    config,
+    opts,
     env,
     env_params,
     policy,
@@ -117,11 +117,9 @@ def policy_tables(
     `episode_set` (`core.Episodes`; `source`, what they are, goes into the tables'
     ``meta["episodes_file"]``). Tables printed and written by `write_tables`. Every trainer's
     final tables are these."""
-    episodes = (
-        episode_set.size if episode_set is not None else int(episodes or config.eval.episodes)
-    )
-    params = eval_params(config, env_params, max_steps)
-    key = eval_key(config)
+    episodes = episode_set.size if episode_set is not None else int(episodes or opts.eval.episodes)
+    params = eval_params(opts, env_params, max_steps)
+    key = eval_key(opts)
     state = None if policy_state is None else policy_state(episodes)
     t0 = time.perf_counter()
     learner = rollouts.run_episodes(
@@ -136,7 +134,7 @@ def policy_tables(
         )  # fmt: skip
     return write_tables(
         out,
-        name or config.model.variant,
+        name or opts.model.variant,
         learner,
         rw,
         env,
@@ -149,7 +147,7 @@ def policy_tables(
 
 
 def final_evaluation(
-    config,
+    opts,
     env,
     env_params,
     train_state,
@@ -167,9 +165,9 @@ def final_evaluation(
     """The imitation learner's `policy_tables` (beside the random walk). With `train_env`
     and ``config.eval.train_episodes > 0`` the learner also runs on the training rooms
     (``tables["train_rooms"]``: SR, SPL, action accuracy), printed beside."""
-    policy = make_policy(act_fn, train_state, config.eval.get("greedy", True))
+    policy = make_policy(act_fn, train_state, opts.eval.greedy)
     tables = policy_tables(
-        config,
+        opts,
         env,
         env_params,
         policy,
@@ -181,10 +179,10 @@ def final_evaluation(
         episode_set=episode_set,
         source=source,
     )
-    n_train = int(config.eval.get("train_episodes", 0))
+    n_train = int(opts.eval.train_episodes)
     if train_env is not None and n_train:
-        params = eval_params(config, env_params, max_steps)
-        key = eval_key(config)
+        params = eval_params(opts, env_params, max_steps)
+        key = eval_key(opts)
         rec = rollouts.run_episodes(train_env, params, policy, key, n_train, params.max_steps)
         seen = rollouts.summary_tables(rec, train_env.bank)["overall"]
         tables["train_rooms"] = {k: float(seen[k]) for k in ("sr", "spl", "action_accuracy")}
@@ -200,7 +198,7 @@ def final_evaluation(
 
 
 def probe_evaluation(
-    config,
+    opts,
     env,
     env_params,
     policy_of,
@@ -216,8 +214,8 @@ def probe_evaluation(
     loses SR and accuracy when the goal is shuffled; one that lives on the previous action
     loses them when it is hidden. `episode_set`: given episodes instead."""
 
-    params = eval_params(config, env_params)
-    key = eval_key(config)
+    params = eval_params(opts, env_params)
+    key = eval_key(opts)
     if episode_set is not None:
         episodes = episode_set.size
     rows = {}

@@ -27,9 +27,10 @@ import numpy as np
 from PIL import Image, ImageDraw, ImageFont, ImageSequence
 
 from neonav_jax.config import read_config
-from neonav_jax.env import EnvParams, core
+from neonav_jax.env import core
 from neonav_jax.evaluation import policy as evaluation
 from neonav_jax.evaluation.workdir import Restore
+from neonav_jax.options import decode
 
 __all__ = [
     "record_episodes",
@@ -339,23 +340,23 @@ def workdir_videos(
     (``config.eval.seed + 1``) of `experiments.evaluate`'s strip, so its first episodes are
     the strip's. Default folder: ``W/eval/<split>-step<N>-max<M>/videos``."""
     workdir = Path(workdir)
-    config = read_config(workdir)
-    env_params = EnvParams(**config.env_params.to_dict())
-    max_steps = int(max_steps or config.eval.max_steps)
-    params = evaluation.eval_params(config, env_params, max_steps)
-    r = restore(config, workdir, split, env_params, checkpoint)
+    opts = decode(read_config(workdir))
+    env_params = opts.env_params
+    max_steps = int(max_steps or opts.eval.max_steps)
+    params = evaluation.eval_params(opts, env_params, max_steps)
+    r = restore(opts, workdir, split, env_params, checkpoint)
     if out_dir is None:
         out_dir = workdir / "eval" / f"{split}-step{r.step}-max{max_steps}" / "videos"
     return write_episode_videos(
         r.env,
         params,
         r.policy,
-        jax.random.PRNGKey(config.eval.seed + 1),
+        jax.random.PRNGKey(opts.eval.seed + 1),
         num_episodes,
         max_steps,
         out_dir,
         fmt=fmt,
         fps=fps,
         policy_state=None if r.policy_state is None else r.policy_state(num_episodes),
-        title=f"{config.model.variant} (checkpoint {r.step})",
+        title=f"{opts.model.variant} (checkpoint {r.step})",
     )

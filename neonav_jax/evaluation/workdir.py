@@ -21,9 +21,9 @@ import jax
 
 from neonav_jax import rollouts
 from neonav_jax.config import read_config
-from neonav_jax.env import EnvConfig, EnvParams
 from neonav_jax.env import episodes as episode_files
 from neonav_jax.evaluation import policy as evaluation
+from neonav_jax.options import decode, derive
 
 __all__ = ["Restore", "Restored", "evaluate_run", "evaluate_workdir"]
 
@@ -96,14 +96,13 @@ def evaluate_workdir(
     episodes, on its split, into ``...-episodes-<file stem>/``; a file that is malformed or
     does not fit the run's env is an `EpisodeFileError`."""
     spec, split = _episode_file(episodes_file, split, episodes)
-    config = read_config(workdir)
+    opts = decode(read_config(workdir))
     suffix = ""
-    if greedy is not None and greedy != config.eval.get("greedy", True):
-        with config.unlocked():
-            config.eval.greedy = bool(greedy)
+    if greedy is not None and greedy != opts.eval.greedy:
+        opts = derive(opts, eval={"greedy": bool(greedy)})
         suffix = "-greedy" if greedy else "-sampled"
     return evaluate_run(
-        config,
+        opts,
         workdir,
         restore=restore,
         checkpoint=checkpoint,
@@ -118,7 +117,7 @@ def evaluate_workdir(
 
 
 def evaluate_run(
-    config,
+    opts,
     workdir: Path,
     *,
     restore: Restore,
@@ -132,13 +131,13 @@ def evaluate_run(
     suffix: str = "",
 ) -> Path:
     """`evaluate_workdir` of a config already read (`spec`: a read episode file)."""
-    env_params = EnvParams(**config.env_params.to_dict())
-    r = restore(config, Path(workdir), split, env_params, checkpoint)
+    env_params = opts.env_params
+    r = restore(opts, Path(workdir), split, env_params, checkpoint)
     episode_set = None if spec is None else episode_files.resolve(spec, r.env)
-    max_steps = int(max_steps or config.eval.max_steps)
+    max_steps = int(max_steps or opts.eval.max_steps)
     out = Path(workdir) / "eval" / f"{split}-step{r.step}-max{max_steps}{suffix}{_suffix_of(spec)}"
     evaluation.policy_tables(
-        config,
+        opts,
         r.env,
         env_params,
         r.policy,
@@ -155,24 +154,24 @@ def evaluate_run(
         if r.probe is None:
             raise ValueError(f"{workdir}: probes need a learner that takes a goal (imitation)")
         evaluation.probe_evaluation(
-            config,
+            opts,
             r.env,
             env_params.replace(max_steps=max_steps),
             r.probe,
             out,
-            int(episodes or config.eval.episodes),
+            int(episodes or opts.eval.episodes),
             episode_set=episode_set,
         )
         print((out / "probes.md").read_text())
     if strip and r.strips:
-        params = evaluation.eval_params(config, env_params, max_steps)
+        params = evaluation.eval_params(opts, env_params, max_steps)
         trace = evaluation.rollout_trace(
-            r.env, params, r.policy, jax.random.PRNGKey(config.eval.seed + 1), strip, max_steps
+            r.env, params, r.policy, jax.random.PRNGKey(opts.eval.seed + 1), strip, max_steps
         )
         evaluation.draw_strip(r.env.bank, trace, out / "strip.png")
     (out / "checkpoint.json").write_text(
         json.dumps(
-            {"step": r.step, **dataclasses.asdict(EnvConfig(**config.env.to_dict()))},
+            {"step": r.step, **dataclasses.asdict(opts.env)},
             default=str,
         )
     )

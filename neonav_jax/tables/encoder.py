@@ -29,6 +29,7 @@ heads) loads it instead of pretraining again.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import inspect
 import shutil
@@ -42,8 +43,9 @@ import jax.numpy as jnp
 import optax
 from tqdm.auto import tqdm
 
-from neonav_jax.env import EnvConfig, EnvParams, NavEnv, render_cache
+from neonav_jax.env import NavEnv, render_cache
 from neonav_jax.models.neonav import IMAGENET_MEAN, IMAGENET_STD, normalize_images
+from neonav_jax.options import Features
 from neonav_jax.scenes.categories import CATEGORIES
 from neonav_jax.tables import encoder_file, world
 
@@ -79,7 +81,7 @@ RECIPES = ("random", "imitation", "dense", "file")
 
 # ----------------------------------------------------------------------------- recipes
 def make_encoder(
-    config, workdir: Path | None, train_env=None, env_params=None, *, imitation_phase=None
+    opts, workdir: Path | None, train_env=None, env_params=None, *, imitation_phase=None
 ) -> Encoder:
     """The run's frozen encoder: loaded from ``<workdir>/encoder.msgpack`` when a previous
     run of this workdir made it, else made by ``config.features.encoder`` and saved there.
@@ -87,29 +89,29 @@ def make_encoder(
     The "imitation" recipe trains the imitation learner, a layer above this one: the trainer
     hands its phase in as ``imitation_phase(config, module, phase_dir) -> Encoder``
     (`train.imitation.encoder_phase.train_phase`)."""
-    module = backbone_of(config)
-    size = config.env.image_size
+    module = backbone_of(opts)
+    size = opts.env.image_size
     path = Path(workdir) / ENCODER_FILE if workdir is not None else None
     if path is not None and path.exists():
-        enc, meta = load_encoder(path, module, size, project_dim(config))
+        enc, meta = load_encoder(path, module, size, project_dim(opts))
         if "architecture" in meta:  # older workdirs' files name none; their shapes checked
-            check_architecture(path, meta, config)
+            check_architecture(path, meta, opts)
         print(f"encoder: {meta['recipe']} (loaded from {path})", flush=True)
         return enc
-    recipe = config.features.encoder
+    recipe = opts.features.encoder
     if recipe not in RECIPES:
         raise ValueError(f"features.encoder must be one of {RECIPES}, got {recipe!r}")
     if recipe == "file":
-        enc, meta = read_shipped(config)
+        enc, meta = read_shipped(opts)
         if path is not None:
-            shutil.copyfile(config.features.encoder_file, path)
+            shutil.copyfile(opts.features.encoder_file, path)
         return enc
-    if project_dim(config):
+    if project_dim(opts):
         raise EncoderError(
-            f"features.project_dim={project_dim(config)} belongs to a shipped file: make one "
+            f"features.project_dim={project_dim(opts)} belongs to a shipped file: make one "
             "with `python -m experiments.make_encoder` and read it with features.encoder=file"
         )
-    key = jax.random.fold_in(jax.random.PRNGKey(encoder_seed(config)), 0xE0C)
+    key = jax.random.fold_in(jax.random.PRNGKey(encoder_seed(opts)), 0xE0C)
     t0 = time.perf_counter()
     cached = None
     if recipe == "random":
@@ -120,12 +122,12 @@ def make_encoder(
                 "features.encoder=imitation trains an imitation phase: run it with "
                 "`python -m experiments.train` (the imitation trainer hands the phase in)"
             )
-        enc = imitation_phase(config, module, Path(workdir) / "encoder_phase")
+        enc = imitation_phase(opts, module, Path(workdir) / "encoder_phase")
     else:
-        if train_env is None or config.features.get("pretrain_procedural_per_type", 0):
-            train_env = pretrain_env(config)
-        params = env_params or EnvParams(**config.env_params.to_dict())
-        cached = dense_cache_path(config, train_env, params)
+        if train_env is None or opts.features.pretrain_procedural_per_type:
+            train_env = pretrain_env(opts)
+        params = env_params or opts.env_params
+        cached = dense_cache_path(opts, train_env, params)
         if cached is not None and cached.exists():
             try:
                 enc, meta = load_encoder(cached, module, size)  # made without a projection
@@ -136,8 +138,8 @@ def make_encoder(
                 if path is not None:
                     shutil.copyfile(cached, path)
                 return enc
-        enc = pretrain_dense(config, module, train_env, params, key)
-    meta = encoder_meta(config, time.perf_counter() - t0)
+        enc = pretrain_dense(opts, module, train_env, params, key)
+    meta = encoder_meta(opts, time.perf_counter() - t0)
     if recipe == "dense" and cached is not None:
         try:
             save_encoder(cached, enc, meta)
@@ -148,40 +150,44 @@ def make_encoder(
     return enc
 
 
-def encoder_meta(config, seconds: float) -> dict:
+def encoder_meta(opts, seconds: float) -> dict:
     """What an encoder file records beside its weights: the recipe and its settings, the
     rooms it saw, the architecture (`architecture_of`) and the time it took."""
-    f = config.features
+    f = opts.features
     return {
         "recipe": f.encoder,
-        "settings": {k: f[k] for k in sorted(f) if k.startswith("pretrain_") or k == "dense_grid"},
-        "rooms": config.data.train_split,
-        "seed": encoder_seed(config),
-        "architecture": architecture_of(config),
+        "settings": recipe_settings(f),
+        "rooms": opts.data.train_split,
+        "seed": encoder_seed(opts),
+        "architecture": architecture_of(opts),
         "seconds": round(seconds, 1),
     }
 
 
-def pretrain_env(config):
+def recipe_settings(f: Features) -> dict:
+    """The dense and imitation recipes' settings: the ``pretrain_*`` fields and the grid."""
+    keep = lambda k: k.startswith("pretrain_") or k == "dense_grid"  # noqa: E731
+    return {k: v for k, v in sorted(dataclasses.asdict(f).items()) if keep(k)}
+
+
+def pretrain_env(opts):
     """The dense recipe's rooms: ``data.train_split`` plus, when
     ``features.pretrain_procedural_per_type`` is N > 0, N procedural rooms of each type (for
     the encoder alone: `world.build_env` of the heads never sees them). Views of procedural
     rooms are ray cast as drawn, not tabled."""
-    n = int(config.features.get("pretrain_procedural_per_type", 0))
+    n = int(opts.features.pretrain_procedural_per_type)
     if not n:
-        return world.build_env(config.copy_and_resolve_references(), config.data.train_split)
-    data = config.data.copy_and_resolve_references()
-    with data.unlocked():
-        data.procedural_per_type = data.get("procedural_per_type", 0) + n
-    bank = world.build_bank(data, data.train_split, encoder_seed(config))
-    return NavEnv(bank, EnvConfig(**config.env.to_dict()))
+        return world.build_env(opts, opts.data.train_split)
+    data = dataclasses.replace(opts.data, procedural_per_type=opts.data.procedural_per_type + n)
+    bank = world.build_bank(data, data.train_split, encoder_seed(opts))
+    return NavEnv(bank, opts.env)
 
 
-def encoder_seed(config) -> int:
+def encoder_seed(opts) -> int:
     """The seed the encoder is made with: ``features.encoder_seed`` if the config has it (the
     frozen baselines: the imitation learners' encoder whatever their own seed), else
     ``config.seed``."""
-    return int(config.features.get("encoder_seed", config.seed))
+    return int(opts.encoder_seed)
 
 
 def encoder_code_files() -> list[Path]:
@@ -190,7 +196,7 @@ def encoder_code_files() -> list[Path]:
     return [Path(__file__), *sorted((models / "backbones").rglob("*.py")), models / "layers.py"]
 
 
-def dense_cache_path(config, train_env, env_params) -> Path | None:
+def dense_cache_path(opts, train_env, env_params) -> Path | None:
     """Where the render cache keeps the dense encoder of `config` (None: cache off).
 
     The key is the render key of the training rooms and camera (`render_cache.render_key`:
@@ -201,7 +207,7 @@ def dense_cache_path(config, train_env, env_params) -> Path | None:
     folder = render_cache.cache_dir()
     if folder is None:
         return None
-    f = config.features
+    f = opts.features
     code = hashlib.sha256()
     for src in encoder_code_files():
         code.update(src.read_bytes())
@@ -209,11 +215,11 @@ def dense_cache_path(config, train_env, env_params) -> Path | None:
     code.update(inspect.getsource(normalize_images).encode())
     code.update(repr((IMAGENET_MEAN, IMAGENET_STD)).encode())
     extra = {
-        "recipe": {k: f[k] for k in sorted(f) if k.startswith("pretrain_") or k == "dense_grid"},
-        "backbone": world.encoder_backbone(config),
-        "backbone_kwargs": config.model.backbone_kwargs.to_dict(),
-        "precision": config.get("precision", "float32"),
-        "seed": encoder_seed(config),
+        "recipe": recipe_settings(f),
+        "backbone": world.encoder_backbone(opts),
+        "backbone_kwargs": dict(opts.model.backbone_kwargs),
+        "precision": opts.precision,
+        "seed": encoder_seed(opts),
         "encoder_code": code.hexdigest(),
     }
     key = render_cache.render_key("dense_encoder", train_env, env_params, extra)
@@ -249,12 +255,12 @@ def dense_targets(depth: jax.Array, semantic: jax.Array, grid: int, max_depth: f
     return d.astype(jnp.float32), c.astype(jnp.int32)
 
 
-def _dense_data(config, env, env_params, key):
+def _dense_data(opts, env, env_params, key):
     """The views the dense recipe trains on (`dense_poses`): ``(rgb [n, S, S, 3] uint8,
     depth [n, G, G] f32, classes [n, G, G] int32)``."""
     seed = int(jax.random.randint(key, (), 0, 2**31 - 1))
-    idx = jnp.asarray(dense_poses(env, int(config.features.pretrain_views), seed))
-    grid, max_depth = config.features.dense_grid, float(env_params.max_depth)
+    idx = jnp.asarray(dense_poses(env, int(opts.features.pretrain_views), seed))
+    grid, max_depth = opts.features.dense_grid, float(env_params.max_depth)
 
     def one(i):
         rgb, depth, sem = env.render_pose(i[0], i[1:3], i[3], env_params)
@@ -264,19 +270,19 @@ def _dense_data(config, env, env_params, key):
     return jax.jit(lambda ix: jax.lax.map(one, ix, batch_size=256))(idx)
 
 
-def pretrain_dense(config, module: nn.Module, env, env_params, key) -> Encoder:
+def pretrain_dense(opts, module: nn.Module, env, env_params, key) -> Encoder:
     """Pretrain `module` on ``features.pretrain_views`` training views for
     ``features.pretrain_steps`` Adam steps of ``features.pretrain_batch`` views: MSE on the
     coarse depth plus cross-entropy on the cell categories (`dense_targets`)."""
-    f = config.features
-    params_env = env_params or EnvParams(**config.env_params.to_dict())
+    f = opts.features
+    params_env = env_params or opts.env_params
     k_data, k_init, k_head, k_steps = jax.random.split(key, 4)
     t0 = time.perf_counter()
-    rgb, depth, cls = _dense_data(config, env, params_env, k_data)
+    rgb, depth, cls = _dense_data(opts, env, params_env, k_data)
     print(f"encoder (dense): {rgb.shape[0]:,} training views rendered in "
           f"{time.perf_counter() - t0:.1f} s", flush=True)  # fmt: skip
     head = DenseHead(f.dense_grid, len(CATEGORIES) + 1)
-    backbone_vars = _init(module, k_init, config.env.image_size)
+    backbone_vars = _init(module, k_init, opts.env.image_size)
     head_params = jax.jit(head.init)(k_head, jnp.zeros((1, module.num_features)))["params"]
     params = {"backbone": backbone_vars["params"], "head": head_params}
     stats = backbone_vars.get("batch_stats", {})

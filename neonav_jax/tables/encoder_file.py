@@ -105,18 +105,18 @@ def fit_projection(enc: Encoder, env, env_params, k: int, views: int = 16384, se
     return Encoder(enc.module, {**enc.variables, "projection": proj}), kept
 
 
-def backbone_of(config) -> nn.Module:
+def backbone_of(opts) -> nn.Module:
     """The encoder's backbone (`world.encoder_backbone`: the variant's, unless
     ``config.features.backbone`` names one) at ``config.model.backbone_kwargs``."""
-    kwargs = config.model.backbone_kwargs.to_dict()
-    if config.get("precision", "float32") == "bfloat16":
+    kwargs = dict(opts.model.backbone_kwargs)
+    if opts.precision == "bfloat16":
         kwargs["dtype"] = jnp.bfloat16
-    return get_backbone(world.encoder_backbone(config), **kwargs)
+    return get_backbone(world.encoder_backbone(opts), **kwargs)
 
 
-def project_dim(config) -> int:
+def project_dim(opts) -> int:
     """K of the encoder's PCA projection (``features.project_dim``; 0: none)."""
-    return int(config.features.get("project_dim", 0))
+    return int(opts.features.project_dim)
 
 
 def meta_architecture(path: Path) -> dict | None:
@@ -129,26 +129,26 @@ def meta_architecture(path: Path) -> dict | None:
         return None
 
 
-def architecture_of(config) -> dict:
+def architecture_of(opts) -> dict:
     """What an encoder file must match to serve `config`: the backbone's name, its kwargs
     (sequences as lists, as JSON has them) and the view size."""
     kwargs = {
         k: list(v) if isinstance(v, tuple | list) else v
-        for k, v in sorted(config.model.backbone_kwargs.to_dict().items())
+        for k, v in sorted(dict(opts.model.backbone_kwargs).items())
     }
     return {
-        "backbone": world.encoder_backbone(config),
+        "backbone": world.encoder_backbone(opts),
         "backbone_kwargs": kwargs,
-        "image_size": int(config.env.image_size),
-        "precision": config.get("precision", "float32"),
-        "project_dim": project_dim(config),
+        "image_size": int(opts.env.image_size),
+        "precision": opts.precision,
+        "project_dim": project_dim(opts),
     }
 
 
-def check_architecture(path: Path, meta: dict, config) -> None:
+def check_architecture(path: Path, meta: dict, opts) -> None:
     """Raise `EncoderError` naming both sides when the file at `path` (its `meta`) holds
     another architecture than `config` asks for."""
-    want, got = architecture_of(config), meta.get("architecture")
+    want, got = architecture_of(opts), meta.get("architecture")
     if got is None:
         raise EncoderError(
             f"{path} names no architecture (a workdir's encoder made before shipped files "
@@ -198,10 +198,10 @@ def load_encoder(
     return Encoder(module, variables), meta
 
 
-def read_shipped(config) -> tuple[Encoder, dict]:
+def read_shipped(opts) -> tuple[Encoder, dict]:
     """The encoder file ``config.features.encoder_file`` and its meta, checked against the
     architecture `config` asks for (`EncoderError` naming the file and what differs)."""
-    name = config.features.get("encoder_file", "")
+    name = opts.features.encoder_file
     if not name:
         raise EncoderError("features.encoder='file' needs features.encoder_file (a path)")
     path = Path(name)
@@ -211,19 +211,17 @@ def read_shipped(config) -> tuple[Encoder, dict]:
             "<config> --workdir <folder>` or point features.encoder_file at a shipped encoder"
         )
     arch = meta_architecture(path) or {}
-    k, k_file = project_dim(config), int(arch.get("project_dim", 0))
+    k, k_file = project_dim(opts), int(arch.get("project_dim", 0))
     # project_dim 0 reads a projected file's backbone alone (its full-width features)
     strip = k == 0 and k_file > 0
     if k_file != k and not strip:
-        check_architecture(path, {"architecture": arch}, config)  # names the difference
-    enc, meta = load_encoder(
-        path, backbone_of(config), config.env.image_size, k_file if strip else k
-    )
+        check_architecture(path, {"architecture": arch}, opts)  # names the difference
+    enc, meta = load_encoder(path, backbone_of(opts), opts.env.image_size, k_file if strip else k)
     if strip:
         enc = Encoder(enc.module, {n: v for n, v in enc.variables.items() if n != "projection"})
         meta = {**meta, "architecture": {**meta["architecture"], "project_dim": 0}}
         meta.pop("projection", None)
-    check_architecture(path, meta, config)
+    check_architecture(path, meta, opts)
     how = f"its {enc.dim}-D backbone alone" if strip else "shipped"
     print(f"encoder: {meta['recipe']} ({how}, {path})", flush=True)
     return enc, meta
@@ -233,17 +231,17 @@ def file_sha256(path: Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
-def read_exported(config, folder: Path) -> Encoder:
+def read_exported(opts, folder: Path) -> Encoder:
     """The shipped encoder an exported policy in `folder` was trained on: its
     ``features.encoder_file``, checked against the bytes ``export.json`` recorded (another
     file there would give the heads other features: an `EncoderError` naming both)."""
-    enc, _ = read_shipped(config)
+    enc, _ = read_shipped(opts)
     export = Path(folder) / "export.json"
     want = json.loads(export.read_text()).get("encoder_sha256") if export.exists() else None
-    got = file_sha256(config.features.encoder_file)
+    got = file_sha256(opts.features.encoder_file)
     if want is not None and want != got:
         raise EncoderError(
-            f"{config.features.encoder_file} is not the encoder {folder} was trained on "
+            f"{opts.features.encoder_file} is not the encoder {folder} was trained on "
             f"(sha256 {got[:12]}, export.json says {want[:12]}); restore that file or retrain"
         )
     return enc

@@ -16,7 +16,7 @@ from neonav_jax.tables import encoder, world
 __all__ = ["feature_world", "learner_env"]
 
 
-def feature_world(config, workdir: Path, resume: bool = True, *, imitation_phase=None):
+def feature_world(opts, workdir: Path, resume: bool = True, *, imitation_phase=None):
     """The frozen-feature path's world: phase one makes the encoder (or loads the one this
     workdir made), then every training and held-out view is encoded once.
     Returns ``(train_env, test_env, env_params)`` as `world.build_world` does.
@@ -24,30 +24,30 @@ def feature_world(config, workdir: Path, resume: bool = True, *, imitation_phase
     if not resume:  # a new config in this workdir: its encoder is not ours
         (workdir / encoder.ENCODER_FILE).unlink(missing_ok=True)
         shutil.rmtree(workdir / "encoder_phase", ignore_errors=True)
-    params = EnvParams(**config.env_params.to_dict())
+    params = opts.env_params
     pixels = None
-    dense = config.features.encoder == "dense"
+    dense = opts.features.encoder == "dense"
     if dense and not (workdir / encoder.ENCODER_FILE).exists():
-        pixels = encoder.pretrain_env(config)  # the heads' rooms (view table), or more
-    enc = encoder.make_encoder(config, workdir, pixels, params, imitation_phase=imitation_phase)
-    train_env = world.build_feature_env(config, config.data.train_split, enc, params)
-    test_env = world.build_feature_env(config, config.data.test_split, enc, params)
+        pixels = encoder.pretrain_env(opts)  # the heads' rooms (view table), or more
+    enc = encoder.make_encoder(opts, workdir, pixels, params, imitation_phase=imitation_phase)
+    train_env = world.build_feature_env(opts, opts.data.train_split, enc, params)
+    test_env = world.build_feature_env(opts, opts.data.test_split, enc, params)
     return train_env, test_env, params
 
 
-def learner_env(config, workdir: Path, split: str, env_params: EnvParams):
+def learner_env(opts, workdir: Path, split: str, env_params: EnvParams):
     """The env an imitation run's learner acts in on `split`: the pixel env end to end; on
     the frozen path the feature table of the run's own encoder (``<workdir>/encoder.msgpack``,
     its features of `split` made again, or read from the render cache)."""
-    if not world.frozen_features(config):
-        return world.build_env(config, split)
-    if not (Path(workdir) / encoder.ENCODER_FILE).exists() and config.features.encoder == "file":
-        enc = encoder.read_exported(config, workdir)  # an exported policy: the shipped file
-        return world.build_feature_env(config, split, enc, env_params)
+    if not world.frozen_features(opts):
+        return world.build_env(opts, split)
+    if not (Path(workdir) / encoder.ENCODER_FILE).exists() and opts.features.encoder == "file":
+        enc = encoder.read_exported(opts, workdir)  # an exported policy: the shipped file
+        return world.build_feature_env(opts, split, enc, env_params)
     if not (Path(workdir) / encoder.ENCODER_FILE).exists():
         raise encoder.EncoderError(
             f"{Path(workdir) / encoder.ENCODER_FILE} is missing: this frozen-feature run's "
             "encoder is gone; rerun the training command on this workdir to make it again"
         )
-    enc = encoder.make_encoder(config, workdir)  # loads <workdir>/encoder.msgpack
-    return world.build_feature_env(config, split, enc, env_params)
+    enc = encoder.make_encoder(opts, workdir)  # loads <workdir>/encoder.msgpack
+    return world.build_feature_env(opts, split, enc, env_params)

@@ -13,9 +13,10 @@ from __future__ import annotations
 import jax
 
 from neonav_jax.config import ConfigError
-from neonav_jax.env import EnvConfig, EnvParams, NavEnv
+from neonav_jax.env import EnvParams, NavEnv
 from neonav_jax.models import VARIANTS
 from neonav_jax.models.backbones import num_features
+from neonav_jax.options import Data
 from neonav_jax.scenes import ROOM_TYPES, compile_bank, concat_banks, load_ithor
 from neonav_jax.scenes.procedural import sample_rooms
 from neonav_jax.tables.features import FeatureTableEnv, FeatureTableTooLarge, build_feature_table
@@ -33,16 +34,16 @@ __all__ = [
 ]
 
 
-def build_bank(data_cfg, split: str, seed: int = 0):
+def build_bank(data: Data, split: str, seed: int = 0):
     """The iTHOR rooms of `split` (optionally the first few per room type), compiled; on the
-    training split plus `data_cfg.procedural_per_type` procedural rooms of each type."""
-    types = tuple(data_cfg.room_types) or None
+    training split plus `data.procedural_per_type` procedural rooms of each type."""
+    types = tuple(data.room_types) or None
     rooms = load_ithor(split=split, room_types=types)
-    if data_cfg.get("max_scenes_per_type", 0):
-        rooms = _per_type_prefix(rooms, data_cfg.max_scenes_per_type)
+    if data.max_scenes_per_type:
+        rooms = _per_type_prefix(rooms, data.max_scenes_per_type)
     bank = compile_bank(rooms)
-    n_proc = data_cfg.get("procedural_per_type", 0)
-    if n_proc and split == data_cfg.train_split:
+    n_proc = data.procedural_per_type
+    if n_proc and split == data.train_split:
         key = jax.random.PRNGKey(seed)
         extra = [
             sample_rooms(jax.random.fold_in(key, i), n_proc, t)
@@ -61,38 +62,38 @@ def _per_type_prefix(rooms, n):
     return keep
 
 
-def with_view_table(env: NavEnv, config, params: EnvParams):
+def with_view_table(env: NavEnv, opts, params: EnvParams):
     """`env` looking its observations up in a view table (`views.ViewTableEnv`, rendered on
     first use with `params`' camera) when ``config.view_table``, else `env` itself. A table
     over ``config.view_table_max_mb`` is a `ConfigError` that names the size it needs."""
-    if not config.get("view_table", False):
+    if not opts.view_table:
         return env
-    mb = config.get("view_table_max_mb", None)
+    mb = opts.view_table_max_mb
     try:
         return ViewTableEnv(env, params, max_bytes=None if mb is None else int(mb * 2**20))
     except ViewTableTooLarge as e:  # a config choice: exit 2 with the message, no traceback
         raise ConfigError(f"config.view_table: {e}") from e
 
 
-def build_env(config, split: str):
+def build_env(opts, split: str):
     """One split's `NavEnv` (``config.env`` holds its `EnvConfig` fields), its views looked
     up in a table when ``config.view_table`` (`with_view_table`)."""
-    env = NavEnv(build_bank(config.data, split, config.seed), EnvConfig(**config.env.to_dict()))
-    return with_view_table(env, config, EnvParams(**config.env_params.to_dict()))
+    env = NavEnv(build_bank(opts.data, split, opts.seed), opts.env)
+    return with_view_table(env, opts, opts.env_params)
 
 
-def frozen_features(config) -> bool:
+def frozen_features(opts) -> bool:
     """Whether `config` trains heads on a frozen encoder's feature table."""
-    return bool(config.get("features", {}).get("frozen", False))
+    return bool(opts.features.frozen)
 
 
-def build_feature_env(config, split: str, encoder, params: EnvParams | None = None):
+def build_feature_env(opts, split: str, encoder, params: EnvParams | None = None):
     """One split's `FeatureTableEnv`: its views encoded once by `encoder`
     (`train.encoder.Encoder`), loaded from the render cache when the same encoder made them
     before. A table over ``config.features.max_mb`` is a `ConfigError` naming its size."""
-    params = params or EnvParams(**config.env_params.to_dict())
-    env = NavEnv(build_bank(config.data, split, config.seed), EnvConfig(**config.env.to_dict()))
-    f = config.features
+    params = params or opts.env_params
+    env = NavEnv(build_bank(opts.data, split, opts.seed), opts.env)
+    f = opts.features
     try:
         table = build_feature_table(
             env,
@@ -109,7 +110,7 @@ def build_feature_env(config, split: str, encoder, params: EnvParams | None = No
     return FeatureTableEnv(env, table)
 
 
-def build_world(config):
+def build_world(opts):
     """Train and test environments (same config, different banks) and their shared params.
 
     `config.env` holds `EnvConfig` fields (static: renderer, image size, headings, success
@@ -117,29 +118,29 @@ def build_world(config):
     With ``config.view_table`` both look their views up in a table (`with_view_table`),
     each rendered the first time an episode runs in it.
     """
-    env_cfg = EnvConfig(**config.env.to_dict())
-    train_env = NavEnv(build_bank(config.data, config.data.train_split, config.seed), env_cfg)
-    test_env = NavEnv(build_bank(config.data, config.data.test_split), env_cfg)
-    params = EnvParams(**config.env_params.to_dict())
+    env_cfg = opts.env
+    train_env = NavEnv(build_bank(opts.data, opts.data.train_split, opts.seed), env_cfg)
+    test_env = NavEnv(build_bank(opts.data, opts.data.test_split), env_cfg)
+    params = opts.env_params
     return (
-        with_view_table(train_env, config, params),
-        with_view_table(test_env, config, params),
+        with_view_table(train_env, opts, params),
+        with_view_table(test_env, opts, params),
         params,
     )
 
 
-def encoder_backbone(config) -> str:
+def encoder_backbone(opts) -> str:
     """The frozen encoder's backbone name: ``config.features.backbone`` where set (the
     baselines read the imitation learners' encoder), else the imitation variant's own."""
-    name = config.get("features", {}).get("backbone")
-    return name or VARIANTS[config.model.variant].backbone
+    name = opts.features.backbone
+    return name or VARIANTS[opts.model.variant].backbone
 
 
-def feature_dim(config) -> int | None:
+def feature_dim(opts) -> int | None:
     """D of the frozen encoder's features on the frozen path (`encoder_backbone` at the
     config's width), None end to end."""
-    if not frozen_features(config):
+    if not frozen_features(opts):
         return None
-    if config.features.get("project_dim", 0):  # the encoder's PCA projection (encoder.py)
-        return int(config.features.project_dim)
-    return num_features(encoder_backbone(config), **config.model.backbone_kwargs.to_dict())
+    if opts.features.project_dim:  # the encoder's PCA projection (encoder.py)
+        return int(opts.features.project_dim)
+    return num_features(encoder_backbone(opts), **dict(opts.model.backbone_kwargs))

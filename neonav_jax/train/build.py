@@ -45,7 +45,7 @@ __all__ = [
 
 
 # ----------------------------------------------------------------------------- learner
-def build_learner(config):
+def build_learner(opts):
     """Model, pure `loss_fn` and `act_fn` closures, and the config's loss weights.
 
     `loss_fn(params, batch_stats, batch, key, weights) -> (J, (metrics, new_batch_stats))`;
@@ -53,20 +53,20 @@ def build_learner(config):
     reads ``obs["rgb"], obs["goal_rgb"]``, or on the frozen-feature path (`frozen_features`:
     the variant's heads without a backbone) ``obs["feat"], obs["goal_feat"]``.
     """
-    model_kwargs = config.model.kwargs.to_dict()
-    backbone_kwargs = config.model.backbone_kwargs.to_dict()
-    if config.precision == "bfloat16":
+    model_kwargs = dict(opts.model.kwargs)
+    backbone_kwargs = dict(opts.model.backbone_kwargs)
+    if opts.precision == "bfloat16":
         model_kwargs["dtype"] = jnp.bfloat16
         backbone_kwargs["dtype"] = jnp.bfloat16
-    frozen = frozen_features(config)
+    frozen = frozen_features(opts)
     if frozen:
-        model_kwargs["feature_dropout"] = float(config.features.dropout)
+        model_kwargs["feature_dropout"] = float(opts.features.dropout)
     model, loss_kwargs = build_variant(
-        config.model.variant, backbone_kwargs=backbone_kwargs, features=frozen, **model_kwargs
+        opts.model.variant, backbone_kwargs=backbone_kwargs, features=frozen, **model_kwargs
     )
     x_key, g_key = FEATURE_KEYS if frozen else ("rgb", "goal_rgb")
-    objective = losses.make_loss_fn(model, **loss_kwargs, **config.loss.kwargs.to_dict())
-    weights = losses.LossWeights.create(**config.loss.weights.to_dict())
+    objective = losses.make_loss_fn(model, **loss_kwargs, **dict(opts.loss.kwargs))
+    weights = losses.LossWeights.create(**dict(opts.loss.weights))
 
     def loss_fn(params, batch_stats, batch, key, weights):
         total, aux = objective(params, batch, key, weights, batch_stats)
@@ -81,13 +81,13 @@ def build_learner(config):
     return model, loss_fn, act_fn, weights
 
 
-def create_train_state(model, config, key) -> TrainState:
-    tx = make_optimizer(config.optimizer)
+def create_train_state(model, opts, key) -> TrainState:
+    tx = make_optimizer(opts.optimizer)
 
     @jax.jit  # one program for init and the optimizer state, not hundreds of eager ones
     def create(key):
         variables = init_variables(
-            model, key, image_size=config.env.image_size, feature_dim=feature_dim(config)
+            model, key, image_size=opts.env.image_size, feature_dim=feature_dim(opts)
         )
         return TrainState.create(
             apply_fn=model.apply,
@@ -99,10 +99,10 @@ def create_train_state(model, config, key) -> TrainState:
     return create(key)
 
 
-def curriculum_of(config) -> tuple[int, int, int] | None:
+def curriculum_of(opts) -> tuple[int, int, int] | None:
     """``config.curriculum`` as `imitation.make_one_step` takes it (None when off)."""
-    cur = config.get("curriculum")
-    if cur is None or not cur.get("start", 0):
+    cur = opts.curriculum
+    if not cur.start:
         return None
     return int(cur.start), int(cur.final), int(cur.steps)
 

@@ -23,6 +23,7 @@ from pathlib import Path
 import jax
 
 from neonav_jax.config import read_config
+from neonav_jax.options import decode
 from neonav_jax.tables import encoder, params_file
 from neonav_jax.train import build
 from neonav_jax.train.checkpoint import Checkpointer
@@ -65,22 +66,22 @@ def export_policy(workdir: Path, out: Path, checkpoint: int | None = None) -> Pa
     """Write the shipped folder `out` from the imitation run in `workdir` (see the module
     docstring); returns `out`."""
     workdir, out = Path(workdir), Path(out)
-    config = read_config(workdir)
-    if config.get("trainer", "imitation") != "imitation":
-        raise PolicyError(f"{workdir}: only imitation runs export (trainer {config.trainer!r})")
-    model, *_ = build.build_learner(config)
-    like = build.create_train_state(model, config, jax.random.PRNGKey(0))
-    step, state = restore_train_state(workdir, like, checkpoint, config.keep_checkpoints)
+    opts = decode(read_config(workdir))
+    if opts.trainer != "imitation":
+        raise PolicyError(f"{workdir}: only imitation runs export (trainer {opts.trainer!r})")
+    model, *_ = build.build_learner(opts)
+    like = build.create_train_state(model, opts, jax.random.PRNGKey(0))
+    step, state = restore_train_state(workdir, like, checkpoint, opts.keep_checkpoints)
     out.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(workdir / "config.json", out / "config.json")
     tree = {"params": state.params, "batch_stats": state.batch_stats}
-    meta = {"step": step, "variant": config.model.variant, "frames": step * config.num_envs}
+    meta = {"step": step, "variant": opts.model.variant, "frames": step * opts.num_envs}
     params_file.write(out / POLICY_FILE, "policy", FORMAT, tree, meta)
-    if build.frozen_features(config) and config.features.encoder == "file":
+    if build.frozen_features(opts) and opts.features.encoder == "file":
         # the shipped encoder stays where it is, named by its path and bytes, not copied
-        meta["encoder_file"] = config.features.encoder_file
+        meta["encoder_file"] = opts.features.encoder_file
         meta["encoder_sha256"] = encoder.file_sha256(workdir / encoder.ENCODER_FILE)
-    elif build.frozen_features(config):
+    elif build.frozen_features(opts):
         shutil.copyfile(workdir / encoder.ENCODER_FILE, out / encoder.ENCODER_FILE)
     for name in ("tables.md", "tables.json"):
         if (workdir / "eval" / name).exists():

@@ -1,8 +1,8 @@
 """The one training driver: a run folder, a jitted chunk called in a loop, and what a run
 owes its user (resume, checkpoints, metrics, progress, a clean stop).
 
-    algo = imitation.algorithm(config, world)     # or rl.algorithm(...), sweep.algorithm(...)
-    result = loop.run(algo, config, Paths.single(workdir), resume=prepare_workdir(...))
+    algo = imitation.algorithm(opts, world)       # or rl.algorithm(...), sweep.algorithm(...)
+    result = loop.run(algo, opts, Paths.single(workdir), resume=prepare_workdir(...))
 
 What differs between imitation, the actor-critic baselines and a vmapped sweep is an
 `Algorithm` (docs/interfaces.md): pure functions over an explicit carry. The driver owns
@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 from tqdm.auto import tqdm
 
-from neonav_jax.config import ConfigError, to_json
+from neonav_jax.config import ConfigError
 from neonav_jax.train.checkpoint import Checkpointer
 from neonav_jax.train.writer import (
     MetricWriter,
@@ -111,22 +111,24 @@ class Paths:
 
 
 # ----------------------------------------------------------------------------- workdir
-def check_chunking(config) -> None:
+def check_chunking(opts) -> None:
     """total_steps, checkpoint_every (and eval_every) must be whole chunks."""
-    n = config.steps_per_chunk
+    n = opts.steps_per_chunk
     for key in ("total_steps", "checkpoint_every", "eval_every"):
-        if config.get(key, 0) % n:
+        if getattr(opts, key) % n:
             raise ConfigError(
-                f"config.{key}={config[key]} must be a multiple of config.steps_per_chunk={n}"
+                f"config.{key}={getattr(opts, key)} must be a multiple of "
+                f"config.steps_per_chunk={n}"
             )
 
 
-def prepare_workdir(config, workdir: Path, force: bool) -> bool:
-    """Write or check `config.json`; returns whether earlier checkpoints may be resumed."""
+def prepare_workdir(source: str, workdir: Path, force: bool) -> bool:
+    """Write or check `config.json` (`source`: the run's config as JSON, `Options.source`);
+    returns whether earlier checkpoints may be resumed."""
     workdir = Path(workdir)
     workdir.mkdir(parents=True, exist_ok=True)
     path = workdir / "config.json"
-    text = to_json(config)
+    text = source
     if path.exists() and path.read_text() != text:
         if not force:
             raise WorkdirError(
@@ -195,7 +197,7 @@ def _restore_or_wipe(ckpt: Checkpointer, algo: Algorithm, resume: bool, keep: in
 
 
 # ----------------------------------------------------------------------------- the loop
-def run(algo: Algorithm, config, paths: Paths, resume: bool, verbose: bool = True) -> Any:
+def run(algo: Algorithm, opts, paths: Paths, resume: bool, verbose: bool = True) -> Any:
     """Train `algo` to ``config.total_steps`` (resuming if `resume` and a checkpoint exists),
     then `algo.finish`. Returns its result, or ``{"interrupted_at": step}`` after Ctrl-C
     (in training: saved at the chunk's end; in the final evaluation: the last checkpoint is
@@ -204,15 +206,15 @@ def run(algo: Algorithm, config, paths: Paths, resume: bool, verbose: bool = Tru
     Raises `NonFiniteError` (a single run) when a metric stops being finite; the last good
     checkpoint is kept."""
     say = print if verbose else (lambda *a, **k: None)
-    check_chunking(config)
-    keep = config.keep_checkpoints
+    check_chunking(opts)
+    keep = opts.keep_checkpoints
     ckpt, start, carry = _restore_or_wipe(
         Checkpointer(paths.checkpoints, keep=keep), algo, resume, keep, say
     )
-    writers = [MetricWriter(d, tensorboard=config.tensorboard) for d in paths.runs]
+    writers = [MetricWriter(d, tensorboard=opts.tensorboard) for d in paths.runs]
     timing = writers[0] if Path(paths.timing) == Path(paths.runs[0]) else None
     timing = timing or MetricWriter(paths.timing, tensorboard=False)
-    final = start >= config.total_steps  # only the final evaluation is left to run
+    final = start >= opts.total_steps  # only the final evaluation is left to run
     for w in {id(w): w for w in (*writers, timing)}.values():
         w.truncate_after(start, final=final)
         w.truncate_after(start, "timing.jsonl", final=final)
@@ -222,7 +224,7 @@ def run(algo: Algorithm, config, paths: Paths, resume: bool, verbose: bool = Tru
             w.close()
         ckpt.close()
 
-    n_chunk, total = config.steps_per_chunk, config.total_steps
+    n_chunk, total = opts.steps_per_chunk, opts.total_steps
     bar = tqdm(
         total=total, initial=start, unit="step", dynamic_ncols=True, desc=algo.name,
         disable=not verbose,
@@ -261,11 +263,11 @@ def run(algo: Algorithm, config, paths: Paths, resume: bool, verbose: bool = Tru
             timing.write(step, rec, name="timing.jsonl")
             bar.update(n_chunk)
             bar.set_postfix(**algo.postfix(summaries[0]), fps=f"{fps:,.0f}")
-            due = config.eval_every and step % config.eval_every == 0 and step < total
+            due = opts.eval_every and step % opts.eval_every == 0 and step < total
             if algo.evaluate is not None and due:
                 for w, overall in zip(writers, algo.evaluate(carry), strict=True):
                     write_eval(w, step, overall)
-            if step % config.checkpoint_every == 0 or step == total:
+            if step % opts.checkpoint_every == 0 or step == total:
                 ckpt.save(step, algo.to_items(carry))
             if interrupt.hit:
                 if ckpt.latest_step() != step:

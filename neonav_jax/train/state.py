@@ -8,6 +8,8 @@ import jax.numpy as jnp
 import optax
 from flax.training import train_state
 
+from neonav_jax.options import Optimizer
+
 __all__ = ["TrainState", "lr_multiplier", "make_optimizer", "per_leaf_optimizer"]
 
 
@@ -17,7 +19,7 @@ class TrainState(train_state.TrainState):
     batch_stats: Any = None
 
 
-def lr_multiplier(cfg):
+def lr_multiplier(optimizer: Optimizer):
     """The learning-rate schedule of the `optimizer` group as a multiplier of its learning rate,
     ``step -> float``, or None when constant. Step t (0-based) is the t-th update:
 
@@ -26,7 +28,7 @@ def lr_multiplier(cfg):
     - cosine decay (``decay_steps = D > 0``): from 1 at t = 0 to 0.05 at t = D, then 0.05.
 
     Both together multiply."""
-    warm, decay = cfg.get("warmup_steps", 0), cfg.get("decay_steps", 0)
+    warm, decay = optimizer.warmup_steps, optimizer.decay_steps
     if not warm and not decay:
         return None
     cosine = optax.cosine_decay_schedule(1.0, decay, 0.05) if decay else None
@@ -42,18 +44,18 @@ def lr_multiplier(cfg):
     return multiplier
 
 
-def make_optimizer(cfg) -> optax.GradientTransformation:
-    """`cfg`: the config's `optimizer` group (name, learning_rate, momentum, weight_decay,
+def make_optimizer(optimizer: Optimizer) -> optax.GradientTransformation:
+    """`optimizer`: the config's `optimizer` group (name, learning_rate, momentum, weight_decay,
     grad_clip, warmup_steps, decay_steps). NeoNav's public code uses SGD with momentum 0.9.
 
-    `per_leaf_optimizer(cfg)` run on the parameters raveled into one vector (`optax.flatten`):
+    `per_leaf_optimizer(optimizer)` run on the parameters raveled into one vector (`optax.flatten`):
     the same elementwise maths (the clip's global norm sums in another order) in a third
     fewer ops for every training step to trace and compile (the tiny config's step: 11,442 ->
     7,938 StableHLO ops, compiled ~20 % faster on CPU). Its state holds the flat moments."""
-    return optax.flatten(per_leaf_optimizer(cfg))
+    return optax.flatten(per_leaf_optimizer(optimizer))
 
 
-def per_leaf_optimizer(cfg) -> optax.GradientTransformation:
+def per_leaf_optimizer(optimizer: Optimizer) -> optax.GradientTransformation:
     """The optimizer of `make_optimizer` on each parameter leaf: clip, SGD / Adam / AdamW
     and the schedule, chained.
 
@@ -61,23 +63,23 @@ def per_leaf_optimizer(cfg) -> optax.GradientTransformation:
     rate does: scaling the gradients before Adam would be mostly normalised away."""
     # inject_hyperparams keeps the learning rate in the optimizer state, so a sweep can vmap
     # over train states that differ only in it; the schedule stays a separate multiplier.
-    if cfg.name == "sgd":
+    if optimizer.name == "sgd":
         opt = optax.inject_hyperparams(optax.sgd)(
-            learning_rate=cfg.learning_rate, momentum=cfg.momentum or None
+            learning_rate=optimizer.learning_rate, momentum=optimizer.momentum or None
         )
-    elif cfg.name == "adam":
-        opt = optax.inject_hyperparams(optax.adam)(learning_rate=cfg.learning_rate)
+    elif optimizer.name == "adam":
+        opt = optax.inject_hyperparams(optax.adam)(learning_rate=optimizer.learning_rate)
     else:
         opt = optax.inject_hyperparams(optax.adamw)(
-            learning_rate=cfg.learning_rate, weight_decay=cfg.weight_decay
+            learning_rate=optimizer.learning_rate, weight_decay=optimizer.weight_decay
         )
     parts = []
-    if cfg.grad_clip:
-        parts.append(optax.clip_by_global_norm(cfg.grad_clip))
-    if cfg.name == "sgd" and cfg.weight_decay:
-        parts.append(optax.add_decayed_weights(cfg.weight_decay))
+    if optimizer.grad_clip:
+        parts.append(optax.clip_by_global_norm(optimizer.grad_clip))
+    if optimizer.name == "sgd" and optimizer.weight_decay:
+        parts.append(optax.add_decayed_weights(optimizer.weight_decay))
     parts.append(opt)
-    multiplier = lr_multiplier(cfg)
+    multiplier = lr_multiplier(optimizer)
     if multiplier is not None:
         parts.append(optax.scale_by_schedule(multiplier))
     return optax.chain(*parts)

@@ -14,6 +14,7 @@ import pytest
 
 from neonav_jax import rollouts
 from neonav_jax.env import EnvConfig, NavEnv, core, episodes
+from neonav_jax.options import decode
 from neonav_jax.scenes.bank import CELL_SIZE
 from neonav_jax.tables.features import FeatureTableEnv, build_feature_table
 from neonav_jax.tables.views import ViewTableEnv
@@ -259,8 +260,8 @@ def test_the_committed_files_are_what_the_evaluation_draws(name):
 
     c = load_config(ROOT / "experiments" / "configs" / "default.py")
     split = name.removesuffix(".json")
-    env = NavEnv(build.build_bank(c.data, split, c.seed), EnvConfig(**c.env.to_dict()))
-    drawn = evaluation.evaluation_episodes(c, env, EnvParams(**c.env_params.to_dict()))
+    env = NavEnv(build.build_bank(decode(c).data, split, c.seed), EnvConfig(**c.env.to_dict()))
+    drawn = evaluation.evaluation_episodes(decode(c), env, EnvParams(**c.env_params.to_dict()))
     want = episodes.document(env, drawn, {})["episodes"]
     assert _committed(name)["episodes"] == want
 

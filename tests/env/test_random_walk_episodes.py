@@ -13,6 +13,7 @@ import pytest
 from neonav_jax import evaluate, evaluation
 from neonav_jax.config import load_config
 from neonav_jax.env import EnvConfig, EnvParams, NavEnv
+from neonav_jax.options import decode
 from neonav_jax.train import build
 
 CONFIGS = Path(__file__).resolve().parents[2] / "experiments" / "configs"
@@ -34,7 +35,7 @@ def test_the_defaults_are_the_configs_draw(name):
     assert {k: getattr(cfg, k) for k in DRAW_FIELDS} == {
         k: getattr(default, k) for k in DRAW_FIELDS
     }
-    params = evaluation.eval_params(c, EnvParams(**c.env_params.to_dict()))
+    params = evaluation.eval_params(decode(c), EnvParams(**c.env_params.to_dict()))
     if name == "default.py":  # the claims' evaluation: 1000 episodes within 100 steps
         assert (c.eval.episodes, c.eval.max_steps) == (evaluate.EPISODES, evaluate.MAX_STEPS)
         assert params == EnvParams(max_steps=evaluate.MAX_STEPS)
@@ -45,7 +46,7 @@ def test_the_random_walk_runs_the_learners_episodes(tmp_path):
     `--config tiny.py` run the same episodes (scene, target, start, goal), and the walk's
     records are the table's random-walk records, episode by episode."""
     c = load_config(CONFIGS / "tiny.py")
-    env = NavEnv(build.build_bank(c.data, c.data.test_split), EnvConfig(**c.env.to_dict()))
+    env = NavEnv(build.build_bank(decode(c).data, c.data.test_split), EnvConfig(**c.env.to_dict()))
     state = types.SimpleNamespace(params=None, batch_stats=None)
 
     def act_fn(params, batch_stats, obs, prev_action):
@@ -53,7 +54,7 @@ def test_the_random_walk_runs_the_learners_episodes(tmp_path):
 
     env_params = EnvParams(**c.env_params.to_dict())
     out = tmp_path / "learner"
-    evaluation.final_evaluation(c, env, env_params, state, act_fn, out, verbose=False)
+    evaluation.final_evaluation(decode(c), env, env_params, state, act_fn, out, verbose=False)
     learner = json.loads((out / "episodes.json").read_text())
     table_walk = json.loads((out / "episodes_random_walk.json").read_text())
     rec = tmp_path / "walk.json"

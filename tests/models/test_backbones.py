@@ -9,19 +9,12 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 import pytest
+from fast_jit import jit
 
 from neonav_jax.models.backbones import get_backbone, num_features
 
 NAMES = ("resnet50", "resnest50", "csp_resnest50")
 TINY = dict(width=8, stage_sizes=(1, 1, 1, 1))
-# XLA's CPU compile of these many-layer graphs dominates test time; LLVM -O0 halves it.
-jit = functools.partial(
-    jax.jit,
-    compiler_options={
-        "xla_backend_optimization_level": 0,
-        "xla_llvm_disable_expensive_passes": True,
-    },
-)
 
 
 def n_params(tree) -> int:

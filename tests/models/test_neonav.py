@@ -8,6 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 import pytest
+from fast_jit import jit
 from flax.training import train_state
 
 from neonav_jax import losses
@@ -25,14 +26,6 @@ from neonav_jax.models.neonav import normalize_images
 SMALL = dict(latent_dim=8, hidden_dim=16, classifier_dims=(16, 16, 8))
 SMALL_DECONV = (16, 8, 8, 8, 8)
 TINY_BACKBONE = dict(width=4, stage_sizes=(1, 1, 1, 1))
-# XLA's CPU compile dominates these tests; LLVM -O0 roughly halves it (as test_backbones does).
-jit = functools.partial(
-    jax.jit,
-    compiler_options={
-        "xla_backend_optimization_level": 0,
-        "xla_llvm_disable_expensive_passes": True,
-    },
-)
 
 
 def fast_init(model, size=32):

@@ -17,6 +17,7 @@ import orbax.checkpoint as ocp
 import pytest
 
 from neonav_jax.config import apply_overrides, load_config, validate
+from neonav_jax.options import decode
 from neonav_jax.train.actor_critic import baselines, rl
 from neonav_jax.train.imitation import trainer
 from neonav_jax.train.loop import WorkdirError
@@ -127,8 +128,8 @@ def test_baseline_matches_golden_and_resumes_exactly(tmp_path):
     baselines.train_and_evaluate_rl(c, b)
     assert (a / "metrics.jsonl").read_text() == (b / "metrics.jsonl").read_text()
     assert _same_tree(_train_state(a / "checkpoints"), _train_state(b / "checkpoints"))
-    pa, _ = rl.restore_policy(c, a)
-    pb, step = rl.restore_policy(c, b)
+    pa, _ = rl.restore_policy(decode(c), a)
+    pb, step = rl.restore_policy(decode(c), b)
     assert step == c.total_steps and _same_tree(pa.variables, pb.variables)
     with pytest.raises(WorkdirError):  # another config in the same workdir is refused
         baselines.train_and_evaluate_rl(apply_overrides(c, ["seed=1"]), b)

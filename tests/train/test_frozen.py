@@ -16,6 +16,7 @@ import pytest
 from neonav_jax.config import ConfigError, apply_overrides, load_config, validate
 from neonav_jax.env import EnvParams
 from neonav_jax.env.api import uniform_cell
+from neonav_jax.options import decode
 from neonav_jax.tables import encoder
 from neonav_jax.tables.features import FeatureTableEnv, FeatureTableTooLarge, build_feature_table
 from neonav_jax.train import build, imitation, loop
@@ -37,8 +38,8 @@ def tiny_frozen(*extra: str):
 def world(tmp_path_factory):
     cfg = tiny_frozen()
     wd = tmp_path_factory.mktemp("enc")
-    enc = encoder.make_encoder(cfg, wd)
-    train_env, test_env, params = trainer.feature_world(cfg, wd)
+    enc = encoder.make_encoder(decode(cfg), wd)
+    train_env, test_env, params = trainer.feature_world(decode(cfg), wd)
     return cfg, enc, train_env, test_env, params
 
 
@@ -88,13 +89,13 @@ def test_float32_table_matches_the_encoder_and_the_budget_is_enforced(world):
         )
     small = tiny_frozen("features.max_mb=0.01")
     with pytest.raises(ConfigError, match=r"config.features: the feature table would need"):
-        build.build_feature_env(small, "train", enc, params)
+        build.build_feature_env(decode(small), "train", enc, params)
 
 
 def test_a_training_step_moves_the_heads_and_never_the_encoder(world):
     cfg, enc, train_env, _, params = world
-    model, loss_fn, act_fn, weights = build.build_learner(cfg)
-    state = build.create_train_state(model, cfg, jax.random.PRNGKey(0))
+    model, loss_fn, act_fn, weights = build.build_learner(decode(cfg))
+    state = build.create_train_state(model, decode(cfg), jax.random.PRNGKey(0))
     assert "backbone" not in state.params  # no encoder parameter is trained at all
     before_heads = jax.tree_util.tree_map(np.array, state.params)
     carry = imitation.init_carry(train_env, params, state, jax.random.PRNGKey(1), cfg.num_envs)
@@ -109,7 +110,7 @@ def test_a_training_step_moves_the_heads_and_never_the_encoder(world):
     # The encoder is still the recipe's, drawn afresh from its seed (a random backbone), not
     # only itself; the table the steps read holds that encoder's features of the views,
     # encoded here directly (the first free cell of two rooms, two headings).
-    key = jax.random.fold_in(jax.random.PRNGKey(encoder.encoder_seed(cfg)), 0xE0C)
+    key = jax.random.fold_in(jax.random.PRNGKey(encoder.encoder_seed(decode(cfg))), 0xE0C)
     drawn = encoder._init(enc.module, key, cfg.env.image_size)
     differ = jax.tree_util.tree_map(lambda x, y: not np.array_equal(x, y), drawn, enc.variables)
     moved = [jax.tree_util.keystr(k) for k, v in jax.tree_util.tree_leaves_with_path(differ) if v]
@@ -162,7 +163,7 @@ def test_a_resumed_frozen_run_equals_the_uninterrupted_one(tiny_run, tmp_path, m
 
     like = {
         "train_state": build.create_train_state(
-            build.build_learner(cfg)[0], cfg, jax.random.PRNGKey(0)
+            build.build_learner(decode(cfg))[0], decode(cfg), jax.random.PRNGKey(0)
         )
     }
     equal = lambda p, q: all(
@@ -190,7 +191,7 @@ def test_bad_encoder_files_are_refused_by_name(world, tmp_path):
     with pytest.raises(encoder.EncoderError, match=rf"{path.name} is not a readable encoder"):
         encoder.load_encoder(path, enc.module, cfg.env.image_size)
     encoder.save_encoder(path, enc, {"recipe": "random"})
-    other = encoder.backbone_of(tiny_frozen("model.variant=improved"))  # CSP, not a ResNet
+    other = encoder.backbone_of(decode(tiny_frozen("model.variant=improved")))  # CSP, not a ResNet
     with pytest.raises(encoder.EncoderError, match="another encoder than the config's"):
         encoder.load_encoder(path, other, cfg.env.image_size)
 
@@ -269,7 +270,7 @@ def test_a_dense_encoder_trains_once_per_recipe_and_is_then_read_from_the_cache(
     monkeypatch.setenv("NEONAV_JAX_VIEW_CACHE", str(tmp_path / "cache"))
     recipe = ("features.encoder=dense", "features.pretrain_views=64", "features.pretrain_batch=8")
     cfg = tiny_frozen(*recipe, "features.pretrain_steps=30")
-    rgb, d, cls = encoder._dense_data(cfg, train_env.env, params, jax.random.PRNGKey(0))
+    rgb, d, cls = encoder._dense_data(decode(cfg), train_env.env, params, jax.random.PRNGKey(0))
     assert rgb.shape == (64, 32, 32, 3) and d.shape == cls.shape == (64, 8, 8)
     assert cfg.features.dense_grid == 8
     assert 0 <= float(d.min()) and float(d.max()) <= 1 and int(cls.max()) > 3
@@ -280,9 +281,9 @@ def test_a_dense_encoder_trains_once_per_recipe_and_is_then_read_from_the_cache(
     monkeypatch.setattr(
         encoder, "pretrain_dense", lambda *a, **k: made.append(1) or pretrain(*a, **k)
     )
-    first = encoder.make_encoder(cfg, tmp_path / "a", train_env.env, params)
+    first = encoder.make_encoder(decode(cfg), tmp_path / "a", train_env.env, params)
     # Pretraining moved every backbone weight from where `pretrain_dense` starts.
-    key = jax.random.fold_in(jax.random.PRNGKey(encoder.encoder_seed(cfg)), 0xE0C)
+    key = jax.random.fold_in(jax.random.PRNGKey(encoder.encoder_seed(decode(cfg))), 0xE0C)
     start = encoder._init(first.module, jax.random.split(key, 4)[1], cfg.env.image_size)
     moved = jax.tree_util.tree_map(
         lambda a, b: bool(np.any(np.asarray(a) != np.asarray(b))),
@@ -290,19 +291,19 @@ def test_a_dense_encoder_trains_once_per_recipe_and_is_then_read_from_the_cache(
         first.variables["params"],
     )
     assert all(jax.tree_util.tree_leaves(moved))
-    again = encoder.make_encoder(cfg, tmp_path / "b", train_env.env, params)
+    again = encoder.make_encoder(decode(cfg), tmp_path / "b", train_env.env, params)
     assert made == [1]  # the second run read the cache
     same = jax.tree_util.tree_map(np.array_equal, first.variables, again.variables)
     assert all(jax.tree_util.tree_leaves(same))
     assert (tmp_path / "b" / encoder.ENCODER_FILE).exists()  # the run keeps its own copy
     # Another recipe is another entry; a torn entry is pretrained again, not trusted.
     other = tiny_frozen(*recipe, "features.pretrain_steps=31")
-    assert encoder.dense_cache_path(other, train_env.env, params) != encoder.dense_cache_path(
-        cfg, train_env.env, params
-    )
-    cached = encoder.dense_cache_path(cfg, train_env.env, params)
+    assert encoder.dense_cache_path(
+        decode(other), train_env.env, params
+    ) != encoder.dense_cache_path(decode(cfg), train_env.env, params)
+    cached = encoder.dense_cache_path(decode(cfg), train_env.env, params)
     cached.write_bytes(cached.read_bytes()[:50])
-    encoder.make_encoder(cfg, tmp_path / "c", train_env.env, params)
+    encoder.make_encoder(decode(cfg), tmp_path / "c", train_env.env, params)
     assert made == [1, 1]
     encoder.load_encoder(cached, first.module, cfg.env.image_size)  # rewritten whole
 
@@ -415,7 +416,7 @@ def test_a_run_config_read_back_from_json_names_the_same_feature_tables(world):
     from neonav_jax.tables.features import encoder_digest
 
     cfg, enc, *_ = world
-    again = encoder.backbone_of(from_json(to_json(cfg)))
+    again = encoder.backbone_of(decode(from_json(to_json(cfg))))
     assert isinstance(again.stage_sizes, list)  # what the JSON gives back
     from neonav_jax.tables import encoder_file
 

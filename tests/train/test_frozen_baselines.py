@@ -20,6 +20,7 @@ from neonav_jax.env import AutoReset
 from neonav_jax.models.backbones import get_backbone
 from neonav_jax.models.baselines import ACInputs, build_baseline
 from neonav_jax.models.neonav import IMAGENET_MEAN, IMAGENET_STD, normalize_images
+from neonav_jax.options import decode
 from neonav_jax.tables import encoder
 from neonav_jax.tables.features import FeatureTableEnv
 from neonav_jax.train import loop
@@ -149,8 +150,8 @@ def test_a_frozen_baseline_trains_its_heads_only_and_evaluates(frozen_run):
     unmoved = _leaves_where(np.array_equal, recorded.start_params, state["params"])
     assert jax.tree_util.tree_leaves(state["params"]) and not unmoved, f"not trained: {unmoved}"
     # ...while the encoder is still the recipe's: the random backbone drawn from its seed.
-    module = encoder.backbone_of(c)
-    key = jax.random.fold_in(jax.random.PRNGKey(encoder.encoder_seed(c)), 0xE0C)
+    module = encoder.backbone_of(decode(c))
+    key = jax.random.fold_in(jax.random.PRNGKey(encoder.encoder_seed(decode(c))), 0xE0C)
     drawn = encoder._init(module, key, c.env.image_size)
     kept = encoder.load_encoder(a / encoder.ENCODER_FILE, module, c.env.image_size)[0]
     moved = _leaves_where(lambda x, y: not np.array_equal(x, y), drawn, kept.variables)
@@ -164,7 +165,7 @@ def test_a_frozen_baseline_trains_its_heads_only_and_evaluates(frozen_run):
 
 def test_the_feature_env_auto_resets_without_rendering_a_goal(frozen_run):
     c, a, *_ = frozen_run
-    train_env, _, params = baselines.feature_world(c, a)
+    train_env, _, params = baselines.feature_world(decode(c), a)
     assert isinstance(train_env, FeatureTableEnv)
     env = rl.WithRoomType(AutoReset(train_env, keep_final_obs=True))
     keys = jax.random.split(jax.random.PRNGKey(0), 4)

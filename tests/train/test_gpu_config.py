@@ -1,5 +1,7 @@
 """The GPU recipe's config is the sweep group its committed result was measured on."""
 
+import json
+
 from experiments.configs import gpu
 from experiments.configs.sweeps import gpu_test
 from neonav_jax.train.sweeps.config import expand_runs
@@ -9,13 +11,13 @@ SCHEDULE = ("eval_every", "checkpoint_every", "seed")
 
 
 def _learning(c) -> dict:
-    d = c.to_dict()
+    d = json.loads(json.dumps(c.to_dict() if hasattr(c, "to_dict") else c))  # tuples as lists
     d["features"].pop("encoder_seed", None)  # the sweep's record of the seed its encoder used
     return {k: v for k, v in d.items() if k not in SCHEDULE}
 
 
 def test_gpu_is_gpu_tests_chosen_group():
-    run = expand_runs(gpu_test.get_config(), "proc100_long")[0].config
+    run = json.loads(expand_runs(gpu_test.get_config(), "proc100_long")[0].options.source)
     assert _learning(gpu.get_config()) == _learning(run)
 
 

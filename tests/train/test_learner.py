@@ -8,6 +8,7 @@ import numpy as np
 
 from neonav_jax.config import apply_overrides, load_config
 from neonav_jax.models import dummy_batch
+from neonav_jax.options import decode
 from neonav_jax.train import build, imitation
 
 TINY = Path(__file__).resolve().parents[2] / "experiments" / "configs" / "tiny.py"
@@ -15,9 +16,9 @@ TINY = Path(__file__).resolve().parents[2] / "experiments" / "configs" / "tiny.p
 
 def test_bfloat16_step_keeps_float32_params_and_finite_loss():
     config = apply_overrides(load_config(TINY), ["precision=bfloat16"])
-    model, loss_fn, _, weights = build.build_learner(config)
+    model, loss_fn, _, weights = build.build_learner(decode(config))
     assert model.backbone.dtype == jnp.bfloat16
-    state = build.create_train_state(model, config, jax.random.PRNGKey(0))
+    state = build.create_train_state(model, decode(config), jax.random.PRNGKey(0))
     step = jax.jit(imitation.make_train_step(loss_fn))
     batch = dummy_batch(4, config.env.image_size)
     batch["labels"] = batch["labels"].at[:, 0].set(True)
@@ -34,8 +35,8 @@ def test_bfloat16_step_keeps_float32_params_and_finite_loss():
 
 def test_training_bank_adds_procedural_rooms_and_test_bank_does_not():
     config = apply_overrides(load_config(TINY), ["data.procedural_per_type=2"])
-    train = build.build_bank(config.data, config.data.train_split)
-    test = build.build_bank(config.data, config.data.test_split)
+    train = build.build_bank(decode(config).data, config.data.train_split)
+    test = build.build_bank(decode(config).data, config.data.test_split)
     n_types = len(config.data.room_types)
     assert train.num_scenes == config.data.max_scenes_per_type * n_types + 2 * n_types
     assert test.num_scenes == config.data.max_scenes_per_type * n_types
@@ -47,9 +48,9 @@ def test_training_bank_adds_procedural_rooms_and_test_bank_does_not():
 
 def _tiny_world_and_learner(overrides=()):
     config = apply_overrides(load_config(TINY), list(overrides))
-    env, _, params = build.build_world(config)
-    model, loss_fn, act_fn, weights = build.build_learner(config)
-    state = build.create_train_state(model, config, jax.random.PRNGKey(0))
+    env, _, params = build.build_world(decode(config))
+    model, loss_fn, act_fn, weights = build.build_learner(decode(config))
+    state = build.create_train_state(model, decode(config), jax.random.PRNGKey(0))
     return config, env, params, loss_fn, act_fn, weights, state
 
 
@@ -66,7 +67,7 @@ def test_host_loop_chunk_matches_the_scan_chunk():
         config.chunk_loop = loop
         fresh = copy_tree(state)  # the chunk donates its carry
         carry = imitation.init_carry(env, params, fresh, jax.random.PRNGKey(1), config.num_envs)
-        chunk = imitation.make_chunk(config, env, params, loss_fn, act_fn)
+        chunk = imitation.make_chunk(decode(config), env, params, loss_fn, act_fn)
         carry, metrics = chunk(carry, jax.random.PRNGKey(2), jnp.asarray(0, jnp.int32), weights)
         out[loop] = jax.device_get((carry, metrics))
     (c_host, m_host), (c_scan, m_scan) = out["host"], out["scan"]
@@ -137,7 +138,7 @@ def test_curriculum_bounds_the_start_distance_then_lets_go():
     """The reset bound ramps linearly from `start` to `final` over `steps`, then the env
     params' own bound returns; resets under it start no farther than the bound."""
     config = apply_overrides(load_config(TINY), [])
-    env, _, params = build.build_world(config)
+    env, _, params = build.build_world(decode(config))
     cur = (2, 10, 100)
     bounds = [
         int(build.curriculum_params(params, cur, jnp.int32(s)).max_start_distance)
@@ -163,7 +164,7 @@ def test_dagger_schedule_sets_the_share_of_envs_the_learner_drives():
     config = apply_overrides(
         load_config(TINY), ["dagger_schedule.hold=2", "dagger_schedule.steps=4"]
     )
-    assert imitation.dagger_schedule_of(config) == (2, 4, 0.5)
+    assert imitation.dagger_schedule_of(decode(config)) == (2, 4, 0.5)
     config, env, params, _, _, weights, state = _tiny_world_and_learner()
     greedy = 3  # a learner that always turns: its actions are told apart from the expert's
 

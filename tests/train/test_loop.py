@@ -7,6 +7,7 @@ import jax
 import jax.numpy as jnp
 import ml_collections
 
+from neonav_jax.options import decode
 from neonav_jax.train import loop
 
 
@@ -49,7 +50,7 @@ def test_ctrl_c_in_the_final_evaluation_is_a_clean_stop_and_a_rerun_only_evaluat
         raise KeyboardInterrupt
 
     calls: list = []
-    out = loop.run(_toy(interrupted, calls), config, paths, resume=False)
+    out = loop.run(_toy(interrupted, calls), decode(config), paths, resume=False)
     assert out == {"interrupted_at": 4} and calls == [0, 2]
     said = capsys.readouterr().out
     assert "interrupted during the final evaluation at step 4" in said
@@ -59,6 +60,6 @@ def test_ctrl_c_in_the_final_evaluation_is_a_clean_stop_and_a_rerun_only_evaluat
         return {"x": float(c["x"]), "step": step}
 
     calls.clear()
-    out = loop.run(_toy(evaluated, calls), config, paths, resume=True)
+    out = loop.run(_toy(evaluated, calls), decode(config), paths, resume=True)
     assert out == {"x": 4.0, "step": 4}  # the final carry, restored; no chunk run again
     assert calls == []

@@ -13,7 +13,6 @@ from pathlib import Path
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
-import ml_collections
 import numpy as np
 import pytest
 from flax import struct
@@ -22,6 +21,7 @@ from neonav_jax.config import ConfigError, apply_overrides, load_config, validat
 from neonav_jax.env import AutoReset
 from neonav_jax.env.api import Wrapper
 from neonav_jax.models.baselines import ACOutput, build_baseline
+from neonav_jax.options import RL, Optimizer
 from neonav_jax.train import actor_critic
 from neonav_jax.train.actor_critic import baselines, rl
 from neonav_jax.train.actor_critic import rollout as rl_rollout
@@ -214,35 +214,25 @@ class TinyConv(nn.Module):
         return x.mean((1, 2)), x
 
 
-def rl_config(**over) -> ml_collections.ConfigDict:
-    c = ml_collections.ConfigDict(
-        dict(
-            algorithm="a2c",
-            rollout_length=5,
-            gamma=0.9,
-            gae_lambda=1.0,
-            ent_coef=0.01,
-            vf_coef=0.5,
-            clip_eps=0.2,
-            num_epochs=2,
-            num_minibatches=2,
-            bootstrap_truncated=True,
-        )
+def rl_config(**over) -> RL:
+    base = dict(
+        algorithm="a2c",
+        rollout_length=5,
+        gamma=0.9,
+        gae_lambda=1.0,
+        ent_coef=0.01,
+        vf_coef=0.5,
+        clip_eps=0.2,
+        num_epochs=2,
+        num_minibatches=2,
+        bootstrap_truncated=True,
     )
-    c.update(over)
-    return c
+    return RL(**{**base, **over})
 
 
-def opt_config(lr=1e-2):
-    return ml_collections.ConfigDict(
-        dict(
-            name="adam",
-            learning_rate=lr,
-            momentum=0.9,
-            weight_decay=0.0,
-            grad_clip=0.0,
-            warmup_steps=0,
-        )
+def opt_config(lr=1e-2) -> Optimizer:
+    return Optimizer(
+        name="adam", learning_rate=lr, momentum=0.9, weight_decay=0.0, grad_clip=0.0, warmup_steps=0
     )
 
 

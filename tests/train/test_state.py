@@ -3,29 +3,29 @@ gradients before Adam, as the code once did, is mostly normalised away."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
-import ml_collections
 import numpy as np
 import optax
 import pytest
 
+from neonav_jax.options import Optimizer
 from neonav_jax.train.state import make_optimizer, per_leaf_optimizer
 
 LR = 1e-3
 
 
-def _cfg(name="adam", warmup=0, decay=0, clip=0.0):
-    return ml_collections.ConfigDict(
-        dict(
-            name=name,
-            learning_rate=LR,
-            momentum=0.9,
-            weight_decay=0.0,
-            grad_clip=clip,
-            warmup_steps=warmup,
-            decay_steps=decay,
-        )
+def _cfg(name="adam", warmup=0, decay=0, clip=0.0) -> Optimizer:
+    return Optimizer(
+        name=name,
+        learning_rate=LR,
+        momentum=0.9,
+        weight_decay=0.0,
+        grad_clip=clip,
+        warmup_steps=warmup,
+        decay_steps=decay,
     )
 
 
@@ -142,8 +142,9 @@ def test_the_flat_optimizer_is_the_per_leaf_one_and_the_hand_written_one(name, w
     and a schedule, its updates are the per-leaf chain's, leaf by leaf, for 30 steps, and
     both are the optimizer written out by hand (`_by_hand`), so that a bug in the clip, the
     optimizer or the schedule, which would show in both chains alike, fails here."""
-    cfg = _cfg(name=name, warmup=warmup, decay=decay, clip=1.0)
-    cfg.weight_decay = 0.01
+    cfg = dataclasses.replace(
+        _cfg(name=name, warmup=warmup, decay=decay, clip=1.0), weight_decay=0.01
+    )
     rng = np.random.default_rng(1)
     params = {
         "conv": jnp.ones((3, 3, 2, 4)),

@@ -86,7 +86,7 @@ def _same_run(out: Path, workdir: Path, run, total_steps: int) -> tuple[dict, di
     final evaluations' tables, `out`'s first."""
     _, a = _params(workdir / "neonav" / run.name / "checkpoints")
     _, b = _params(out / "neonav" / run.name / "checkpoints")
-    _assert_same_training(a, b, total_steps * run.config.optimizer.learning_rate)
+    _assert_same_training(a, b, total_steps * run.options.optimizer.learning_rate)
     np.testing.assert_allclose(
         _losses(out / "neonav" / run.name), _losses(workdir / "neonav" / run.name), rtol=1e-3
     )
@@ -99,9 +99,9 @@ def _same_run(out: Path, workdir: Path, run, total_steps: int) -> tuple[dict, di
 
 def test_runs_differ_in_seed_weights_and_learning_rate(sweep_cfg):
     runs = expand_runs(sweep_cfg, "neonav")
-    assert [r.config.seed for r in runs] == [0, 1]
-    assert [r.config.loss.weights.alpha for r in runs] == [0.01, 0.1]
-    assert [r.config.optimizer.learning_rate for r in runs] == [3e-4, 1e-3]
+    assert [r.options.seed for r in runs] == [0, 1]
+    assert [r.options.loss.weights["alpha"] for r in runs] == [0.01, 0.1]
+    assert [r.options.optimizer.learning_rate for r in runs] == [3e-4, 1e-3]
 
 
 @pytest.mark.slow
@@ -119,15 +119,16 @@ def test_vmapped_runs_equal_runs_one_by_one(swept, sweep_cfg, tmp_path):
         )["opt_state"]
         flat = jax.tree_util.tree_leaves_with_path(lr)
         lrs = [float(v) for p, v in flat if "learning_rate" in jax.tree_util.keystr(p)]
-        assert lrs and all(np.isclose(v, run.config.optimizer.learning_rate) for v in lrs)
+        assert lrs and all(np.isclose(v, run.options.optimizer.learning_rate) for v in lrs)
     for run in runs[-1:]:
         single = tmp_path / run.name
-        trainer.train_and_evaluate(run.config, single)  # with its evaluation, compared below
+        trainer.train_and_evaluate(run.options, single)  # with its evaluation, compared below
         swept_dir = workdir / "neonav" / run.name
         step_a, a = _params(swept_dir / "checkpoints")
         step_b, b = _params(single / "checkpoints")
         assert step_a == step_b == sweep_cfg.base.total_steps
-        _assert_same_training(a, b, sweep_cfg.base.total_steps * run.config.optimizer.learning_rate)
+        lr = run.options.optimizer.learning_rate
+        _assert_same_training(a, b, sweep_cfg.base.total_steps * lr)
         np.testing.assert_allclose(_losses(swept_dir), _losses(single), rtol=1e-3)
     # Evaluation of the last run: same episodes, same numbers as the trainer's own evaluation.
     ours = json.loads((workdir / "neonav" / runs[-1].name / "eval" / "tables.json").read_text())

@@ -24,9 +24,9 @@ def test_sweep_config_expands(path):
         assert runs and len({r.name for r in runs}) == len(runs)
         for override in sweep.groups[group]:
             key, value = override.split("=", 1)
-            got = runs[0].config
+            got = runs[0].options  # the decoded run: groups are fields, free-form ones dicts
             for part in key.split("."):
-                got = got[part]
+                got = got[part] if isinstance(got, dict) else getattr(got, part)
             assert str(got) == value.strip("'\"") or repr(got) == value, (group, override)
 
 
@@ -43,8 +43,8 @@ def test_selected_groups_are_the_sweeps_own_runs_and_unknown_ones_are_named(caps
     assert group_names(some) == ["ablation_a", "neonav"]  # the config's order
     assert len(group_names(whole)) == 4
     for g in group_names(some):
-        assert [r.config.to_dict() for r in expand_runs(some, g)] == [
-            r.config.to_dict() for r in expand_runs(whole, g)
+        assert [r.options for r in expand_runs(some, g)] == [
+            r.options for r in expand_runs(whole, g)
         ]
     with pytest.raises(ConfigError, match="its groups: ablation_a, ablation_c, improved"):
         select_groups(whole, ["neonav", "nope"])

@@ -228,12 +228,14 @@ def _learner_key(cfg, args) -> tuple:
 def learner_for(cfg, args) -> tuple:
     """``(key, model, loss_fn, act_fn, weights, init)`` of a config, shared by every part that
     trains the same model (so its step compiles once per batch size)."""
+    from neonav_jax.options import decode
     from neonav_jax.train.build import build_learner, create_train_state
 
     key = _learner_key(cfg, args)
     if key not in _LEARNERS:
-        model, loss_fn, act_fn, weights = build_learner(cfg)
-        init = jit_for(args.quick)(lambda k: create_train_state(model, cfg, k))
+        opts = decode(cfg)
+        model, loss_fn, act_fn, weights = build_learner(opts)
+        init = jit_for(args.quick)(lambda k: create_train_state(model, opts, k))
         _LEARNERS[key] = (key, model, loss_fn, act_fn, weights, init)
     return _LEARNERS[key]
 

@@ -30,11 +30,12 @@ IMAGES_PER_CHUNK_STEP = 2
 
 
 def _world(cfg):
-    from neonav_jax.env import EnvConfig, EnvParams, NavEnv
+    from neonav_jax.env import NavEnv
+    from neonav_jax.options import decode
     from neonav_jax.train.build import build_bank
 
-    env = NavEnv(build_bank(cfg.data, cfg.data.train_split), EnvConfig(**cfg.env.to_dict()))
-    return env, EnvParams(**cfg.env_params.to_dict())
+    opts = decode(cfg)
+    return NavEnv(build_bank(opts.data, opts.data.train_split), opts.env), opts.env_params
 
 
 def _null_learner():
@@ -124,13 +125,15 @@ def e2e_one(name: str, num_envs: int, args, world_cache: dict) -> dict[str, Any]
             "next_obs": carry.obs["rgb"],
         }
         first_batch = jax.tree.map(jnp.copy, first_batch)
-        t, c_s, mem = timed(make_chunk(loss_fn, act_fn, steps, cfg.dagger_prob), carry)
+        t, c_s, mem = timed(make_chunk(loss_fn, act_fn, steps, dagger_prob=cfg.dagger_prob), carry)
         del carry
         row["e2e"] = {**t, "compile_s": c_s, "memory_analysis": mem}
         row["frames_per_s"] = num_envs * steps / t["median_s"]
         # The env alone: the same chunk, a null learner.
         null_state, null_loss = _null_learner()
-        t, c_s, _ = timed(make_chunk(null_loss, None, steps, 0.0), init_carry(null_state, k_env))
+        t, c_s, _ = timed(
+            make_chunk(null_loss, None, steps, dagger_prob=0.0), init_carry(null_state, k_env)
+        )
         row["env_only"] = {**t, "compile_s": c_s}
         # The same, rendering each new episode's goal view (goal_table=False: 3 images per
         # step), the peer of the goal-view lookup (docs/performance.md, optimisation 1).

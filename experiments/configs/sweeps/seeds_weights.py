@@ -17,11 +17,8 @@ from experiments.configs import improved
 def get_config() -> ml_collections.ConfigDict:
     c = ml_collections.ConfigDict()
     c.base = improved.get_config()
-    c.base.num_envs = 32
-    c.base.total_steps = 2_000
-    c.base.steps_per_chunk = 100
-    c.base.checkpoint_every = 500
-    c.base.eval_every = 0
+    budget = dict(num_envs=32, total_steps=2_000, steps_per_chunk=100, checkpoint_every=500)
+    c.base.update(budget, eval_every=0)
     c.base.eval.episodes = 500
     c.axes = ml_collections.ConfigDict(
         dict(seed=[0, 1, 2], alpha=[0.001, 0.01, 0.1], beta=[0.0001, 0.001])

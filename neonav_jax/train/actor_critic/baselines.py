@@ -14,12 +14,14 @@ from pathlib import Path
 
 import jax
 import numpy as np
+from ml_collections import ConfigDict
 
 from neonav_jax import rollouts
 from neonav_jax.config import RULES, ConfigError, validate
-from neonav_jax.env import AutoReset, EnvConfig, NavEnv
+from neonav_jax.env import AutoReset, NavEnv
 from neonav_jax.evaluation import eval_params, policy_tables
 from neonav_jax.evaluation.workdir import Restored
+from neonav_jax.options import Options, decode
 from neonav_jax.tables import frozen
 from neonav_jax.train import build, loop
 from neonav_jax.train.actor_critic import rl
@@ -70,71 +72,78 @@ RL_RULES = {
 
 
 def check(config) -> None:
-    """`validate` with the common and the `RL_RULES`, plus the checks across keys."""
+    """`validate` of the raw config with the common and the `RL_RULES`, then the checks
+    across keys on its decoded options (a `ConfigError` naming the key)."""
     validate(config, {**RULES, **RL_RULES})
-    if config.trainer not in ("rl", "none"):
+    check_options(decode(config))
+
+
+def check_options(opts: Options) -> None:
+    """The checks across a baseline's keys: trainer and variant agree, successor-feature
+    terms only for HAUSR, a frozen encoder that is not the imitation phase, whole chunks and
+    minibatches."""
+    if opts.trainer not in ("rl", "none"):
         raise ConfigError(
-            f"config.trainer={config.trainer!r}: train_and_evaluate_rl runs 'rl' "
+            f"config.trainer={opts.trainer!r}: train_and_evaluate_rl runs 'rl' "
             "or 'none' (random walk)"
         )
-    if (config.trainer == "none") != (config.model.variant == "random_walk"):
+    if (opts.trainer == "none") != (opts.model.variant == "random_walk"):
         raise ConfigError(
-            f"config.trainer={config.trainer!r} with config.model.variant="
-            f"{config.model.variant!r}: 'none' goes with 'random_walk' only"
+            f"config.trainer={opts.trainer!r} with config.model.variant="
+            f"{opts.model.variant!r}: 'none' goes with 'random_walk' only"
         )
-    if config.trainer == "none":
+    if opts.trainer == "none":
         return
-    sf = {k: config.rl.get(k, 0.0) for k in ("sf_coef", "reward_coef")}
-    if config.model.variant != "hausr" and any(v > 0 for v in sf.values()):
+    sf = {k: getattr(opts.rl, k) for k in ("sf_coef", "reward_coef")}
+    if opts.model.variant != "hausr" and any(v > 0 for v in sf.values()):
         raise ConfigError(
             f"config.rl.sf_coef / reward_coef = {sf}: the successor-feature losses need "
             "successor features, which only model.variant='hausr' has; set them to 0"
         )
-    if build.frozen_features(config) and config.features.encoder == "imitation":
+    if build.frozen_features(opts) and opts.features.encoder == "imitation":
         raise ConfigError(
             "config.features.encoder='imitation' trains an imitation variant end to end; a "
             "baseline's frozen encoder is 'dense' or 'random' (features.backbone names it)"
         )
-    loop.check_chunking(config)
-    mb = config.rl.num_minibatches if config.rl.algorithm == "ppo" else 1
-    if config.num_envs % mb:
+    loop.check_chunking(opts)
+    mb = opts.rl.num_minibatches if opts.rl.algorithm == "ppo" else 1
+    if opts.num_envs % mb:
         raise ConfigError(
-            f"config.num_envs={config.num_envs} must be a multiple of "
-            f"config.rl.num_minibatches={mb}"
+            f"config.num_envs={opts.num_envs} must be a multiple of config.rl.num_minibatches={mb}"
         )
 
 
 # ----------------------------------------------------------------------------- evaluation
-def final_evaluation(config, env, env_params, policy, out: Path, **kwargs) -> dict:
+def final_evaluation(opts, env, env_params, policy, out: Path, **kwargs) -> dict:
     """The baseline and the random walk on the same episodes: `evaluation.policy_tables`
     (its keywords: episodes, max_steps, name, where, episode_set, source) with the policy's
     initial state, as the main job's; tables printed and written to ``out/{tables.md,
     tables.json, episodes.json, episodes_random_walk.json}``. A random-walk config
     (``trainer = "none"``) is the walk: no second one beside it."""
     policy_state = getattr(policy, "initial_state", None)
-    random_walk = config.trainer != "none"
+    random_walk = opts.trainer != "none"
     return policy_tables(
-        config, env, env_params, policy, out, policy_state=policy_state, random_walk=random_walk,
+        opts, env, env_params, policy, out, policy_state=policy_state, random_walk=random_walk,
         **kwargs,
     )  # fmt: skip
 
 
-def restore(config, workdir: Path, split: str, env_params, checkpoint: int | None = None):
+def restore(opts, workdir: Path, split: str, env_params, checkpoint: int | None = None):
     """The baseline of a run folder (`rl.restore_policy`) and the env it acts in on `split`,
     wrapped to show the room type (TD-A3C's heads): the `evaluation.workdir.Restore` of the
     actor-critic trainer and of the random walk."""
-    policy, step = rl.restore_policy(config, workdir, checkpoint)
-    if config.trainer == "rl" and build.frozen_features(config):
-        env = rl.WithRoomType(frozen.learner_env(config, workdir, split, env_params))
+    policy, step = rl.restore_policy(opts, workdir, checkpoint)
+    if opts.trainer == "rl" and build.frozen_features(opts):
+        env = rl.WithRoomType(frozen.learner_env(opts, workdir, split, env_params))
     else:
-        bank = build.build_bank(config.data, split)
-        env = rl.WithRoomType(NavEnv(bank, EnvConfig(**config.env.to_dict())))
+        bank = build.build_bank(opts.data, split)
+        env = rl.WithRoomType(NavEnv(bank, opts.env))
     return Restored(
         step,
         env,
         policy,
         policy_state=getattr(policy, "initial_state", None),
-        random_walk=config.trainer != "none",
+        random_walk=opts.trainer != "none",
     )
 
 
@@ -169,7 +178,7 @@ def summarise(metrics: dict) -> dict:
     return out
 
 
-def algorithm(config, world=None) -> loop.Algorithm:
+def algorithm(opts, world=None) -> loop.Algorithm:
     """The baseline run of `config` (``trainer = "rl"``) as a `loop.Algorithm`.
 
     The train env auto-resets (`AutoReset`, the goal views looked up in a table, the final
@@ -178,45 +187,45 @@ def algorithm(config, world=None) -> loop.Algorithm:
     encoder's features and the network has no backbone.
     Keys: ``PRNGKey(config.seed)`` splits into init, env reset and training keys; update i
     draws ``fold_in(k_train, i)``."""
-    train_env, test_env, env_params = world or build.build_world(config)
-    model = rl.build_model(config)
-    frozen = build.frozen_features(config)
+    train_env, test_env, env_params = world or build.build_world(opts)
+    model = rl.build_model(opts)
+    frozen = build.frozen_features(opts)
     # Pixels: the goal views looked up, one image per step instead of two; features: none.
     views = None if frozen else train_env.goal_view_table(env_params)
     env = rl.WithRoomType(
-        AutoReset(train_env, keep_final_obs=config.rl.bootstrap_truncated, goal_views=views)
+        AutoReset(train_env, keep_final_obs=opts.rl.bootstrap_truncated, goal_views=views)
     )
-    k_init, k_env, k_train = jax.random.split(jax.random.PRNGKey(config.seed), 3)
-    state = rl.create_train_state(model, config.optimizer, k_init, rl.sample_obs(config))
-    carry = rl_rollout.init_carry(env, env_params, model, state, k_env, config.num_envs)
-    n = config.steps_per_chunk
-    cur = build.curriculum_of(config)  # short episodes first, as the imitation learner's
-    if config.get("chunk_loop", "host") == "scan":  # one lax.scan of updates
+    k_init, k_env, k_train = jax.random.split(jax.random.PRNGKey(opts.seed), 3)
+    state = rl.create_train_state(model, opts.optimizer, k_init, rl.sample_obs(opts))
+    carry = rl_rollout.init_carry(env, env_params, model, state, k_env, opts.num_envs)
+    n = opts.steps_per_chunk
+    cur = build.curriculum_of(opts)  # short episodes first, as the imitation learner's
+    if opts.chunk_loop == "scan":  # one lax.scan of updates
         chunk_fn = jax.jit(
-            rl.make_train_chunk(config.rl, env, env_params, model, n, cur), donate_argnums=(0,)
+            rl.make_train_chunk(opts.rl, env, env_params, model, n, cur), donate_argnums=(0,)
         )
     else:  # a host loop over one jitted update: same draws, faster on XLA CPU
-        chunk_fn = rl.make_host_chunk(config.rl, env, env_params, model, n, cur)
+        chunk_fn = rl.make_host_chunk(opts.rl, env, env_params, model, n, cur)
 
     def policy_of(c: rl_rollout.RLCarry) -> rl.BaselinePolicy:
         return rl.make_policy(model, rl_rollout.variables_of(c.train_state))
 
     def evaluate_during(c: rl_rollout.RLCarry) -> list[dict]:
-        params = eval_params(config, env_params)
+        params = eval_params(opts, env_params)
         records = rl.run_policy(
             rl.WithRoomType(test_env),
             params,
             policy_of(c),
-            jax.random.PRNGKey(config.eval.seed),
-            config.eval.episodes_during_training,
+            jax.random.PRNGKey(opts.eval.seed),
+            opts.eval.episodes_during_training,
             params.max_steps,
         )
         return [rollouts.summary_tables(records, test_env.bank)["overall"]]
 
-    frames_per_update = config.num_envs * config.rl.rollout_length
+    frames_per_update = opts.num_envs * opts.rl.rollout_length
 
     def finish(c: rl_rollout.RLCarry, step: int, writers, summaries) -> dict:
-        label, workdir = config.model.variant, writers[0].workdir
+        label, workdir = opts.model.variant, writers[0].workdir
         frames = step * frames_per_update
         if summaries:
             s = summaries[0]
@@ -226,23 +235,23 @@ def algorithm(config, world=None) -> loop.Algorithm:
             )
         policy = policy_of(c)
         train = final_evaluation(
-            config,
+            opts,
             rl.WithRoomType(train_env),
             env_params,
             policy,
             workdir / "eval" / "train",
-            episodes=config.eval.train_episodes,
+            episodes=opts.eval.train_episodes,
             where="train",
         )
         result = final_evaluation(
-            config, rl.WithRoomType(test_env), env_params, policy, workdir / "eval"
+            opts, rl.WithRoomType(test_env), env_params, policy, workdir / "eval"
         )
         loop.write_eval(writers[0], step, result["learner"]["overall"], "eval")
         loop.write_eval(writers[0], step, train["learner"]["overall"], "eval_train")
         return {**result, "train": train, "frames": frames}
 
     return loop.Algorithm(
-        name=f"train {config.model.variant}",
+        name=f"train {opts.model.variant}",
         carry=carry,
         chunk=lambda c, start: chunk_fn(c, k_train, start),
         to_items=checkpoint_items,
@@ -255,7 +264,9 @@ def algorithm(config, world=None) -> loop.Algorithm:
     )
 
 
-def train_and_evaluate_rl(config, workdir: str | Path, force: bool = False, *, world=None) -> dict:
+def train_and_evaluate_rl(
+    config: ConfigDict | Options, workdir: str | Path, force: bool = False, *, world=None
+) -> dict:
     """Train a baseline (``config.trainer == "rl"``) or evaluate the random walk ("none").
 
     The workdir layout, resume, SIGINT and non-finite handling are the driver's (`loop.run`):
@@ -275,23 +286,28 @@ def train_and_evaluate_rl(config, workdir: str | Path, force: bool = False, *, w
       ``{"learner": ..., "random_walk": ..., "meta": ...}`` test tables plus ``train`` (the
       same on the train rooms) and ``frames``; or ``{"interrupted_at": step}``.
     """
-    check(config)
+    if isinstance(config, Options):
+        opts = config
+    else:  # the entry: the raw config checked and decoded, once
+        validate(config, {**RULES, **RL_RULES})
+        opts = decode(config)
+    check_options(opts)
     workdir = Path(workdir)
-    resume = loop.prepare_workdir(config, workdir, force)
-    if world is None and config.trainer == "rl" and build.frozen_features(config):
-        world = feature_world(config, workdir, resume)  # the imitation learners' phase one
-    if config.trainer == "none":
-        train_env, test_env, params = world or build.build_world(config)
-        walk = rl.random_walk_of(config)
+    resume = loop.prepare_workdir(opts.source, workdir, force)
+    if world is None and opts.trainer == "rl" and build.frozen_features(opts):
+        world = feature_world(opts, workdir, resume)  # the imitation learners' phase one
+    if opts.trainer == "none":
+        train_env, test_env, params = world or build.build_world(opts)
+        walk = rl.random_walk_of(opts)
         train = final_evaluation(
-            config,
+            opts,
             train_env,
             params,
             walk,
             workdir / "eval" / "train",
-            episodes=config.eval.train_episodes,
+            episodes=opts.eval.train_episodes,
             where="train",
         )
-        test = final_evaluation(config, test_env, params, walk, workdir / "eval")
+        test = final_evaluation(opts, test_env, params, walk, workdir / "eval")
         return {**test, "train": train, "frames": 0}
-    return loop.run(algorithm(config, world), config, loop.Paths.single(workdir), resume)
+    return loop.run(algorithm(opts, world), opts, loop.Paths.single(workdir), resume)

@@ -88,33 +88,33 @@ class WithRoomType(Wrapper):
 
 
 # ----------------------------------------------------------------------------- model/state
-def build_model(config):
+def build_model(opts):
     """The baseline network of ``config.model``: ``variant`` over ``backbone`` (a name for
     `get_backbone`, with ``backbone_kwargs``), the network's own ``kwargs``; ``precision``
     bfloat16 sets the compute dtype of both (params stay float32). On the frozen-feature path
     (`build.frozen_features`) the network has no backbone and reads the encoder's features."""
-    kwargs = config.model.kwargs.to_dict()
-    backbone_kwargs = config.model.backbone_kwargs.to_dict()
-    if config.precision == "bfloat16":
+    kwargs = dict(opts.model.kwargs)
+    backbone_kwargs = dict(opts.model.backbone_kwargs)
+    if opts.precision == "bfloat16":
         kwargs["dtype"] = jnp.bfloat16
         backbone_kwargs["dtype"] = jnp.bfloat16
-    if build.frozen_features(config):
+    if build.frozen_features(opts):
         return build_baseline(
-            config.model.variant, backbone=None, feature_dim=build.feature_dim(config), **kwargs
+            opts.model.variant, backbone=None, feature_dim=build.feature_dim(opts), **kwargs
         )
     return build_baseline(
-        config.model.variant,
-        backbone=config.model.backbone,
+        opts.model.variant,
+        backbone=opts.model.backbone,
         backbone_kwargs=backbone_kwargs,
         **kwargs,
     )
 
 
-def create_train_state(model, optimizer_cfg, key: jax.Array, sample_obs: dict) -> TrainState:
+def create_train_state(model, optimizer, key: jax.Array, sample_obs: dict) -> TrainState:
     """Params from a T = 1 call on ``sample_obs`` (dict of ``[B, ...]``)."""
     b = jax.tree_util.tree_leaves(sample_obs)[0].shape[0]
 
-    tx = make_optimizer(optimizer_cfg)
+    tx = make_optimizer(optimizer)
 
     @jax.jit  # eager init compiles every layer and optimizer leaf as its own small program
     def create(key, sample_obs):
@@ -134,12 +134,12 @@ def create_train_state(model, optimizer_cfg, key: jax.Array, sample_obs: dict) -
 
 # ----------------------------------------------------------------------------- update
 def make_update(
-    rl_cfg, env, env_params, model, curriculum=None, *, grad_loop: str | None = None
+    rl_opts, env, env_params, model, curriculum=None, *, grad_loop: str | None = None
 ) -> Callable:
     """Builds ``update(carry, key) -> (carry, metrics)``: one rollout and its gradient steps.
 
     Args:
-      rl_cfg: the config's ``rl`` group (algorithm, rollout_length, gamma, gae_lambda,
+      rl_opts: the config's ``rl`` group (algorithm, rollout_length, gamma, gae_lambda,
         ent_coef, vf_coef, clip_eps, num_epochs, num_minibatches, failed_stop_penalty,
         progress_reward, reward_clip). The last three change the learner's reward, never the
         env's: see
@@ -162,18 +162,18 @@ def make_update(
     Returns:
       the update function (pure; jit or scan it). Metrics are scalars.
     """
-    ppo = rl_cfg.algorithm == "ppo"
-    epochs = rl_cfg.num_epochs if ppo else 1
-    minibatches = rl_cfg.num_minibatches if ppo else 1
+    ppo = rl_opts.algorithm == "ppo"
+    epochs = rl_opts.num_epochs if ppo else 1
+    minibatches = rl_opts.num_minibatches if ppo else 1
     one_step = epochs * minibatches == 1
     loop = grad_loop or ("unrolled" if jax.default_backend() == "cpu" and one_step else "scan")
     if loop not in ("scan", "unrolled"):
         raise ValueError(f"grad_loop must be 'scan' or 'unrolled'; got {grad_loop!r}")
     num_heads = num_heads_of(model)
-    rollout = make_rollout(rl_cfg, env, model)
-    sf_coef = float(rl_cfg.get("sf_coef", 0.0))
-    reward_coef = float(rl_cfg.get("reward_coef", 0.0))
-    use_sf = uses_successor_features(rl_cfg)
+    rollout = make_rollout(rl_opts, env, model)
+    sf_coef = float(rl_opts.sf_coef)
+    reward_coef = float(rl_opts.reward_coef)
+    use_sf = uses_successor_features(rl_opts)
 
     def apply(state, params, rnn, inputs):
         return model.apply(variables_of(state, params), rnn, inputs, train=False)
@@ -189,9 +189,9 @@ def make_update(
             adv,
             ret,
             ppo=ppo,
-            clip_eps=rl_cfg.clip_eps,
-            vf_coef=rl_cfg.vf_coef,
-            ent_coef=rl_cfg.ent_coef,
+            clip_eps=rl_opts.clip_eps,
+            vf_coef=rl_opts.vf_coef,
+            ent_coef=rl_opts.ent_coef,
         )
         if use_sf:
             aux = successor_losses(out.extras, traj.reward, sf_target)
@@ -221,8 +221,8 @@ def make_update(
             traj.terminated,
             traj.truncated,
             traj.bootstrap,
-            rl_cfg.gamma,
-            rl_cfg.gae_lambda,
+            rl_opts.gamma,
+            rl_opts.gae_lambda,
         )
         if use_sf:
             sf_target = successor_targets(
@@ -232,7 +232,7 @@ def make_update(
                 traj.terminated,
                 traj.truncated,
                 traj.sf["psi_boot"],
-                rl_cfg.gamma,
+                rl_opts.gamma,
             )
         else:
             sf_target = jnp.zeros(adv.shape + (0,), jnp.float32)
@@ -297,10 +297,12 @@ def _global_norm(tree) -> jax.Array:
     )
 
 
-def make_train_chunk(rl_cfg, env, env_params, model, num_updates: int, curriculum=None) -> Callable:
+def make_train_chunk(
+    rl_opts, env, env_params, model, num_updates: int, curriculum=None
+) -> Callable:
     """``chunk(carry, base_key, start) -> (carry, metrics [num_updates])``: a scan of updates,
     update i drawing ``fold_in(base_key, start + i)``."""
-    update = make_update(rl_cfg, env, env_params, model, curriculum)
+    update = make_update(rl_opts, env, env_params, model, curriculum)
 
     def chunk(carry: RLCarry, base_key: jax.Array, start: jax.Array):
         def body(c, i):
@@ -311,11 +313,11 @@ def make_train_chunk(rl_cfg, env, env_params, model, num_updates: int, curriculu
     return chunk
 
 
-def make_host_chunk(rl_cfg, env, env_params, model, num_updates: int, curriculum=None) -> Callable:
+def make_host_chunk(rl_opts, env, env_params, model, num_updates: int, curriculum=None) -> Callable:
     """`make_train_chunk` as a Python loop over ONE jitted update (carry donated): the same
     keys and updates without a device while loop, around which XLA on CPU computes the
     convolution gradients several times slower (docs/performance.md)."""
-    update = jax.jit(make_update(rl_cfg, env, env_params, model, curriculum), donate_argnums=(0,))
+    update = jax.jit(make_update(rl_opts, env, env_params, model, curriculum), donate_argnums=(0,))
 
     def chunk(carry: RLCarry, base_key: jax.Array, start: jax.Array):
         history = []
@@ -382,34 +384,34 @@ def run_policy(env, params, policy, key, episodes: int, max_steps: int, episode_
     )
 
 
-def sample_obs(config, n: int = 2) -> dict:
+def sample_obs(opts, n: int = 2) -> dict:
     """Zero observations of the config's image size, or of its encoder's feature width on the
     frozen path (what `create_train_state` inits from)."""
     room = jnp.zeros((n,), jnp.int32)
-    if build.frozen_features(config):
-        feat = jnp.zeros((n, build.feature_dim(config)), jnp.float32)
+    if build.frozen_features(opts):
+        feat = jnp.zeros((n, build.feature_dim(opts)), jnp.float32)
         return {FEATURE_KEYS[0]: feat, FEATURE_KEYS[1]: feat, "room_type": room}
-    s = config.env.image_size
+    s = opts.env.image_size
     img = jnp.zeros((n, s, s, 3), jnp.uint8)
     return {"rgb": img, "goal_rgb": img, "room_type": room}
 
 
-def random_walk_of(config) -> rollouts.PolicyFn:
+def random_walk_of(opts) -> rollouts.PolicyFn:
     """A random-walk config's policy: `config.seed` picks its draws (seed 0:
     `rollouts.random_policy`); the episodes stay those of ``config.eval.seed``."""
-    seed = int(config.get("seed", 0))
+    seed = int(opts.seed)
     return rollouts.make_random_policy(seed=seed) if seed else rollouts.random_policy
 
 
-def restore_policy(config, workdir: str | Path, step: int | None = None, greedy: bool = False):
+def restore_policy(opts, workdir: str | Path, step: int | None = None, greedy: bool = False):
     """The policy of a baseline workdir's checkpoint (default: latest) -> ``(policy, step)``;
     run it with `run_policy` on ``WithRoomType(env)``. A random-walk config gives
     ``(rollouts.random_policy, 0)``."""
-    if config.model.variant == "random_walk":
-        return random_walk_of(config), 0
-    model = build_model(config)
-    like = create_train_state(model, config.optimizer, jax.random.PRNGKey(0), sample_obs(config))
-    ckpt = Checkpointer(Path(workdir) / "checkpoints", keep=config.keep_checkpoints)
+    if opts.model.variant == "random_walk":
+        return random_walk_of(opts), 0
+    model = build_model(opts)
+    like = create_train_state(model, opts.optimizer, jax.random.PRNGKey(0), sample_obs(opts))
+    ckpt = Checkpointer(Path(workdir) / "checkpoints", keep=opts.keep_checkpoints)
     try:
         step, items = ckpt.restore({"train_state": like}, step=step)
     finally:

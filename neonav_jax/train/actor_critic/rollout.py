@@ -113,20 +113,20 @@ def init_carry(
     )
 
 
-def uses_successor_features(rl_cfg) -> bool:
+def uses_successor_features(rl_opts) -> bool:
     """Whether the rollout keeps the successor-feature terms (HAUSR: ``sf_coef`` or
     ``reward_coef`` above 0)."""
-    sf_coef = float(rl_cfg.get("sf_coef", 0.0))
-    reward_coef = float(rl_cfg.get("reward_coef", 0.0))
+    sf_coef = float(rl_opts.sf_coef)
+    reward_coef = float(rl_opts.reward_coef)
     return sf_coef > 0.0 or reward_coef > 0.0
 
 
-def make_rollout(rl_cfg, env, model) -> Callable:
+def make_rollout(rl_opts, env, model) -> Callable:
     """Builds ``rollout(carry, key, env_params) -> (carry, traj)``: ``rollout_length`` steps of
     the carry's B envs, actions drawn from the model's policy, as a `lax.scan`.
 
     Args:
-      rl_cfg: the config's ``rl`` group (rollout_length, failed_stop_penalty, progress_reward,
+      rl_opts: the config's ``rl`` group (rollout_length, failed_stop_penalty, progress_reward,
         reward_clip, sf_coef, reward_coef).
       env: an auto-resetting env (`AutoReset`, with ``keep_final_obs=True`` for truncation
         bootstrapping).
@@ -138,10 +138,10 @@ def make_rollout(rl_cfg, env, model) -> Callable:
     """
     num_heads = num_heads_of(model)
     step_env = jax.vmap(env.step, in_axes=(0, 0, 0, None))
-    use_sf = uses_successor_features(rl_cfg)
-    failed_stop_penalty = float(rl_cfg.get("failed_stop_penalty", 0.0))
-    progress_reward = float(rl_cfg.get("progress_reward", 0.0))
-    reward_clip = float(rl_cfg.get("reward_clip", 0.0))
+    use_sf = uses_successor_features(rl_opts)
+    failed_stop_penalty = float(rl_opts.failed_stop_penalty)
+    progress_reward = float(rl_opts.progress_reward)
+    reward_clip = float(rl_opts.reward_clip)
 
     def apply(state, params, rnn, inputs):
         return model.apply(variables_of(state, params), rnn, inputs, train=False)
@@ -220,7 +220,7 @@ def make_rollout(rl_cfg, env, model) -> Callable:
         return jax.lax.scan(
             lambda c, k: env_step(c, k, env_params),
             carry,
-            jax.random.split(key, rl_cfg.rollout_length),
+            jax.random.split(key, rl_opts.rollout_length),
         )
 
     return rollout

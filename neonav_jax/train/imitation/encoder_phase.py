@@ -10,6 +10,7 @@ from pathlib import Path
 import flax.linen as nn
 import jax
 
+from neonav_jax.options import derive
 from neonav_jax.tables.encoder import Encoder, encoder_seed
 from neonav_jax.train import loop
 from neonav_jax.train.imitation.learner import algorithm
@@ -17,24 +18,26 @@ from neonav_jax.train.imitation.learner import algorithm
 __all__ = ["train_phase"]
 
 
-def train_phase(config, module: nn.Module, phase_dir: Path) -> Encoder:
+def train_phase(opts, module: nn.Module, phase_dir: Path) -> Encoder:
     """Train the variant end to end for ``features.pretrain_steps`` steps in `phase_dir`
     (its own checkpoints: a killed phase resumes), then keep its backbone."""
-    e2e = config.copy_and_resolve_references()
-    with e2e.unlocked():
-        e2e.features.frozen = False
-        e2e.seed = encoder_seed(config)  # as the random and dense recipes
-        e2e.total_steps = config.features.pretrain_steps
-        e2e.num_envs = config.features.pretrain_envs
-        e2e.optimizer.decay_steps = 0
-        e2e.eval_every = 0
-        e2e.checkpoint_every = config.features.pretrain_steps
-        e2e.eval.at_end = False
-        e2e.chunk_loop = "host"  # XLA CPU runs conv gradients in a scan slowly
-        e2e.steps_per_chunk = math.gcd(config.features.pretrain_steps, 50)
-        e2e.curriculum.steps = min(e2e.curriculum.steps, e2e.total_steps)
+    steps = opts.features.pretrain_steps
+    e2e = derive(
+        opts,
+        features={"frozen": False},
+        seed=encoder_seed(opts),  # as the random and dense recipes
+        total_steps=steps,
+        num_envs=opts.features.pretrain_envs,
+        optimizer={"decay_steps": 0},
+        eval_every=0,
+        checkpoint_every=steps,
+        eval={"at_end": False},
+        chunk_loop="host",  # XLA CPU runs conv gradients in a scan slowly
+        steps_per_chunk=math.gcd(steps, 50),
+        curriculum={"steps": min(opts.curriculum.steps, steps)},
+    )
     loop.check_chunking(e2e)
-    resume = loop.prepare_workdir(e2e, phase_dir, force=True)
+    resume = loop.prepare_workdir(e2e.source, phase_dir, force=True)
     algo = algorithm(e2e)
     state = {}
     algo = algo._replace(

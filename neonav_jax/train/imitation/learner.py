@@ -281,44 +281,20 @@ def make_one_step(
 
 
 def make_train_chunk(
-    env,
-    env_params,
-    loss_fn: Callable,
-    act_fn: Callable | None,
-    num_steps: int,
-    dagger_prob: float = 0.0,
-    goal_table: bool = True,
-    prev_action_dropout: float = 0.0,
-    curriculum: tuple[int, int, int] | None = None,
-    view_table: bool = False,
-    view_table_max_mb: float | None = None,
-    dagger_schedule: tuple[int, int, float] | None = None,
-    reset_block: int = 0,
+    env, env_params, loss_fn: Callable, act_fn: Callable | None, num_steps: int, **options
 ) -> Callable:
     """Builds `chunk(carry, base_key, start_step, weights) -> (carry, metrics)`: `num_steps`
-    steps of `make_one_step` in one `lax.scan`. Every argument is an array, so
-    `jax.vmap(chunk)` trains several runs at once (seeds via `base_key` and the env states,
-    loss weights via `weights`, learning rates via the optimizer state of
-    `optax.inject_hyperparams`). Metrics are stacked over the scan, ``[num_steps]`` each.
+    steps of `make_one_step` (`options`: its keywords, DAgger to reset block) in one
+    `lax.scan`. Every argument is an array, so `jax.vmap(chunk)` trains several runs at once
+    (seeds via `base_key` and the env states, loss weights via `weights`, learning rates via
+    the optimizer state of `optax.inject_hyperparams`). Metrics are stacked over the scan,
+    ``[num_steps]`` each.
 
     XLA on CPU runs convolution gradients inside a while loop (the scan) several times slower
     than the same step jitted alone (docs/performance.md); `make_host_chunk` is the loop the
     main job uses.
     """
-    one_step = make_one_step(
-        env,
-        env_params,
-        loss_fn,
-        act_fn,
-        dagger_prob,
-        goal_table,
-        prev_action_dropout,
-        curriculum,
-        view_table,
-        view_table_max_mb,
-        dagger_schedule,
-        reset_block,
-    )
+    one_step = make_one_step(env, env_params, loss_fn, act_fn, **options)
 
     def chunk(carry: Carry, base_key: jax.Array, start_step: jax.Array, weights):
         steps = start_step + jnp.arange(num_steps)
@@ -348,36 +324,36 @@ def make_host_chunk(one_step: Callable, num_steps: int, stack_axis: int = 0) -> 
 
 
 # ----------------------------------------------------------------------------- the main job
-def make_chunk(config, env, env_params, loss_fn, act_fn):
+def make_chunk(opts, env, env_params, loss_fn, act_fn):
     """The jitted training chunk the config asks for: ``config.chunk_loop == "host"`` (a
     Python loop over one jitted step) or ``"scan"`` (one `lax.scan`); same draws, same
     updates. ``chunk(carry, base_key, start_step, weights) -> (carry, metrics [steps])``."""
-    kwargs = step_kwargs(config)
-    if config.get("chunk_loop", "host") == "scan":
-        chunk = make_train_chunk(env, env_params, loss_fn, act_fn, config.steps_per_chunk, **kwargs)
+    kwargs = step_kwargs(opts)
+    if opts.chunk_loop == "scan":
+        chunk = make_train_chunk(env, env_params, loss_fn, act_fn, opts.steps_per_chunk, **kwargs)
         return jax.jit(chunk, donate_argnums=(0,))
     one_step = make_one_step(env, env_params, loss_fn, act_fn, **kwargs)
-    return make_host_chunk(one_step, config.steps_per_chunk)
+    return make_host_chunk(one_step, opts.steps_per_chunk)
 
 
-def step_kwargs(config) -> dict:
+def step_kwargs(opts) -> dict:
     """The config's options of `make_one_step` (DAgger, dropout, curriculum, view table)."""
     return dict(
-        dagger_prob=config.dagger_prob,
-        dagger_schedule=dagger_schedule_of(config),
-        prev_action_dropout=config.get("prev_action_dropout", 0.0),
-        curriculum=build.curriculum_of(config),
-        view_table=bool(config.get("view_table", False)),
-        view_table_max_mb=config.get("view_table_max_mb", None),
-        reset_block=config.get("reset_block", 0),
+        dagger_prob=opts.dagger_prob,
+        dagger_schedule=dagger_schedule_of(opts),
+        prev_action_dropout=opts.prev_action_dropout,
+        curriculum=build.curriculum_of(opts),
+        view_table=bool(opts.view_table),
+        view_table_max_mb=opts.view_table_max_mb,
+        reset_block=opts.reset_block,
     )
 
 
-def dagger_schedule_of(config) -> tuple[int, int, float] | None:
+def dagger_schedule_of(opts) -> tuple[int, int, float] | None:
     """``config.dagger_schedule`` as `make_one_step` takes it: None (constant `dagger_prob`)
     unless its `steps` > 0."""
-    sched = config.get("dagger_schedule")
-    if sched is None or not sched.get("steps", 0):
+    sched = opts.dagger_schedule
+    if not sched.steps:
         return None
     return int(sched.hold), int(sched.steps), float(sched.end)
 
@@ -403,7 +379,7 @@ def summarise(metrics: dict) -> dict:
     return out
 
 
-def algorithm(config, world=None, learner=None) -> loop.Algorithm:
+def algorithm(opts, world=None, learner=None) -> loop.Algorithm:
     """The imitation run of `config` as a `loop.Algorithm`.
 
     Args:
@@ -415,13 +391,13 @@ def algorithm(config, world=None, learner=None) -> loop.Algorithm:
     training draws ``fold_in(k_train, i)``. Data parallel: the envs are split over the local
     devices and the learner replicated (the identity on one device).
     """
-    train_env, test_env, env_params = world or build.build_world(config)
-    model, loss_fn, act_fn, weights = learner or build.build_learner(config)
-    k_init, k_env, k_train = jax.random.split(jax.random.PRNGKey(config.seed), 3)
-    state = build.create_train_state(model, config, k_init)
+    train_env, test_env, env_params = world or build.build_world(opts)
+    model, loss_fn, act_fn, weights = learner or build.build_learner(opts)
+    k_init, k_env, k_train = jax.random.split(jax.random.PRNGKey(opts.seed), 3)
+    state = build.create_train_state(model, opts, k_init)
     mesh = parallel.data_mesh()
-    parallel.check_divisible(config.num_envs, mesh)
-    carry = init_carry(train_env, env_params, state, k_env, config.num_envs)
+    parallel.check_divisible(opts.num_envs, mesh)
+    carry = init_carry(train_env, env_params, state, k_env, opts.num_envs)
 
     def place(items: dict) -> Carry:
         c = carry_from_items(items)
@@ -434,35 +410,35 @@ def algorithm(config, world=None, learner=None) -> loop.Algorithm:
             prev_action=shard(c.prev_action),
         )
 
-    chunk_fn = make_chunk(config, train_env, env_params, loss_fn, act_fn)
+    chunk_fn = make_chunk(opts, train_env, env_params, loss_fn, act_fn)
 
     def chunk(c: Carry, start: jax.Array):
         return chunk_fn(c, k_train, start, weights)
 
     def evaluate(c: Carry) -> list[dict]:
-        n = config.eval.episodes_during_training
-        ev = evaluation.evaluate_policy(config, test_env, env_params, c.train_state, act_fn, n)
+        n = opts.eval.episodes_during_training
+        ev = evaluation.evaluate_policy(opts, test_env, env_params, c.train_state, act_fn, n)
         return [ev["overall"]]
 
     def finish(c: Carry, step: int, writers, summaries) -> dict:
-        if not config.eval.at_end:
+        if not opts.eval.at_end:
             return {}
         out = writers[0].workdir / "eval"
         result = evaluation.final_evaluation(
-            config, test_env, env_params, c.train_state, act_fn, out, train_env=train_env
+            opts, test_env, env_params, c.train_state, act_fn, out, train_env=train_env
         )
         loop.write_eval(writers[0], step, result["learner"]["overall"])
         return result
 
     return loop.Algorithm(
-        name=f"train {config.model.variant}",
+        name=f"train {opts.model.variant}",
         carry=carry,
         chunk=chunk,
         to_items=checkpoint_items,
         from_items=place,
         summarise=summarise,
         postfix=lambda s: dict(loss=f"{s['loss']:.3f}", acc=f"{s.get('accuracy', 0):.2f}"),
-        frames_per_step=config.num_envs,
+        frames_per_step=opts.num_envs,
         evaluate=evaluate,
         finish=finish,
     )

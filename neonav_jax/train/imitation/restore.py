@@ -15,18 +15,16 @@ from neonav_jax.train import build, export
 __all__ = ["restore"]
 
 
-def restore(config, workdir: Path, split: str, env_params, checkpoint: int | None = None):
+def restore(opts, workdir: Path, split: str, env_params, checkpoint: int | None = None):
     """The learner of `workdir`'s checkpoint (latest or `checkpoint`; an exported folder's
     ``policy.msgpack``), acting in its env on `split` (the pixel env, or the feature table
     of the run's own encoder), greedy unless ``config.eval.greedy`` is False; its probes and
     strips included."""
-    model, _, act_fn, _ = build.build_learner(config)
-    like = build.create_train_state(model, config, jax.random.PRNGKey(0))
-    step, train_state = export.restore_train_state(
-        workdir, like, checkpoint, config.keep_checkpoints
-    )
-    env = frozen.learner_env(config, workdir, split, env_params)
-    greedy = config.eval.get("greedy", True)
+    model, _, act_fn, _ = build.build_learner(opts)
+    like = build.create_train_state(model, opts, jax.random.PRNGKey(0))
+    step, train_state = export.restore_train_state(workdir, like, checkpoint, opts.keep_checkpoints)
+    env = frozen.learner_env(opts, workdir, split, env_params)
+    greedy = opts.eval.greedy
     return Restored(
         step,
         env,

@@ -16,10 +16,20 @@ from typing import Any
 
 import ml_collections
 
-from neonav_jax.config import ConfigError, apply_overrides, validate
+from neonav_jax.config import ConfigError, apply_overrides, to_json, validate
+from neonav_jax.options import Options, decode
 from neonav_jax.train.sweeps.summary import fmt_value
 
-__all__ = ["NUMERIC_AXES", "Run", "check_sweep", "expand_runs", "group_names", "select_groups"]
+__all__ = [
+    "NUMERIC_AXES",
+    "Run",
+    "Sweep",
+    "check_sweep",
+    "decode_sweep",
+    "expand_runs",
+    "group_names",
+    "select_groups",
+]
 
 #: The axes a sweep may vmap, and the run-config key each one sets.
 NUMERIC_AXES: dict[str, str] = {
@@ -34,11 +44,43 @@ NUMERIC_AXES: dict[str, str] = {
 
 @dataclass(frozen=True)
 class Run:
-    """One run of a group: its name, its axis values and its resolved single-run config."""
+    """One run of a group: its name, its axis values and its single-run options (decoded
+    from the base config with the group's overrides and the run's values)."""
 
     name: str
     values: dict[str, Any]
-    config: ml_collections.ConfigDict
+    options: Options
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """A sweep config decoded (`decode_sweep`): each group's runs and the sweep's own keys.
+
+    Attributes:
+      groups: group name -> its runs (`expand_runs`), in the config's order.
+      run_by_run: train a group's runs one after another instead of vmapped.
+      extra_eval_max_steps: more episode limits the final evaluation runs at.
+      train_rooms_episodes: episodes on the training rooms at the end (0: none).
+      source: the sweep config's JSON (a sweep workdir's ``config.json``).
+    """
+
+    groups: dict[str, list[Run]]
+    run_by_run: bool = False
+    extra_eval_max_steps: tuple[int, ...] = ()
+    train_rooms_episodes: int = 0
+    source: str = ""
+
+
+def decode_sweep(sweep) -> Sweep:
+    """The sweep config checked (`check_sweep`) and every group expanded into its runs."""
+    check_sweep(sweep)
+    return Sweep(
+        groups={g: expand_runs(sweep, g) for g in sweep.groups.keys()},
+        run_by_run=bool(sweep.get("run_by_run", False)),
+        extra_eval_max_steps=tuple(int(m) for m in sweep.get("extra_eval_max_steps", ())),
+        train_rooms_episodes=int(sweep.get("train_rooms_episodes", 0)),
+        source=to_json(sweep),
+    )
 
 
 def check_sweep(sweep) -> None:
@@ -109,20 +151,21 @@ def expand_runs(sweep, group: str) -> list[Run]:
         if len(lengths) > 1:
             raise ConfigError(f"config.combine='zip': axes differ in length {sorted(lengths)}")
         combos = list(zip(*(axes[a] for a in names), strict=True))
-    runs = []
+    runs = []  # (name, values, config)
     for combo in combos:
         values = dict(zip(names, combo, strict=True))
         cfg = apply_overrides(base, [f"{NUMERIC_AXES[a]}={v!r}" for a, v in values.items()])
         validate(cfg)
         name = "-".join(f"{a}{fmt_value(v)}" for a, v in values.items()) or "run"
-        runs.append(Run(name=name, values=values, config=cfg))
-    if len({r.name for r in runs}) != len(runs):
+        runs.append((name, values, cfg))
+    if len({name for name, _, _ in runs}) != len(runs):
         raise ConfigError("config.axes: two runs have the same values (duplicate axis entries)")
     if base.get("features", {}).get("frozen", False):
         # A group makes one encoder, its first run's: each run's config names that encoder's
         # seed, so that the run alone (its config.json) makes the same encoder. (Procedural
         # rooms are drawn from `seed` itself: a group's world has its first run's rooms.)
-        seed = int(runs[0].config.features.get("encoder_seed", runs[0].config.seed))
-        for run in runs:
-            run.config.features.encoder_seed = seed
-    return runs
+        first = runs[0][2]
+        seed = int(first.features.get("encoder_seed", first.seed))
+        for _, _, cfg in runs:
+            cfg.features.encoder_seed = seed
+    return [Run(name=name, values=values, options=decode(cfg)) for name, values, cfg in runs]

@@ -144,7 +144,7 @@ def final_evaluation(
             key,
             cfg0.eval.episodes,
             budget,
-            cfg0.eval.get("greedy", True),
+            cfg0.eval.greedy,
             mesh,
             programs,
         )
@@ -165,7 +165,7 @@ def final_evaluation(
             rdir = gdir / run.name
             first = budget == budgets[0]
             out = rdir / "eval" if first else rdir / "eval" / f"test-step{step}-max{budget}"
-            tables = _write_eval(out, run.config.model.variant, rec, rw, test_env.bank, meta)
+            tables = _write_eval(out, run.options.model.variant, rec, rw, test_env.bank, meta)
             if first:
                 loop.write_eval(writer, step, tables["learner"]["overall"])
                 res["eval"] = tables["learner"]["overall"]
@@ -175,7 +175,7 @@ def final_evaluation(
         params = evaluation.eval_params(cfg0, env_params, budgets[0])
         seen = evaluate_group(
             world[0], params, act_fn, train_states, key, train_episodes, budgets[0],
-            cfg0.eval.get("greedy", True), mesh, programs,
+            cfg0.eval.greedy, mesh, programs,
         )  # fmt: skip
         for res, rec in zip(results, seen, strict=True):
             o = rollouts.summary_tables(rec, world[0].bank)["overall"]

@@ -26,6 +26,7 @@ sweep as they read a single run.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import shutil
@@ -39,12 +40,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from neonav_jax import evaluation, losses, rollouts
-from neonav_jax.config import ConfigError, to_json
+from neonav_jax.config import ConfigError
 from neonav_jax.tables import encoder
 from neonav_jax.train import build, imitation, loop, parallel
 from neonav_jax.train.checkpoint import Checkpointer
 from neonav_jax.train.imitation.trainer import feature_world
-from neonav_jax.train.sweeps.config import Run, expand_runs, group_names
+from neonav_jax.train.sweeps.config import Run, Sweep, decode_sweep
 from neonav_jax.train.sweeps.evaluation import final_evaluation, make_group_eval
 from neonav_jax.train.sweeps.summary import summarise_sweep, write_summary
 from neonav_jax.train.writer import read_jsonl
@@ -82,7 +83,7 @@ def init_group(runs: Sequence[Run], train_env, env_params, model):
     `trainer.train_and_evaluate` starts its config (same key splits, same init)."""
     carries, keys, weights, tx = [], [], [], None
     for run in runs:
-        cfg = run.config
+        cfg = run.options
         k_init, k_env, k_train = jax.random.split(jax.random.PRNGKey(cfg.seed), 3)
         state = build.create_train_state(model, cfg, k_init)
         # One optimizer object for the group (its static part); each run's learning rate is in
@@ -94,26 +95,24 @@ def init_group(runs: Sequence[Run], train_env, env_params, model):
         )
         carries.append(imitation.init_carry(train_env, env_params, state, k_env, cfg.num_envs))
         keys.append(k_train)
-        weights.append(losses.LossWeights.create(**cfg.loss.weights.to_dict()))
+        weights.append(losses.LossWeights.create(**dict(cfg.loss.weights)))
     return parallel.stack(carries), parallel.stack(keys), parallel.stack(weights)
 
 
-def make_group_chunk(
-    train_env, env_params, loss_fn, act_fn, config, vmapped: bool = True, mesh=None
-):
+def make_group_chunk(train_env, env_params, loss_fn, act_fn, opts, vmapped: bool = True, mesh=None):
     """The training chunk vmapped over runs, the runs split over `mesh`
     (`parallel.over_runs`), the carry donated; ``vmapped=False`` gives the single-run program
     (benchmarks). ``config.chunk_loop``: "scan" vmaps `imitation.make_train_chunk`
     (``in_axes=(0, 0, None, 0)``); "host" loops in Python over the vmapped
     `imitation.make_one_step`. Metrics are ``[R, steps]`` either way."""
-    kwargs = imitation.step_kwargs(config)
-    if config.get("chunk_loop", "host") == "host":
+    kwargs = imitation.step_kwargs(opts)
+    if opts.chunk_loop == "host":
         step = imitation.make_one_step(train_env, env_params, loss_fn, act_fn, **kwargs)
         if vmapped:
             step = parallel.over_runs(step, (0, None, 0, 0), mesh)
-        return imitation.make_host_chunk(step, config.steps_per_chunk, stack_axis=int(vmapped))
+        return imitation.make_host_chunk(step, opts.steps_per_chunk, stack_axis=int(vmapped))
     chunk = imitation.make_train_chunk(
-        train_env, env_params, loss_fn, act_fn, config.steps_per_chunk, **kwargs
+        train_env, env_params, loss_fn, act_fn, opts.steps_per_chunk, **kwargs
     )
     if vmapped:
         chunk = parallel.over_runs(chunk, (0, 0, None, 0), mesh)
@@ -126,7 +125,7 @@ def _group_dir(workdir: Path, group: str) -> Path:
 
 
 def algorithm(
-    sweep,
+    spec: Sweep,
     runs: Sequence[Run],
     world,
     learner,
@@ -144,7 +143,7 @@ def algorithm(
     across calls: a ``run_by_run`` group's runs differ only in data (seed, loss weights,
     learning rate, all arrays), so its second run traces and compiles nothing again."""
     programs = {} if programs is None else programs
-    cfg0 = runs[0].config
+    cfg0 = runs[0].options
     train_env, test_env, env_params = world
     model, loss_fn, act_fn, _ = learner
     carry, train_keys, weights = init_group(runs, train_env, env_params, model)
@@ -167,7 +166,7 @@ def algorithm(
                 act_fn,
                 cfg0.eval.episodes_during_training,
                 params.max_steps,
-                cfg0.eval.get("greedy", True),
+                cfg0.eval.greedy,
                 mesh,
             )
         during = programs["during"]
@@ -199,10 +198,10 @@ def algorithm(
             trained = [r for r in records if any(k.startswith("train/") for k in r)]
             results.append({"run": run, "train": trained[-1] if trained else {}})
         if cfg0.eval.at_end:
-            budgets = [int(m) for m in sweep.get("extra_eval_max_steps", ())]
+            budgets = list(spec.extra_eval_max_steps)
             final_evaluation(
                 cfg0, gdir, world, act_fn, c.train_state, step, budgets, results, writers, mesh,
-                programs, train_episodes=int(sweep.get("train_rooms_episodes", 0)),
+                programs, train_episodes=spec.train_rooms_episodes,
             )  # fmt: skip
         return results
 
@@ -229,26 +228,26 @@ def algorithm(
     )
 
 
-def _world_key(config) -> str:
+def _world_key(opts) -> str:
     """What `build.build_world` reads: groups that agree on it share one world."""
     keys = ("data", "env", "env_params", "seed", "view_table", "view_table_max_mb")
-    plain = lambda v: v.to_dict() if hasattr(v, "to_dict") else v
-    world = {k: plain(config.get(k)) for k in keys}
-    if build.frozen_features(config):  # the encoder is part of the world: its backbone too
-        feats = {k: v for k, v in plain(config.features).items() if k != "dropout"}  # heads'
-        world.update(features=feats, variant=config.model.variant)
-        world.update(backbone=plain(config.model.backbone_kwargs))
+    plain = lambda v: dataclasses.asdict(v) if dataclasses.is_dataclass(v) else v  # noqa: E731
+    world = {k: plain(getattr(opts, k)) for k in keys}
+    if build.frozen_features(opts):  # the encoder is part of the world: its backbone too
+        feats = {k: v for k, v in plain(opts.features).items() if k != "dropout"}  # heads'
+        world.update(features=feats, variant=opts.model.variant)
+        world.update(backbone=dict(opts.model.backbone_kwargs))
     return json.dumps(world, default=str, sort_keys=True)
 
 
-def _build_world(config, workdir: Path, key: str):
+def _build_world(opts, workdir: Path, key: str):
     """`build.build_world`, or on the frozen-feature path the encoder (made once per world
     under ``W/encoders/<digest>/``, resumable) and its feature tables."""
-    if not build.frozen_features(config):
-        return build.build_world(config)
+    if not build.frozen_features(opts):
+        return build.build_world(opts)
     folder = _encoder_dir(workdir, key)
     folder.mkdir(parents=True, exist_ok=True)
-    return feature_world(config, folder)
+    return feature_world(opts, folder)
 
 
 def _encoder_dir(workdir: Path, key: str) -> Path:
@@ -256,13 +255,13 @@ def _encoder_dir(workdir: Path, key: str) -> Path:
 
 
 def run_group(
-    sweep, group: str, workdir: Path, resume: bool, *, verbose: bool = True, worlds=None
+    spec: Sweep, group: str, workdir: Path, resume: bool, *, verbose: bool = True, worlds=None
 ) -> list[dict]:
     """Train (or resume) and evaluate one group's runs together; returns one record per run.
     `worlds` (a dict) keeps the worlds built so far, so that groups of one world (the
     structural variants of a model) build its banks and view tables once."""
-    runs = expand_runs(sweep, group)
-    cfg0 = runs[0].config
+    runs = spec.groups[group]
+    cfg0 = runs[0].options
     gdir = _group_dir(workdir, group)
     gdir.mkdir(parents=True, exist_ok=True)
     loop.check_chunking(cfg0)
@@ -273,13 +272,13 @@ def run_group(
     world = worlds[key]
     learner = build.build_learner(cfg0)
     # The run axis split over the local devices: each device trains whole runs (identity on one).
-    mesh = parallel.runs_mesh(1 if sweep.get("run_by_run", False) else len(runs))
+    mesh = parallel.runs_mesh(1 if spec.run_by_run else len(runs))
     if verbose and mesh.devices.size > 1:
         print(f"[sweep {group}] {len(runs)} runs over {mesh.devices.size} devices")
 
     # One program for the R runs, or (``sweep.run_by_run``) the runs one after another, each
     # with its own checkpoints under checkpoints/<run>/ and its record in <run>/record.json.
-    by_run = bool(sweep.get("run_by_run", False))
+    by_run = spec.run_by_run
     parts = [[r] for r in runs] if by_run else [list(runs)]
     ckpt_dir = lambda part: gdir / "checkpoints" / (part[0].name if by_run else "")
 
@@ -296,7 +295,7 @@ def run_group(
     enc_file = _encoder_dir(workdir, key) / encoder.ENCODER_FILE
     for run in runs:
         (gdir / run.name).mkdir(parents=True, exist_ok=True)
-        (gdir / run.name / "config.json").write_text(to_json(run.config))
+        (gdir / run.name / "config.json").write_text(run.options.source)
         if enc_file.exists():  # frozen path: the run folder evaluates alone (experiments.evaluate)
             shutil.copyfile(enc_file, gdir / run.name / encoder.ENCODER_FILE)
         st = status.get(run.name, {})
@@ -316,7 +315,7 @@ def run_group(
         if by_run and resume and done.exists():  # this run finished in an earlier call
             records.append(json.loads(done.read_text()))
             continue
-        algo = algorithm(sweep, part, world, learner, mesh, status, save_status, gdir, programs)
+        algo = algorithm(spec, part, world, learner, mesh, status, save_status, gdir, programs)
         timing = gdir / part[0].name if by_run else gdir
         paths = loop.Paths(ckpt_dir(part), [gdir / r.name for r in part], timing)
         results = loop.run(algo, cfg0, paths, resume, verbose=verbose)
@@ -336,7 +335,7 @@ def _run_record(group: str, res: dict, status: dict) -> dict:
     return {
         "group": group,
         "run": run.name,
-        "variant": run.config.model.variant,
+        "variant": run.options.model.variant,
         "values": run.values,
         "diverged_at": st.get("diverged_at"),
         "diverged_term": st.get("diverged_term"),
@@ -360,12 +359,11 @@ def run_sweep(
     those groups, as one of several processes sharing the workdir; the summary is written by
     the call that finds every group's records there (the others return ``"pending"``)."""
     workdir = Path(workdir)
-    names = group_names(sweep)
-    for g in names:  # expand (and validate) everything before any work
-        expand_runs(sweep, g)
+    spec = decode_sweep(sweep)  # expand (and check) everything before any work
+    names = list(spec.groups)
     if only is not None and (not only or set(only) - set(names)):
         raise ConfigError(f"groups {sorted(only)}: the sweep's groups are {', '.join(names)}")
-    resume = loop.prepare_workdir(sweep, workdir, force)
+    resume = loop.prepare_workdir(spec.source, workdir, force)
     by_group, worlds = {}, {}
     done = {g: _group_dir(workdir, g) / "records.json" for g in names}
     t0 = time.perf_counter()
@@ -374,7 +372,7 @@ def run_sweep(
             if verbose:
                 print(f"[sweep {g}] finished earlier: {done[g]}")
             continue
-        out = run_group(sweep, g, workdir, resume, verbose=verbose, worlds=worlds)
+        out = run_group(spec, g, workdir, resume, verbose=verbose, worlds=worlds)
         if out and "interrupted_at" in out[0]:
             return {"interrupted_at": out[0]["interrupted_at"], "group": g}
         loop.write_atomic(done[g], json.dumps(out, indent=2, default=float))  # read by others
