@@ -4,7 +4,7 @@
 #   bash scripts/device_run.sh STAGE [STAGE ...]
 #
 # Stages: smoke | env | e2e | loss | step_bench | train_bench | fit | baselines | repro |
-# rlgrid | sweep | sweep_groups | pack. Each stage runs under its own `timeout` and a failure
+# rlgrid | sweep | sweep_groups | encoders | pack. Each stage runs under its own `timeout` and a failure
 # does not stop the next. Everything lands under $OUT (default ./out): log.txt, the benchmark
 # JSON, and results.tgz with the run folders' small files (configs, metrics, evaluation
 # tables, PNGs; no checkpoints). Knobs, as environment:
@@ -145,6 +145,22 @@ stage_sweep_groups() {
     [ -f "runs/$name/$g/summary.json" ] && python3 -m experiments.summarise_frozen "runs/$name/$g" \
       --out "runs/${name}_$g.md"
   done
+}
+# The encoders of fig8_encoders.py (ENCODERS: variant:folder pairs), made side by side by the
+# shipped encoder's recipe (`make_encoder` on default.py); a folder that holds one is kept.
+stage_encoders() {
+  local pids=() pairs=(${ENCODERS:-neonav:runs/encoders/resnet50 improved:runs/encoders/csp_resnest50})
+  local frac; frac=$(python3 -c "print(round(0.9 / ${#pairs[@]}, 2))")
+  for p in "${pairs[@]}"; do
+    local v=${p%%:*} dir=${p#*:}
+    [ -f "$dir/encoder.msgpack" ] && continue
+    XLA_PYTHON_CLIENT_MEM_FRACTION=$frac timeout -k 30 "${ENC_S:-540}" python3 -m \
+      experiments.make_encoder --config experiments/configs/default.py --workdir "$dir" \
+      --config.model.variant="$v" --force > "runs_enc_$v.log" 2>&1 &
+    pids+=($!)
+  done
+  for p in "${pids[@]}"; do wait "$p"; done
+  for p in "${pairs[@]}"; do echo "--- ${p%%:*}"; tail -n 4 "runs_enc_${p%%:*}.log"; done
 }
 stage_pack() {
   mkdir -p runs
