@@ -296,7 +296,8 @@ def frozen_rows(args, ceil, saved=lambda done: None) -> list[dict[str, Any]]:
     """The frozen-feature path's training chunk (`features.frozen`: feature lookups, heads
     only): the config as it is, other batch sizes and head variants, each with its frames/s
     (`run` adds ``vs_end_to_end``, the ratio to the end-to-end row of the same run). The
-    encoder is a random one (its values do not change the step's cost)."""
+    encoder is the config's file (default.py's shipped one), else a random one: its values do
+    not change the step's cost, and a recipe would pretrain here."""
     import tempfile
     from pathlib import Path
 
@@ -311,7 +312,8 @@ def frozen_rows(args, ceil, saved=lambda done: None) -> list[dict[str, Any]]:
             _config("tiny", False),
             ["features.frozen=True", "model.kwargs.generator=feature", "steps_per_chunk=2"],
         )
-    cfg = apply_overrides(cfg, ["features.encoder=random"])
+    if cfg.features.encoder != "file":  # a shipped file is read; a recipe is not run here
+        cfg = apply_overrides(cfg, ["features.encoder=random"])
     with tempfile.TemporaryDirectory() as tmp:
         train_env, _, params = trainer.feature_world(decode(cfg), Path(tmp))
     sizes = [int(b) for b in args.frozen_num_envs.split(",") if b and not args.quick]
