@@ -44,6 +44,7 @@ __all__ = [
     "RL",
     "decode",
     "derive",
+    "expect",
 ]
 
 
@@ -318,3 +319,14 @@ def derive(opts: Options, **changes) -> Options:
         top[key] = value
     out = dataclasses.replace(opts, **top)
     return dataclasses.replace(out, source=_json(to_dict(out)))
+
+
+def expect(opts, where: str) -> Options:
+    """`opts` when it is decoded `Options`, else a TypeError that says what to do: a raw
+    ConfigDict handed below the entries would otherwise run wherever its keys exist."""
+    if not isinstance(opts, Options):
+        raise TypeError(
+            f"{where} takes decoded options: pass neonav_jax.options.decode(config), not a "
+            f"{type(opts).__name__}"
+        )
+    return opts

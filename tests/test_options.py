@@ -142,3 +142,21 @@ def test_absent_keys_take_the_fields_defaults_and_decode_is_idempotent():
 def test_a_bad_key_or_value_is_one_config_error_naming_it(config, message):
     with pytest.raises(ConfigError, match=message.replace("(", r"\(").replace(")", r"\)")):
         decode(ml_collections.ConfigDict(config))
+
+
+def test_a_leaf_handed_a_raw_config_says_to_decode_it():
+    """A ConfigDict would run wherever its keys exist (attribute access): the leaves that
+    build a world, a learner or a run refuse it by name before any work."""
+    from neonav_jax.train import build, loop
+    from neonav_jax.train.imitation import learner
+
+    raw = load_config(CONFIGS / "tiny.py")
+    for call, name in [
+        (lambda: build.build_world(raw), "build_world"),
+        (lambda: build.build_learner(raw), "build_learner"),
+        (lambda: learner.algorithm(raw), "algorithm"),
+        (lambda: loop.run(None, raw, None, False), "run"),
+    ]:
+        with pytest.raises(TypeError, match=rf"{name} takes decoded options: pass .*decode"):
+            call()
+    assert build.frozen_features(decode(raw)) is False  # decoded, the same call runs

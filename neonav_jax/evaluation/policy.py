@@ -19,6 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from neonav_jax import rollouts
+from neonav_jax.options import expect
 from neonav_jax.scenes import categories
 
 __all__ = [
@@ -117,6 +118,7 @@ def policy_tables(
     `episode_set` (`core.Episodes`; `source`, what they are, goes into the tables'
     ``meta["episodes_file"]``). Tables printed and written by `write_tables`. Every trainer's
     final tables are these."""
+    opts = expect(opts, "policy_tables")
     episodes = episode_set.size if episode_set is not None else int(episodes or opts.eval.episodes)
     params = eval_params(opts, env_params, max_steps)
     key = eval_key(opts)

@@ -45,7 +45,7 @@ from tqdm.auto import tqdm
 
 from neonav_jax.env import NavEnv, render_cache
 from neonav_jax.models.neonav import IMAGENET_MEAN, IMAGENET_STD, normalize_images
-from neonav_jax.options import Features
+from neonav_jax.options import Features, expect
 from neonav_jax.scenes.categories import CATEGORIES
 from neonav_jax.tables import encoder_file, world
 
@@ -89,6 +89,7 @@ def make_encoder(
     The "imitation" recipe trains the imitation learner, a layer above this one: the trainer
     hands its phase in as ``imitation_phase(config, module, phase_dir) -> Encoder``
     (`train.imitation.encoder_phase.train_phase`)."""
+    opts = expect(opts, "make_encoder")
     module = backbone_of(opts)
     size = opts.env.image_size
     path = Path(workdir) / ENCODER_FILE if workdir is not None else None

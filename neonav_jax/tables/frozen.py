@@ -11,6 +11,7 @@ import shutil
 from pathlib import Path
 
 from neonav_jax.env import EnvParams
+from neonav_jax.options import expect
 from neonav_jax.tables import encoder, world
 
 __all__ = ["feature_world", "learner_env"]
@@ -21,6 +22,7 @@ def feature_world(opts, workdir: Path, resume: bool = True, *, imitation_phase=N
     workdir made), then every training and held-out view is encoded once.
     Returns ``(train_env, test_env, env_params)`` as `world.build_world` does.
     `imitation_phase`: the imitation recipe's phase (`encoder.make_encoder`)."""
+    opts = expect(opts, "feature_world")
     if not resume:  # a new config in this workdir: its encoder is not ours
         (workdir / encoder.ENCODER_FILE).unlink(missing_ok=True)
         shutil.rmtree(workdir / "encoder_phase", ignore_errors=True)
@@ -39,6 +41,7 @@ def learner_env(opts, workdir: Path, split: str, env_params: EnvParams):
     """The env an imitation run's learner acts in on `split`: the pixel env end to end; on
     the frozen path the feature table of the run's own encoder (``<workdir>/encoder.msgpack``,
     its features of `split` made again, or read from the render cache)."""
+    opts = expect(opts, "learner_env")
     if not world.frozen_features(opts):
         return world.build_env(opts, split)
     if not (Path(workdir) / encoder.ENCODER_FILE).exists() and opts.features.encoder == "file":

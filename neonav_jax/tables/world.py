@@ -16,7 +16,7 @@ from neonav_jax.config import ConfigError
 from neonav_jax.env import EnvParams, NavEnv
 from neonav_jax.models import VARIANTS
 from neonav_jax.models.backbones import num_features
-from neonav_jax.options import Data
+from neonav_jax.options import Data, expect
 from neonav_jax.scenes import ROOM_TYPES, compile_bank, concat_banks, load_ithor
 from neonav_jax.scenes.procedural import sample_rooms
 from neonav_jax.tables.features import FeatureTableEnv, FeatureTableTooLarge, build_feature_table
@@ -78,6 +78,7 @@ def with_view_table(env: NavEnv, opts, params: EnvParams):
 def build_env(opts, split: str):
     """One split's `NavEnv` (``config.env`` holds its `EnvConfig` fields), its views looked
     up in a table when ``config.view_table`` (`with_view_table`)."""
+    opts = expect(opts, "build_env")
     env = NavEnv(build_bank(opts.data, split, opts.seed), opts.env)
     return with_view_table(env, opts, opts.env_params)
 
@@ -91,6 +92,7 @@ def build_feature_env(opts, split: str, encoder, params: EnvParams | None = None
     """One split's `FeatureTableEnv`: its views encoded once by `encoder`
     (`train.encoder.Encoder`), loaded from the render cache when the same encoder made them
     before. A table over ``config.features.max_mb`` is a `ConfigError` naming its size."""
+    opts = expect(opts, "build_feature_env")
     params = params or opts.env_params
     env = NavEnv(build_bank(opts.data, split, opts.seed), opts.env)
     f = opts.features
@@ -118,6 +120,7 @@ def build_world(opts):
     With ``config.view_table`` both look their views up in a table (`with_view_table`),
     each rendered the first time an episode runs in it.
     """
+    opts = expect(opts, "build_world")
     env_cfg = opts.env
     train_env = NavEnv(build_bank(opts.data, opts.data.train_split, opts.seed), env_cfg)
     test_env = NavEnv(build_bank(opts.data, opts.data.test_split), env_cfg)

@@ -15,6 +15,7 @@ import jax.numpy as jnp
 
 from neonav_jax import losses
 from neonav_jax.models import build_variant, init_variables
+from neonav_jax.options import expect
 from neonav_jax.tables.features import FEATURE_KEYS
 from neonav_jax.tables.world import (
     build_bank,
@@ -53,6 +54,7 @@ def build_learner(opts):
     reads ``obs["rgb"], obs["goal_rgb"]``, or on the frozen-feature path (`frozen_features`:
     the variant's heads without a backbone) ``obs["feat"], obs["goal_feat"]``.
     """
+    opts = expect(opts, "build_learner")
     model_kwargs = dict(opts.model.kwargs)
     backbone_kwargs = dict(opts.model.backbone_kwargs)
     if opts.precision == "bfloat16":
@@ -82,6 +84,7 @@ def build_learner(opts):
 
 
 def create_train_state(model, opts, key) -> TrainState:
+    opts = expect(opts, "create_train_state")
     tx = make_optimizer(opts.optimizer)
 
     @jax.jit  # one program for init and the optimizer state, not hundreds of eager ones

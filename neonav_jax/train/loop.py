@@ -30,6 +30,7 @@ import jax.numpy as jnp
 from tqdm.auto import tqdm
 
 from neonav_jax.config import ConfigError
+from neonav_jax.options import expect
 from neonav_jax.train.checkpoint import Checkpointer
 from neonav_jax.train.writer import (
     MetricWriter,
@@ -205,6 +206,7 @@ def run(algo: Algorithm, opts, paths: Paths, resume: bool, verbose: bool = True)
 
     Raises `NonFiniteError` (a single run) when a metric stops being finite; the last good
     checkpoint is kept."""
+    opts = expect(opts, "run")
     say = print if verbose else (lambda *a, **k: None)
     check_chunking(opts)
     keep = opts.keep_checkpoints

@@ -21,7 +21,7 @@ from neonav_jax.config import RULES, ConfigError, validate
 from neonav_jax.env import AutoReset, NavEnv
 from neonav_jax.evaluation import eval_params, policy_tables
 from neonav_jax.evaluation.workdir import Restored
-from neonav_jax.options import Options, decode
+from neonav_jax.options import Options, decode, expect
 from neonav_jax.tables import frozen
 from neonav_jax.train import build, loop
 from neonav_jax.train.actor_critic import rl
@@ -187,6 +187,7 @@ def algorithm(opts, world=None) -> loop.Algorithm:
     encoder's features and the network has no backbone.
     Keys: ``PRNGKey(config.seed)`` splits into init, env reset and training keys; update i
     draws ``fold_in(k_train, i)``."""
+    opts = expect(opts, "algorithm")
     train_env, test_env, env_params = world or build.build_world(opts)
     model = rl.build_model(opts)
     frozen = build.frozen_features(opts)

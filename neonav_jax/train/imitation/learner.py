@@ -24,6 +24,7 @@ from flax import struct
 from neonav_jax import evaluation, losses
 from neonav_jax.config import ConfigError
 from neonav_jax.env.core import NUM_ACTIONS
+from neonav_jax.options import expect
 from neonav_jax.tables.features import FeatureTableEnv
 from neonav_jax.tables.views import ViewTableEnv, ViewTableTooLarge, build_view_table
 from neonav_jax.train import build, loop, parallel
@@ -391,6 +392,7 @@ def algorithm(opts, world=None, learner=None) -> loop.Algorithm:
     training draws ``fold_in(k_train, i)``. Data parallel: the envs are split over the local
     devices and the learner replicated (the identity on one device).
     """
+    opts = expect(opts, "algorithm")
     train_env, test_env, env_params = world or build.build_world(opts)
     model, loss_fn, act_fn, weights = learner or build.build_learner(opts)
     k_init, k_env, k_train = jax.random.split(jax.random.PRNGKey(opts.seed), 3)
