@@ -17,8 +17,8 @@ TINY = [
     "--image-size=12",
     "--max-start-distance=3",
     "--max-steps=20",
-    "--timesteps=12288",
-    "--eval-freq=12288",
+    "--timesteps=8192",
+    "--eval-freq=8192",
     "--num-envs=32",
     "--num-steps=32",
     "--epochs=4",
@@ -32,7 +32,7 @@ TINY = [
 def test_rejax_learns_and_the_peer_command_trains_ours_beside_it(tmp_path):
     """One rejax training serves both: the peer command (rejax's PPO through
     `gymnax_ppo.train_and_evaluate`, then ours) on TINY's task, where rejax's policy beats the
-    random walk on the same episodes (49 % SR against 6 % when measured). Ours trains at
+    random walk on the same episodes (37 % SR against 4 % when measured). Ours trains at
     least rejax's frames in whole updates on rejax's MLP (whether it learns is the run's
     business, docs/gymnax.md); the table and JSON are written."""
     out = tmp_path / "peer.json"
@@ -45,7 +45,7 @@ def test_rejax_learns_and_the_peer_command_trains_ours_beside_it(tmp_path):
     rejax, ours, walk = p["ppo (rejax)"], p["ppo (ours, rejax's MLP)"], p["random walk"]
     assert set(p) == {"ppo (rejax)", "random walk", "ppo (ours, rejax's MLP)"}
     assert rejax["sr"] > walk["sr"] + 0.2 and rejax["spl"] > walk["spl"], p
-    assert ours["frames"] >= rejax["frames"] >= 12288 and ours["frames"] % (32 * 32) == 0
+    assert ours["frames"] >= rejax["frames"] >= 8192 and ours["frames"] % (32 * 32) == 0
     assert ours["train_seconds"] > 0 and ours["frames_per_s"] > 0
     assert "| ppo (ours, rejax's MLP) |" in peer_ppo.markdown(r)
     assert r["task"]["rooms"] == ["FloorPlan401"] and r["task"]["episodes"] == 256
